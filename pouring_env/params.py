@@ -1,0 +1,91 @@
+"""Trial parameters of the pouring task and the paper's sampling distributions (Table 1).
+
+The three action variables are ratios against the fixed source cup:
+
+* ``rc`` (RC): target capacity / source capacity,
+* ``fu`` (FU): source fullness, the fraction of ``N_FULL`` marbles loaded,
+* ``rd`` (RD): target inner rim diameter / source inner rim diameter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Final, Literal
+
+import numpy as np
+
+ParamName = Literal["rc", "fu", "rd"]
+PARAM_NAMES: Final[tuple[ParamName, ...]] = ("rc", "fu", "rd")
+
+
+@dataclass(frozen=True, slots=True)
+class TruncatedGaussian:
+    """A Gaussian N(mean, std) truncated to [low, high] (Table 1 of the paper)."""
+
+    mean: float
+    std: float
+    low: float
+    high: float
+
+    def sample(self, rng: np.random.Generator, size: int | None = None) -> np.ndarray:
+        """Draw by rejection: exact, and cheap because every range keeps >= 68% of the mass."""
+        n = 1 if size is None else size
+        out = np.empty(0)
+        while out.size < n:
+            draw = rng.normal(self.mean, self.std, size=2 * n + 8)
+            out = np.concatenate([out, draw[(draw >= self.low) & (draw <= self.high)]])
+        return out[:n]
+
+
+# Table 1 of the paper. RD's distribution is also the range of the action space.
+PAPER_DISTRIBUTIONS: Final[dict[ParamName, TruncatedGaussian]] = {
+    "rc": TruncatedGaussian(mean=1.0, std=0.25, low=0.5, high=2.0),
+    "fu": TruncatedGaussian(mean=0.7, std=0.2, low=0.3, high=1.0),
+    "rd": TruncatedGaussian(mean=1.0, std=0.25, low=0.5, high=1.5),
+}
+
+PARAM_RANGES: Final[dict[ParamName, tuple[float, float]]] = {
+    name: (dist.low, dist.high) for name, dist in PAPER_DISTRIBUTIONS.items()
+}
+
+
+@dataclass(frozen=True, slots=True)
+class PourParams:
+    """Parameters of one pour (all dimensionless ratios, see the module docstring)."""
+
+    rc: float
+    fu: float
+    rd: float
+
+    def __post_init__(self) -> None:
+        for name in PARAM_NAMES:
+            value = getattr(self, name)
+            low, high = PARAM_RANGES[name]
+            if not np.isfinite(value):
+                raise ValueError(f"{name} must be finite, got {value!r}; valid range [{low}, {high}]")
+            if not low - 1e-9 <= value <= high + 1e-9:
+                raise ValueError(f"{name}={value!r} is outside its valid range [{low}, {high}]")
+
+    def as_array(self) -> np.ndarray:
+        """The parameters as ``[rc, fu, rd]`` (float64)."""
+        return np.array([self.rc, self.fu, self.rd], dtype=np.float64)
+
+    def as_dict(self) -> dict[str, float]:
+        return {"rc": self.rc, "fu": self.fu, "rd": self.rd}
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, float]) -> PourParams:
+        """Build from a mapping with exactly the keys ``rc``, ``fu``, ``rd``."""
+        unknown = set(values) - set(PARAM_NAMES)
+        missing = set(PARAM_NAMES) - set(values)
+        if unknown or missing:
+            raise ValueError(
+                f"params needs exactly the keys {list(PARAM_NAMES)}; "
+                f"unknown {sorted(unknown)}, missing {sorted(missing)}; valid ranges {PARAM_RANGES}"
+            )
+        return cls(**{name: float(values[name]) for name in PARAM_NAMES})
+
+
+def sample_params(rng: np.random.Generator) -> PourParams:
+    """Draw one trial's parameters from the paper's Table 1 distributions."""
+    return PourParams(**{name: float(PAPER_DISTRIBUTIONS[name].sample(rng)[0]) for name in PARAM_NAMES})
