@@ -32,8 +32,8 @@ WALL_THICKNESS_M: Final = 0.008
 BOTTOM_THICKNESS_M: Final = 0.01
 
 # Number of marbles that fill the source cup to its rim: measured with
-# `pouring-spill measure-nfull` (mean over 8 random fillings, see README "Geometry").
-N_FULL: Final = 171
+# `pouring-spill measure-nfull` (mean over 6 random fillings: 153, 152, 154, 158, 156, 154, see README "Geometry").
+N_FULL: Final = 155
 
 
 def cup_height_m(capacity_m3: float, inner_diameter_m: float) -> float:

@@ -19,6 +19,7 @@ import json
 import math
 import time
 from dataclasses import dataclass, field
+from collections.abc import Callable
 from typing import Final, Literal
 
 import mujoco
@@ -61,6 +62,7 @@ class SimConfig:
         check_every: Steps between bookkeeping checks.
         friction: Sliding friction of every contact.
         solref: MuJoCo contact (time constant s, damping ratio).
+        solimp: MuJoCo contact impedance (defaults; values near 1 proved unstable).
         rolling_damping: Angular damping of each marble (N m s / rad); a cheap stand-in for
             rolling resistance, so marbles come to rest.
         fallback_timestep_s: Timestep of the one re-run after an unstable pour.
@@ -80,7 +82,8 @@ class SimConfig:
     rest_speed_m_s: float = 0.05
     check_every: int = 10
     friction: float = 0.4
-    solref: tuple[float, float] = (0.02, 1.0)
+    solref: tuple[float, float] = (0.008, 1.0)
+    solimp: tuple[float, float, float, float, float] = (0.9, 0.95, 0.001, 0.5, 2.0)
     rolling_damping: float = 2e-6
     fallback_timestep_s: float | None = 0.002
 
@@ -341,6 +344,7 @@ def build_spec(params: PourParams, config: SimConfig, n_marbles: int) -> mujoco.
             density=geo.MARBLE_DENSITY_KG_M3,
             friction=[config.friction, 0.005, 0.0001],
             solref=list(config.solref),
+            solimp=list(config.solimp),
             contype=_MARBLE_BITS[0],
             conaffinity=_MARBLE_BITS[1],
             rgba=[0.2, 0.7, 0.3, 1.0],
@@ -349,6 +353,7 @@ def build_spec(params: PourParams, config: SimConfig, n_marbles: int) -> mujoco.
         if not g.name.startswith("marble"):
             g.friction = [config.friction, 0.005, 0.0001]
             g.solref = list(config.solref)
+            g.solimp = list(config.solimp)
     return spec
 
 
@@ -486,7 +491,7 @@ def random_deposition(n: int, rng: np.random.Generator, candidates: int = 6) -> 
 # The pour
 
 
-class _Pour:
+class Pour:
     """One compiled trial; ``run`` simulates it. Kept as a class so rendering can step it."""
 
     def __init__(self, params: PourParams, seed: int, config: SimConfig, n_full: int = geo.N_FULL):
@@ -576,7 +581,8 @@ class _Pour:
         moving = ~self.frozen
         return not moving.any() or marble_speeds(self.data, self.index)[moving].max() < cfg.rest_speed_m_s
 
-    def run(self) -> tuple[PourOutcome, PourDiagnostics]:
+    def run(self, on_check: Callable[[Pour], None] | None = None) -> tuple[PourOutcome, PourDiagnostics]:
+        """Settle, pour and classify. ``on_check`` is called after every check interval (video)."""
         wall0 = time.perf_counter()
         settle = self.settle()
         reason = self.check_stable()
@@ -591,6 +597,8 @@ class _Pour:
             if reason:
                 raise SimulationError(f"at t={self.data.time:.3f}s: {reason}")
             max_speed = max(max_speed, float(marble_speeds(self.data, self.index).max()))
+            if on_check is not None:
+                on_check(self)
             if done:
                 break
         pos = marble_positions(self.data, self.index)
@@ -601,7 +609,7 @@ class _Pour:
             steps=self.steps,
             timestep_s=self.config.timestep_s,
             settle_time_s=float(settle),
-            early_exit=done,
+            early_exit=bool(done),
             frozen_count=int(self.frozen.sum()),
             max_marble_speed_m_s=max_speed,
             reruns=0,
@@ -616,6 +624,17 @@ def simulate_pour(
     config: SimConfig | None = None,
     n_full: int = geo.N_FULL,
 ) -> PourResult:
+    """Simulate one pour; see ``run_pour`` (this drops the final simulator state)."""
+    return run_pour(params, seed, config, n_full)[0]
+
+
+def run_pour(
+    params: PourParams,
+    seed: int,
+    config: SimConfig | None = None,
+    n_full: int = geo.N_FULL,
+    on_check: Callable[[Pour], None] | None = None,
+) -> tuple[PourResult, Pour]:
     """Simulate one pour.
 
     Args:
@@ -623,9 +642,10 @@ def simulate_pour(
         seed: Seeds the marbles' random initial arrangement (the only randomness).
         config: Solver settings and pose; ``SimConfig()`` by default.
         n_full: Marbles that fill the source to its rim.
+        on_check: Called with the running pour after every check interval (for video).
 
     Returns:
-        The outcome and diagnostics.
+        The outcome with diagnostics, and the finished pour (model and data, for rendering).
 
     Raises:
         SimulationError: The pour was unstable at the configured timestep and again at
@@ -633,20 +653,22 @@ def simulate_pour(
     """
     config = config or SimConfig()
     reruns = 0
+    pour = Pour(params, seed, config, n_full)
     try:
-        outcome, diag = _Pour(params, seed, config, n_full).run()
+        outcome, diag = pour.run(on_check)
     except SimulationError as first:
         if config.fallback_timestep_s is None or config.fallback_timestep_s >= config.timestep_s:
             raise
         fallback = dataclasses.replace(config, timestep_s=config.fallback_timestep_s)
+        pour = Pour(params, seed, fallback, n_full)
         try:
-            outcome, diag = _Pour(params, seed, fallback, n_full).run()
+            outcome, diag = pour.run(on_check)
         except SimulationError as second:
             raise SimulationError(f"unstable at {config.timestep_s}s ({first}) and at "
                                   f"{fallback.timestep_s}s ({second})") from second
         reruns = 1
     target = geo.target_cup(params)
-    return PourResult(
+    result = PourResult(
         params=params,
         seed=seed,
         outcome=outcome,
@@ -655,3 +677,36 @@ def simulate_pour(
         target_diameter_m=target.inner_diameter_m,
         config_hash=config.config_hash(),
     )
+    return result, pour
+
+
+def measure_n_full(seed: int, overfill: int = 230, config: SimConfig | None = None) -> int:
+    """Count the marbles that lie below the source's rim after an over-full load settles.
+
+    The source is loaded with ``overfill`` marbles (more than fit), settled with the funnel on,
+    and the marbles whose top is below the rim plane are counted: that many fill the cup to its rim.
+    """
+    config = config or SimConfig()
+    probe = Pour(PourParams(rc=1.0, fu=1.0, rd=1.0), seed, config, n_full=overfill)
+    probe.settle()
+    pos = marble_positions(probe.data, probe.index)
+    local_z = pos[:, 2] - (probe.layout.lip_pos[2] + probe.layout.source_bottom_local[2])
+    return int((local_z + geo.MARBLE_RADIUS_M <= geo.SOURCE_CUP.height_m).sum())
+
+
+def result_record(result: PourResult) -> dict[str, float | int | bool | str]:
+    """Flatten a result into one flat dict (env ``info``, dataset rows)."""
+    record: dict[str, float | int | bool | str] = {
+        "rc": result.params.rc,
+        "fu": result.params.fu,
+        "rd": result.params.rd,
+        "seed": result.seed,
+    }
+    for part in (result.outcome, result.diagnostics):
+        for f in dataclasses.fields(part):
+            value = getattr(part, f.name)
+            record[f.name] = value.item() if isinstance(value, np.generic) else value
+    record["target_height_m"] = result.target_height_m
+    record["target_diameter_m"] = result.target_diameter_m
+    record["config_hash"] = result.config_hash
+    return record
