@@ -31,8 +31,8 @@ WALL_SEGMENTS: Final = 24
 WALL_THICKNESS_M: Final = 0.008
 BOTTOM_THICKNESS_M: Final = 0.01
 
-# Number of marbles that fill the source cup to its rim: measured with
-# `pouring-spill measure-nfull` (mean over 6 random fillings: 153, 152, 154, 158, 156, 154, see README "Geometry").
+# Number of marbles that fill the source cup to its rim, measured with `pouring-spill measure-nfull`:
+# 6 random over-full loads settled to 153, 152, 154, 158, 156, 154 below the rim (mean 154.5).
 N_FULL: Final = 155
 
 

@@ -18,8 +18,8 @@ import hashlib
 import json
 import math
 import time
-from dataclasses import dataclass, field
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Final, Literal
 
 import mujoco
@@ -279,7 +279,9 @@ def build_spec(params: PourParams, config: SimConfig, n_marbles: int) -> mujoco.
         "Newton": mujoco.mjtSolver.mjSOL_NEWTON,
         "PGS": mujoco.mjtSolver.mjSOL_PGS,
     }[config.solver]
-    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC if config.cone == "elliptic" else mujoco.mjtCone.mjCONE_PYRAMIDAL
+    opt.cone = (
+        mujoco.mjtCone.mjCONE_ELLIPTIC if config.cone == "elliptic" else mujoco.mjtCone.mjCONE_PYRAMIDAL
+    )
     opt.iterations = config.iterations
     opt.tolerance = config.tolerance
     # Gravity compensation lets frozen (decided) marbles stay put; it needs a non-zero
@@ -419,7 +421,9 @@ def in_target(positions: np.ndarray, target: geo.CupGeometry) -> np.ndarray:
     return inside_z & _inside_polygon(positions[:, :2], target.apothem_m)
 
 
-def in_source(positions: np.ndarray, data: mujoco.MjData, index: SceneIndex, layout: SceneLayout) -> np.ndarray:
+def in_source(
+    positions: np.ndarray, data: mujoco.MjData, index: SceneIndex, layout: SceneLayout
+) -> np.ndarray:
     """Marbles whose centre is inside the source cup (below its rim plane, within its walls)."""
     origin = data.xpos[index.source_body]
     rot = data.xmat[index.source_body].reshape(3, 3)
@@ -576,8 +580,10 @@ class Pour:
         source = in_source(pos, self.data, self.index, self.layout)
         if cfg.freeze_spilled:
             self.freeze(decided_spilled(pos, self.layout.target) & ~source)
-        if not cfg.early_exit or angle < FINAL_ANGLE_RAD - 1e-2 or source.any():
+        if not cfg.early_exit or angle < FINAL_ANGLE_RAD - 1e-2:
             return False
+        # Marbles at rest inside the fully tilted source are jammed (e.g. against an overflowing
+        # heap): they count as remaining in the source, so rest alone ends the pour.
         moving = ~self.frozen
         return not moving.any() or marble_speeds(self.data, self.index)[moving].max() < cfg.rest_speed_m_s
 
@@ -664,8 +670,9 @@ def run_pour(
         try:
             outcome, diag = pour.run(on_check)
         except SimulationError as second:
-            raise SimulationError(f"unstable at {config.timestep_s}s ({first}) and at "
-                                  f"{fallback.timestep_s}s ({second})") from second
+            raise SimulationError(
+                f"unstable at {config.timestep_s}s ({first}) and at {fallback.timestep_s}s ({second})"
+            ) from second
         reruns = 1
     target = geo.target_cup(params)
     result = PourResult(

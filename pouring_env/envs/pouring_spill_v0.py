@@ -68,7 +68,7 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
     (see ``pouring_env.sim.result_record``), plus ``action_clipped`` and ``clipped_variables``.
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 25}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 25}  # noqa: RUF012 (gymnasium API)
 
     def __init__(
         self,
@@ -85,7 +85,9 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"max_retries must be >= 1, got {max_retries}")
         unknown = [c for c in correct if c not in PARAM_NAMES]
         if unknown or not correct or len(set(correct)) != len(correct):
-            raise ValueError(f"correct must be a non-empty subset of {list(PARAM_NAMES)}, got {list(correct)}")
+            raise ValueError(
+                f"correct must be a non-empty subset of {list(PARAM_NAMES)}, got {list(correct)}"
+            )
         if change_cost < 0 or not np.isfinite(change_cost):
             raise ValueError(f"change_cost must be finite and >= 0, got {change_cost}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -100,12 +102,14 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
 
         lows = np.array([PARAM_RANGES[n][0] for n in self.correct], dtype=np.float32)
         highs = np.array([PARAM_RANGES[n][1] for n in self.correct], dtype=np.float32)
-        self.action_space = spaces.Box(lows, highs, dtype=np.float32)
+        self._action_box = spaces.Box(lows, highs, dtype=np.float32)
+        self.action_space = self._action_box
         p_low = np.array([PARAM_RANGES[n][0] for n in PARAM_NAMES], dtype=np.float32)
         p_high = np.array([PARAM_RANGES[n][1] for n in PARAM_NAMES], dtype=np.float32)
         obs_low = np.concatenate([p_low, p_low, [0.0, 0.0, 0.0, 0.0]]).astype(np.float32)
         obs_high = np.concatenate([p_high, p_high, [1.0, 1.0, RV_MAX, float(max_retries)]]).astype(np.float32)
-        self.observation_space = spaces.Box(obs_low, obs_high, dtype=np.float32)
+        self._obs_box = spaces.Box(obs_low, obs_high, dtype=np.float32)
+        self.observation_space = self._obs_box
 
         self._original: PourParams | None = None
         self._last: PourResult | None = None
@@ -132,17 +136,18 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
                 [float(out.spilled), out.spilled_fraction, min(out.rv, RV_MAX), float(self._retries_left)],
             ]
         )
-        return np.clip(obs, self.observation_space.low, self.observation_space.high).astype(np.float32)
+        return np.clip(obs, self._obs_box.low, self._obs_box.high).astype(np.float32)
 
     def _info(self, **extra: Any) -> dict[str, Any]:
         assert self._last is not None and self._original is not None
         info: dict[str, Any] = result_record(self._last)
+        info.pop("wall_time_s")  # not reproducible; infos are identical for one seed
         info["original_params"] = self._original.as_dict()
         info["retries_left"] = self._retries_left
         info.update(extra)
         return info
 
-    def _parse_action(self, action: Any) -> tuple[np.ndarray, list[str]]:
+    def _parse_action(self, action: Any) -> tuple[np.ndarray, list[ParamName]]:
         arr = np.asarray(action, dtype=np.float64)
         if arr.shape != self.action_space.shape:
             raise ValueError(
@@ -151,11 +156,13 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
             )
         for name, value in zip(self.correct, arr, strict=True):
             if not np.isfinite(value):
-                low, high = PARAM_RANGES[name]
-                raise ValueError(f"action value for {name} must be finite, got {value}; valid range [{low}, {high}]")
-        low = self.action_space.low.astype(np.float64)
-        high = self.action_space.high.astype(np.float64)
-        clipped = np.clip(arr, low, high)
+                lo, hi = PARAM_RANGES[name]
+                raise ValueError(
+                    f"action value for {name} must be finite, got {value}; valid range [{lo}, {hi}]"
+                )
+        clipped = np.clip(
+            arr, self._action_box.low.astype(np.float64), self._action_box.high.astype(np.float64)
+        )
         names = [n for n, a, c in zip(self.correct, arr, clipped, strict=True) if a != c]
         return clipped, names
 

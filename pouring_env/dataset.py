@@ -1,0 +1,292 @@
+"""Trial datasets: parallel, deterministic, resumable generation in checksummed Parquet shards.
+
+Layout of a dataset directory::
+
+    manifest.json              n, seed, shard size, simulator config and its hash, package version
+    shard-00000.parquet        rows of trials [0, shard_size)
+    shard-00000.json           sha256 of the parquet file, row count, invalid trials
+    ...
+
+Trial ``i`` depends only on ``(seed, i)``: its parameters come from ``default_rng([seed, i])``
+and its marble arrangement from a seed derived the same way, whatever the number of workers or
+the order of completion. Shards are written by the parent process only, each atomically (write to
+a temporary file, fsync, rename), the parquet file before its sidecar; a shard without a sidecar
+or whose checksum disagrees is regenerated. Invalid (unstable) trials are listed in the sidecar
+and never written as rows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+from tqdm.auto import tqdm
+
+from pouring_env.params import PourParams, sample_params
+from pouring_env.sim import SimConfig, SimulationError, result_record, simulate_pour
+
+Backend = Literal["process", "ray"]
+MANIFEST = "manifest.json"
+DEFAULT_SHARD_SIZE = 100
+
+
+class DatasetError(RuntimeError):
+    """A dataset directory that cannot be resumed or loaded as it is."""
+
+
+def trial_params(seed: int, index: int) -> tuple[PourParams, int]:
+    """The parameters and the simulator seed of trial ``index`` of a dataset with ``seed``."""
+    rng = np.random.default_rng([seed, index])
+    params = sample_params(rng)
+    sim_seed = int(rng.integers(0, 2**31 - 1))
+    return params, sim_seed
+
+
+@dataclass(frozen=True, slots=True)
+class TrialTask:
+    index: int
+    params: PourParams
+    sim_seed: int
+    config: SimConfig
+
+
+def run_trial(task: TrialTask) -> dict[str, Any]:
+    """Simulate one trial; an unstable one comes back with ``invalid_reason`` and no outcome."""
+    try:
+        result = simulate_pour(task.params, task.sim_seed, task.config)
+    except SimulationError as err:
+        return {"trial": task.index, "invalid_reason": str(err)}
+    return {"trial": task.index, **result_record(result)}
+
+
+def _package_version() -> str:
+    from pouring_env import __version__
+
+    return __version__
+
+
+def default_workers() -> int:
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
+def map_trials(
+    tasks: Iterable[TrialTask],
+    workers: int | None = None,
+    backend: Backend = "process",
+) -> Iterator[dict[str, Any]]:
+    """Run trials in parallel, yielding records as they complete (in completion order)."""
+    tasks = list(tasks)
+    workers = workers or default_workers()
+    if backend == "ray":
+        yield from _map_ray(tasks)
+        return
+    if workers == 1:
+        for task in tasks:
+            yield run_trial(task)
+        return
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        pending: set[Future[dict[str, Any]]] = set()
+        queue = iter(tasks)
+        for task in queue:  # keep a bounded number in flight so memory stays flat
+            pending.add(pool.submit(run_trial, task))
+            if len(pending) >= 4 * workers:
+                break
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                yield fut.result()
+                nxt = next(queue, None)
+                if nxt is not None:
+                    pending.add(pool.submit(run_trial, nxt))
+
+
+def _map_ray(tasks: list[TrialTask]) -> Iterator[dict[str, Any]]:
+    try:
+        import ray
+    except ImportError as err:
+        raise ImportError("the ray backend needs the ray extra: pip install 'pouring-spill[ray]'") from err
+    if not ray.is_initialized():
+        ray.init(address=os.environ.get("RAY_ADDRESS"), ignore_reinit_error=True)
+    remote = ray.remote(run_trial)
+    refs = [remote.remote(t) for t in tasks]
+    while refs:
+        ready, refs = ray.wait(refs, num_returns=1)
+        yield ray.get(ready[0])
+
+
+# ------------------------------------------------------------------------------ shards
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _atomic_write_bytes(path: Path, write: Callable[[Path], object]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    write(tmp)
+    with tmp.open("rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _atomic_write_json(path: Path, payload: dict[str, Any]) -> None:
+    _atomic_write_bytes(path, lambda p: p.write_text(json.dumps(payload, indent=2, sort_keys=True)))
+
+
+def shard_ranges(n: int, shard_size: int) -> list[range]:
+    return [range(s, min(s + shard_size, n)) for s in range(0, n, shard_size)]
+
+
+def _shard_paths(out: Path, k: int) -> tuple[Path, Path]:
+    return out / f"shard-{k:05d}.parquet", out / f"shard-{k:05d}.json"
+
+
+def shard_is_valid(out: Path, k: int, trials: range) -> bool:
+    """Whether shard ``k`` exists complete: sidecar present, checksum and trial set agree."""
+    data, meta = _shard_paths(out, k)
+    if not (data.exists() and meta.exists()):
+        return False
+    try:
+        info = json.loads(meta.read_text())
+        if info.get("sha256") != _sha256(data):
+            return False
+        rows = pq.read_table(data, columns=["trial"]).column("trial").to_pylist()
+    except (OSError, ValueError, pa.ArrowException):
+        return False
+    invalid = [int(x["trial"]) for x in info.get("invalid", [])]
+    return sorted(rows + invalid) == list(trials)
+
+
+def _write_shard(out: Path, k: int, records: list[dict[str, Any]]) -> None:
+    data, meta = _shard_paths(out, k)
+    valid = sorted((r for r in records if "invalid_reason" not in r), key=lambda r: r["trial"])
+    invalid = sorted(
+        ({"trial": r["trial"], "reason": r["invalid_reason"]} for r in records if "invalid_reason" in r),
+        key=lambda r: r["trial"],
+    )
+    table = pa.Table.from_pylist(valid) if valid else pa.table({"trial": pa.array([], pa.int64())})
+    _atomic_write_bytes(data, lambda p: pq.write_table(table, p))
+    _atomic_write_json(meta, {"sha256": _sha256(data), "rows": len(valid), "invalid": invalid})
+
+
+@dataclass(frozen=True, slots=True)
+class GenerationSummary:
+    rows: int
+    invalid: int
+    spill_rate: float
+    shards_written: int
+    shards_reused: int
+    out: str
+
+
+def generate(
+    n: int,
+    seed: int,
+    out: str | Path,
+    workers: int | None = None,
+    backend: Backend = "process",
+    config: SimConfig | None = None,
+    shard_size: int = DEFAULT_SHARD_SIZE,
+    progress: bool = True,
+) -> GenerationSummary:
+    """Generate (or resume) a dataset of ``n`` paper-distribution trials into ``out``.
+
+    Raises:
+        DatasetError: ``out`` holds a dataset with another seed, size, shard size or simulator
+            configuration (resuming would mix versions).
+        ValueError: ``n``, ``shard_size`` or ``workers`` out of range.
+    """
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    if shard_size < 1:
+        raise ValueError(f"shard_size must be >= 1, got {shard_size}")
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    config = config or SimConfig()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = {
+        "n": n,
+        "seed": seed,
+        "shard_size": shard_size,
+        "config_hash": config.config_hash(),
+        "config": dataclasses.asdict(config),
+        "package_version": _package_version(),
+    }
+    existing = out / MANIFEST
+    if existing.exists():
+        old = json.loads(existing.read_text())
+        for key in ("n", "seed", "shard_size", "config_hash", "package_version"):
+            if old.get(key) != manifest[key]:
+                raise DatasetError(
+                    f"{out} holds a dataset with {key}={old.get(key)!r}, this run has {manifest[key]!r}; "
+                    "use another --out (or delete it) rather than mix versions"
+                )
+    else:
+        _atomic_write_json(existing, manifest)
+
+    ranges = shard_ranges(n, shard_size)
+    todo = [k for k, r in enumerate(ranges) if not shard_is_valid(out, k, r)]
+    reused = len(ranges) - len(todo)
+    tasks = [TrialTask(i, *trial_params(seed, i), config) for k in todo for i in ranges[k]]
+    buckets: dict[int, list[dict[str, Any]]] = {k: [] for k in todo}
+    bar = tqdm(total=len(tasks), disable=not progress, unit="pour", desc=f"generate {out.name}")
+    for record in map_trials(tasks, workers, backend):
+        k = record["trial"] // shard_size
+        buckets[k].append(record)
+        if len(buckets[k]) == len(ranges[k]):
+            _write_shard(out, k, buckets.pop(k))
+        bar.update(1)
+    bar.close()
+    df = load_dataset(out)
+    invalid = sum(len(json.loads(_shard_paths(out, k)[1].read_text())["invalid"]) for k in range(len(ranges)))
+    summary = GenerationSummary(
+        rows=len(df),
+        invalid=invalid,
+        spill_rate=float(df["spilled"].mean()) if len(df) else float("nan"),
+        shards_written=len(todo),
+        shards_reused=reused,
+        out=str(out),
+    )
+    if progress:
+        tqdm.write(
+            f"{summary.rows} rows, spill rate {summary.spill_rate:.3f}, {summary.invalid} invalid trials, "
+            f"{summary.shards_written} shards written, {summary.shards_reused} reused"
+        )
+    return summary
+
+
+def load_dataset(path: str | Path, verify: bool = True) -> pd.DataFrame:
+    """Load every complete shard of a dataset into one DataFrame sorted by trial.
+
+    Raises:
+        DatasetError: a shard's checksum disagrees with its sidecar (corrupt file).
+    """
+    path = Path(path)
+    if not (path / MANIFEST).exists():
+        raise DatasetError(f"{path} is not a dataset directory (no {MANIFEST})")
+    frames = []
+    for meta in sorted(path.glob("shard-*.json")):
+        data = meta.with_suffix(".parquet")
+        if verify and json.loads(meta.read_text()).get("sha256") != _sha256(data):
+            raise DatasetError(f"{data} is corrupt: its checksum does not match {meta.name}")
+        frames.append(pd.read_parquet(data))
+    if not frames:
+        return pd.DataFrame()
+    df = pd.concat([f for f in frames if len(f)], ignore_index=True)
+    return df.sort_values("trial").reset_index(drop=True)
