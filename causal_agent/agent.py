@@ -1,0 +1,200 @@
+"""``CausalRetryAgent``: explain a spill by probabilistic actual causation and propose a retry."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import networkx as nx
+import numpy as np
+import pandas as pd
+
+from causal_agent.actual_causation import (
+    Alternative,
+    PathAnalysis,
+    Selector,
+    analyse_path,
+    closest_selector,
+    directed_paths,
+    select_alternative,
+)
+from causal_agent.mechanisms import Family, TrainConfig
+from causal_agent.model import CausalModel
+from causal_agent.policy import FailedTrial, Proposal
+from causal_agent.variables import POURING_COLUMNS, POURING_VARIABLES, paper_dag
+from pouring_env.params import PARAM_NAMES, PARAM_RANGES
+
+SHIPPED_WEIGHTS = "pouring_nade.pt"
+NODE = {"rc": "RC", "fu": "FU", "rd": "RD"}
+
+
+def to_model_frame(df: pd.DataFrame) -> pd.DataFrame:
+    """Dataset columns (rc, fu, rd, rv, spilled) as model nodes (RC, FU, RD, RV, S)."""
+    missing = [c for c in POURING_COLUMNS.values() if c not in df.columns]
+    if missing:
+        raise ValueError(f"dataset lacks columns {missing}")
+    return pd.DataFrame({node: df[col].astype(float) for node, col in POURING_COLUMNS.items()})
+
+
+def default_path(dag: nx.DiGraph, cause: str, outcome: str) -> tuple[str, ...]:
+    """The path the paper analyses: the one through the most mediators (RD->S, FU->RV->S,
+    RC->RV->S). Ties go to the lexicographically first."""
+    paths = directed_paths(dag, cause, outcome)
+    if not paths:
+        raise ValueError(f"no directed path from {cause} to {outcome}")
+    return sorted(paths, key=lambda p: (-len(p), p))[0]
+
+
+@dataclass(frozen=True)
+class VariableExplanation:
+    variable: str
+    analysis: PathAnalysis
+    alternative: Alternative
+
+
+class CausalRetryAgent:
+    """Wraps a causal model of the pour; decides actual causes and proposes retry parameters.
+
+    Args:
+        model: A fitted ``CausalModel`` over RC, FU, RD, RV, S.
+        variables: Variables it may change, in order of preference for ``propose``.
+        threshold: Spill probability an alternative must stay below (paper: 0.1).
+        selector: Picks among candidates (default: closest to the current value).
+        n_grid: Contrastive values per variable.
+        n_mc: Monte Carlo samples per interventional probability.
+        name: Policy name in benchmarks.
+
+    ``propose`` with several variables analyses each and returns the alternative with the
+    smallest normalized change (|x' - x| / range); with none it returns a ``Proposal`` whose
+    ``params`` is None and whose ``reason`` says why.
+    """
+
+    def __init__(
+        self,
+        model: CausalModel,
+        variables: Sequence[str] = ("rd", "fu", "rc"),
+        threshold: float = 0.1,
+        selector: Selector = closest_selector,
+        n_grid: int = 101,
+        n_mc: int = 500,
+        name: str | None = None,
+        outcome: str = "S",
+    ) -> None:
+        self._check_variables(variables)
+        if not 0.0 < threshold <= 1.0:
+            raise ValueError(f"threshold must be in (0, 1], got {threshold}")
+        self.model = model
+        self.variables = tuple(variables)
+        self.threshold = threshold
+        self.selector = selector
+        self.n_grid, self.n_mc = n_grid, n_mc
+        self.outcome = outcome
+        self.name = name or f"causal-{'+'.join(self.variables)}"
+
+    @staticmethod
+    def _check_variables(variables: Sequence[str]) -> None:
+        bad = [v for v in variables if v not in NODE]
+        if bad or not variables:
+            raise ValueError(f"variables must be a non-empty subset of {list(NODE)}, got {list(variables)}")
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def fit(
+        cls,
+        data: pd.DataFrame,
+        dag: nx.DiGraph | None = None,
+        families: Mapping[str, Family] | None = None,
+        config: TrainConfig | None = None,
+        seed: int = 0,
+        **kwargs: object,
+    ) -> CausalRetryAgent:
+        """Fit the per-node estimators on a dataset (dataset column names) and wrap them."""
+        model = CausalModel(dag or paper_dag(), POURING_VARIABLES, families, config)
+        model.fit(to_model_frame(data), seed=seed)
+        return cls(model, **kwargs)  # type: ignore[arg-type]
+
+    @classmethod
+    def load(cls, path: str | Path | None = None, **kwargs: object) -> CausalRetryAgent:
+        """Load weights (default: the shipped ones, fitted on ``data/train``)."""
+        if path is None:
+            with resources.as_file(resources.files("causal_agent") / "weights" / SHIPPED_WEIGHTS) as p:
+                model = CausalModel.load(p, expect_variables=POURING_VARIABLES)
+        else:
+            model = CausalModel.load(path, expect_variables=POURING_VARIABLES)
+        return cls(model, **kwargs)  # type: ignore[arg-type]
+
+    # ------------------------------------------------------------------ analysis
+    def _actual(self, trial: FailedTrial) -> dict[str, float]:
+        return {"RC": trial.rc, "FU": trial.fu, "RD": trial.rd, "RV": float(np.clip(trial.rv, 0.0, 2.0))}
+
+    def explain(
+        self,
+        trial: FailedTrial,
+        variables: Sequence[str] | None = None,
+        threshold: float | None = None,
+        paths: Mapping[str, Sequence[str]] | None = None,
+        seed: int = 0,
+    ) -> dict[str, VariableExplanation]:
+        """Actual-causation analysis and selected alternative for each variable."""
+        variables = tuple(variables or self.variables)
+        self._check_variables(variables)
+        threshold = self.threshold if threshold is None else threshold
+        actual = self._actual(trial)
+        out = {}
+        for v in variables:
+            node = NODE[v]
+            path = (
+                tuple(paths[v]) if paths and v in paths else default_path(self.model.dag, node, self.outcome)
+            )
+            analysis = analyse_path(
+                self.model, actual, node, self.outcome, path, n_grid=self.n_grid, n_mc=self.n_mc, seed=seed
+            )
+            out[v] = VariableExplanation(v, analysis, select_alternative(analysis, threshold, self.selector))
+        return out
+
+    def propose(
+        self,
+        trial: FailedTrial,
+        rng: np.random.Generator | None = None,
+        variables: Sequence[str] | None = None,
+        threshold: float | None = None,
+    ) -> Proposal:
+        """Retry parameters changing one variable, or None with the reason (RetryPolicy API)."""
+        explanations = self.explain(trial, variables, threshold)
+        found = [e for e in explanations.values() if e.alternative.value is not None]
+        if not found:
+            reasons = "; ".join(f"{v}: {e.alternative.reason}" for v, e in explanations.items())
+            return Proposal(None, (), reasons, None, {"explanations": explanations})
+
+        def cost(e: VariableExplanation) -> float:
+            lo, hi = PARAM_RANGES[e.variable]  # type: ignore[index]
+            return abs(float(e.alternative.value) - getattr(trial, e.variable)) / (hi - lo)  # type: ignore[arg-type]
+
+        best = min(found, key=cost)
+        proposal = Proposal.change(
+            trial,
+            reason=f"{best.variable}: {best.alternative.reason} (P(S) {best.alternative.probability:.3f})",
+            predicted_spill=best.alternative.probability,
+            **{best.variable: float(best.alternative.value)},  # type: ignore[arg-type]
+        )
+        return Proposal(
+            proposal.params,
+            proposal.changed,
+            proposal.reason,
+            proposal.predicted_spill,
+            {"explanations": explanations},
+        )
+
+    def predict_spill(
+        self,
+        params: pd.DataFrame | Mapping[str, np.ndarray],
+        rv: np.ndarray | None = None,
+        n_mc: int | None = None,
+    ) -> np.ndarray:
+        """P(S | do(RC, FU, RD)) (RV sampled) or, with ``rv``, P(S | do(RC, FU, RD, RV))."""
+        do = {NODE[k]: np.asarray(params[k], dtype=float) for k in PARAM_NAMES}
+        if rv is not None:
+            do["RV"] = np.clip(np.asarray(rv, dtype=float), 0.0, 2.0)
+        return self.model.prob(self.outcome, do, n_mc or self.n_mc)
