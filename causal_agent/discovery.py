@@ -199,14 +199,14 @@ def bootstrap_edges(
             bar.update(len(job.seeds))
     else:
         with ProcessPoolExecutor(workers) as pool:
-            for job, res in zip(jobs, pool.map(_bootstrap_chunk, jobs), strict=True):
-                results += res
+            for job, chunk_results in zip(jobs, pool.map(_bootstrap_chunk, jobs), strict=True):
+                results += chunk_results
                 bar.update(len(job.seeds))
     bar.close()
     pairs = list(results[0])
     counts = pd.DataFrame(0.0, index=pd.MultiIndex.from_tuples(pairs, names=["a", "b"]), columns=EDGE_TYPES)
-    for res in results:
-        for pair, kind in res.items():
+    for edges in results:
+        for pair, kind in edges.items():
             counts.loc[pair, kind] += 1
     return counts / resamples
 

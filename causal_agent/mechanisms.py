@@ -57,9 +57,10 @@ class Mechanism(nn.Module):
         variable: Variable,
         parents: list[Variable],
         family: Family,
-        config: TrainConfig = TrainConfig(),  # noqa: B008 (frozen, immutable)
+        config: TrainConfig | None = None,
     ) -> None:
         super().__init__()
+        config = config or TrainConfig()
         if variable.kind == "binary" and family != "bernoulli":
             raise ValueError(f"{variable.name} is binary: family must be 'bernoulli', got {family!r}")
         if variable.kind == "continuous" and family == "bernoulli":
@@ -79,8 +80,8 @@ class Mechanism(nn.Module):
 
     def _inputs(self, parents: torch.Tensor) -> torch.Tensor:
         if not self.parents:
-            return torch.ones(parents.shape[:-1] + (1,), dtype=torch.float32)
-        return (parents - self.p_mid) / self.p_half
+            return torch.ones((*parents.shape[:-1], 1), dtype=torch.float32)
+        return (parents - self.p_mid) / self.p_half  # type: ignore[operator]
 
     def forward(self, parents: torch.Tensor) -> torch.Tensor:
         return self.net(self._inputs(parents))
@@ -118,7 +119,7 @@ class Mechanism(nn.Module):
             k = self.components
             probs = torch.softmax(out[..., :k], -1)
             flat = probs.reshape(-1, k)
-            idx = torch.multinomial(flat, 1, generator=generator).reshape(probs.shape[:-1] + (1,))
+            idx = torch.multinomial(flat, 1, generator=generator).reshape((*probs.shape[:-1], 1))
             mu = out[..., k : 2 * k].gather(-1, idx)[..., 0]
             sd = out[..., 2 * k :].clamp(-7, 3).exp().gather(-1, idx)[..., 0]
         z = mu + sd * torch.randn(mu.shape, generator=generator)
@@ -149,8 +150,7 @@ def fit_mechanism(
     val, tr = perm[:n_val], perm[n_val:]
     opt = torch.optim.RMSprop(mech.parameters(), lr=config.lr)
     best, best_state, bad, history = math.inf, None, 0, []
-    epoch = 0
-    for epoch in range(1, config.max_epochs + 1):
+    for _ in range(config.max_epochs):
         mech.train()
         order = tr[torch.randperm(len(tr), generator=generator)]
         for start in range(0, len(order), config.batch_size):
@@ -174,4 +174,4 @@ def fit_mechanism(
         mech.load_state_dict(best_state)
     with torch.no_grad():
         train_nll = float(-mech.log_prob(yt[tr], xt[tr]).mean())
-    return FitReport(epochs=epoch, best_val_nll=best, train_nll=train_nll, history=history)
+    return FitReport(epochs=len(history), best_val_nll=best, train_nll=train_nll, history=history)

@@ -76,6 +76,7 @@ class CausalModel:
         }
         self.support = {n: (v.low, v.high) for n, v in self.variables.items()}
         self.reports: dict[str, FitReport] = {}
+        self.extra: dict[str, Any] = {}
 
     # ------------------------------------------------------------------ fitting
     def fit(self, data: pd.DataFrame, seed: int = 0) -> CausalModel:
@@ -112,11 +113,9 @@ class CausalModel:
             if name not in self.variables:
                 raise ValueError(f"unknown variable {name!r}; variables are {list(self.variables)}")
             t = torch.as_tensor(np.asarray(value, dtype=np.float32)).reshape(-1)
-            if torch.isnan(t).any():
-                raise ValueError(
-                    f"do({name}) contains NaN; valid range {self.variables[name].low}..{self.variables[name].high}"
-                )
             v = self.variables[name]
+            if torch.isnan(t).any():
+                raise ValueError(f"do({name}) contains NaN; valid range [{v.low}, {v.high}]")
             if (t < v.low - 1e-6).any() or (t > v.high + 1e-6).any():
                 raise ValueError(f"do({name}) outside its valid range [{v.low}, {v.high}]")
             values[name] = t
@@ -244,12 +243,9 @@ class CausalModel:
         dag = nx.DiGraph()
         dag.add_nodes_from(variables)
         dag.add_edges_from(tuple(e) for e in payload["edges"])
-        model = cls(
-            dag,
-            variables,
-            payload["families"],
-            TrainConfig(**{k: tuple(v) if k == "hidden" else v for k, v in payload["config"].items()}),
-        )
+        config: dict[str, Any] = dict(payload["config"])
+        config["hidden"] = tuple(config["hidden"])
+        model = cls(dag, variables, payload["families"], TrainConfig(**config))
         state = torch.load(io.BytesIO(payload["state"]), weights_only=True)
         for n, m in model.mechanisms.items():
             m.load_state_dict(state[n])
