@@ -108,21 +108,27 @@ class Mechanism(nn.Module):
         return torch.sigmoid(self(parents)[..., 0])
 
     def sample(self, parents: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-        """One draw per row of ``parents`` (shape (..., n_parents)), clipped to the node's range."""
+        """One draw per row of ``parents`` (shape (..., n, n_parents)), clipped to the range.
+
+        The noise has shape (n,) and is shared by all leading (batch) dimensions: common random
+        numbers, so a query's result for one intervention value does not depend on which other
+        values are in the batch, and contrastive curves are smooth.
+        """
         out = self(parents)
+        n = out.shape[-2]
         if self.family == "bernoulli":
             p = torch.sigmoid(out[..., 0])
-            return (torch.rand(p.shape, generator=generator) < p).float()
+            return (torch.rand(n, generator=generator) < p).float()
         if self.family == "gaussian":
             mu, sd = out[..., 0], out[..., 1].clamp(-7, 3).exp()
         else:
             k = self.components
-            probs = torch.softmax(out[..., :k], -1)
-            flat = probs.reshape(-1, k)
-            idx = torch.multinomial(flat, 1, generator=generator).reshape((*probs.shape[:-1], 1))
+            cdf = torch.softmax(out[..., :k], -1).cumsum(-1)
+            u = torch.rand(n, generator=generator)
+            idx = (u[:, None] > cdf).sum(-1, keepdim=True).clamp_max(k - 1)
             mu = out[..., k : 2 * k].gather(-1, idx)[..., 0]
             sd = out[..., 2 * k :].clamp(-7, 3).exp().gather(-1, idx)[..., 0]
-        z = mu + sd * torch.randn(mu.shape, generator=generator)
+        z = mu + sd * torch.randn(n, generator=generator)
         y = self.y_mid + self.y_half * z
         return y.clamp(self.variable.low, self.variable.high)
 

@@ -94,6 +94,9 @@ class CausalModel:
         with torch.random.fork_rng(devices=[]):  # network init is seeded without touching global state
             for k, n in enumerate(self.order):
                 torch.manual_seed(seed * 1000 + k)
+                for layer in self.mechanisms[n].net:  # (re-)initialize from the seed
+                    if isinstance(layer, torch.nn.Linear):
+                        layer.reset_parameters()
                 gen = torch.Generator().manual_seed(seed * 1000 + k)
                 parents = (
                     np.stack([arr[p] for p in self.parents[n]], axis=1)
