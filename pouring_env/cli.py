@@ -109,5 +109,142 @@ def measure_nfull(
     typer.echo(f"counts {counts}; mean {np.mean(counts):.1f}; shipped N_FULL = {N_FULL}")
 
 
+@app.command()
+def explain(
+    rc: Annotated[float, typer.Option(help=f"target/source capacity {PARAM_RANGES['rc']}")],
+    fu: Annotated[float, typer.Option(help=f"source fullness {PARAM_RANGES['fu']}")],
+    rd: Annotated[float, typer.Option(help=f"target/source rim diameter {PARAM_RANGES['rd']}")],
+    rv: Annotated[float | None, typer.Option(help="observed RV; if unset the pour is simulated")] = None,
+    seed: Annotated[int, typer.Option(help="seed of the simulated pour")] = 0,
+    threshold: Annotated[float, typer.Option(help="spill probability an alternative must stay below")] = 0.1,
+    variables: Annotated[str, typer.Option(help="comma-separated variables to analyse")] = "rd,fu,rc",
+    weights: Annotated[Path | None, typer.Option(help="model file (default: shipped weights)")] = None,
+    figures: Annotated[Path, typer.Option(help="directory for the figures")] = Path("figures"),
+) -> None:
+    """Explain a pour by actual causation, propose the retry and write the figures."""
+    from causal_agent.agent import CausalRetryAgent
+    from causal_agent.plots import actual_causation_figure, causal_probability_figure
+    from causal_agent.policy import FailedTrial
+
+    params = _params(rc, fu, rd, seed)
+    spilled: bool | None = None
+    if rv is None:
+        from pouring_env.sim import simulate_pour
+
+        result = simulate_pour(params, seed)
+        rv, spilled = result.outcome.rv, result.outcome.spilled
+        typer.echo(
+            f"simulated pour (seed {seed}): spilled={spilled} "
+            f"({result.outcome.spilled_count}/{result.outcome.marble_count}), RV={rv:.3f}"
+        )
+    names = [v.strip() for v in variables.split(",") if v.strip()]
+    try:
+        agent = CausalRetryAgent.load(weights, variables=names, threshold=threshold)
+    except ValueError as err:
+        raise typer.BadParameter(str(err)) from err
+    trial = FailedTrial(params.rc, params.fu, params.rd, rv, True if spilled is None else spilled)
+    explanations = agent.explain(trial)
+    for name, exp in explanations.items():
+        a, alt = exp.analysis, exp.alternative
+        refs = ", ".join(f"Z'={{{','.join(k)}}}: {v:.3f}" for k, v in a.references.items())
+        regions = ", ".join(f"[{lo:.2f}, {hi:.2f}]" for lo, hi in a.raising_intervals()) or "none"
+        typer.echo(f"{name.upper()}: path {' -> '.join(a.path)}; reference P(S) {refs}")
+        typer.echo(f"    probability raising for {a.cause}' in {regions}")
+        if alt.value is not None:
+            typer.echo(f"    alternative {a.cause} = {alt.value:.3f} with P(S) = {alt.probability:.3f}")
+        else:
+            typer.echo(f"    no alternative: {alt.reason}")
+        if a.extrapolated:
+            typer.echo("    warning: the trial lies outside the training data's range (extrapolation)")
+    proposal = agent.propose(trial)
+    if proposal.params is None:
+        typer.echo(f"proposal: none ({proposal.reason})")
+    else:
+        p = proposal.params
+        typer.echo(
+            f"proposal: retry with RC={p['rc']:.3f} FU={p['fu']:.3f} RD={p['rd']:.3f} ({proposal.reason})"
+        )
+    ac = actual_causation_figure(
+        explanations,
+        figures / "actual_causation.png",
+        title=f"RC={params.rc:.2f} FU={params.fu:.2f} RD={params.rd:.2f} RV={rv:.2f}",
+    )
+    cp = causal_probability_figure(agent.model, figures / "causal_probabilities.png")
+    typer.echo(f"figures: {ac}, {cp}")
+
+
+@app.command()
+def fit(
+    data: Annotated[Path, typer.Option(help="training dataset directory")] = Path("data/train"),
+    out: Annotated[Path, typer.Option(help="model file to write")] = Path(
+        "causal_agent/weights/pouring_nade.pt"
+    ),
+    dag: Annotated[
+        str, typer.Option(help="'paper' (the paper's DAG) or 'discovered' (bootstrap PC)")
+    ] = "paper",
+    resamples: Annotated[int, typer.Option(help="PC bootstrap resamples")] = 1000,
+    alpha: Annotated[float, typer.Option(help="PC significance level")] = 0.01,
+    family: Annotated[str, typer.Option(help="RV's family: gaussian (paper) or mixture")] = "gaussian",
+    seed: Annotated[int, typer.Option(help="training seed")] = 0,
+    report: Annotated[Path, typer.Option(help="discovery report (JSON)")] = Path(
+        "benchmarks/results/discovery.json"
+    ),
+) -> None:
+    """Discover the DAG (bootstrap PC, DG-LRT, tiers) and fit the per-node estimators."""
+    import json
+
+    import networkx as nx
+
+    from causal_agent.agent import to_model_frame
+    from causal_agent.discovery import bootstrap_edges, dag_from_frequencies
+    from causal_agent.model import CausalModel
+    from causal_agent.variables import POURING_TIERS, POURING_VARIABLES, paper_dag
+    from pouring_env.dataset import load_dataset
+
+    if dag not in ("paper", "discovered"):
+        raise typer.BadParameter(f"dag must be 'paper' or 'discovered', got {dag!r}")
+    if family not in ("gaussian", "mixture"):
+        raise typer.BadParameter(f"family must be 'gaussian' or 'mixture', got {family!r}")
+    frame = to_model_frame(load_dataset(data))
+    freqs = bootstrap_edges(
+        frame, resamples=resamples, alpha=alpha, tiers=POURING_TIERS, discrete=["S"], seed=seed
+    )
+    try:
+        discovered = dag_from_frequencies(freqs)
+        found: list[list[str]] | None = [list(e) for e in discovered.edges]
+    except ValueError as err:
+        discovered, found = None, None
+        typer.echo(f"discovered graph is not a DAG: {err}")
+    paper = paper_dag()
+    agrees = discovered is not None and nx.utils.graphs_equal(discovered, paper)
+    report.parent.mkdir(parents=True, exist_ok=True)
+    report.write_text(
+        json.dumps(
+            {
+                "data": str(data),
+                "rows": len(frame),
+                "resamples": resamples,
+                "alpha": alpha,
+                "tiers": POURING_TIERS,
+                "frequencies": {f"{a}-{b}": row.to_dict() for (a, b), row in freqs.iterrows()},
+                "discovered_edges": found,
+                "paper_edges": [list(e) for e in paper.edges],
+                "agrees_with_paper": agrees,
+            },
+            indent=2,
+        )
+        + "\n"
+    )
+    typer.echo(freqs.round(3).to_string())
+    typer.echo(f"discovered: {found}; paper's DAG {'recovered' if agrees else 'NOT recovered'}")
+    graph = paper if dag == "paper" or discovered is None else discovered
+    fams = {"RV": family} if family != "gaussian" else {}
+    model = CausalModel(graph, POURING_VARIABLES, fams).fit(frame, seed=seed)  # type: ignore[arg-type]
+    model.save(out, extra={"data": str(data), "rows": len(frame), "dag": dag, "seed": seed})
+    for node, rep in model.reports.items():
+        typer.echo(f"  {node}: {rep.epochs} epochs, validation NLL {rep.best_val_nll:.4f}")
+    typer.echo(f"model written to {out}")
+
+
 if __name__ == "__main__":  # pragma: no cover
     app()
