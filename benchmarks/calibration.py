@@ -22,6 +22,7 @@ import pandas as pd
 import tyro
 
 from benchmarks.common import command_line, machine, wilson_interval, write_json
+from causal_agent.discovery import DegenerateGaussianLRT
 from pouring_env.dataset import TrialTask, load_dataset, map_trials, trial_params
 from pouring_env.sim import SimConfig
 
@@ -77,10 +78,17 @@ def analyse(df: pd.DataFrame) -> dict:
         "fu_above_0.9": _rate(df.loc[df["fu"] > 0.9, "spilled"]),
         "overflow_rv_above_1": _rate(df.loc[df["rv"] > 1.0, "spilled"]),
         "rc_above_1": _rate(rc_big["spilled"]),
-        "rc_above_1_corr_with_rc": float(np.corrcoef(rc_big["rc"], rc_big["spilled"])[0, 1])
-        if len(rc_big) > 2
-        else float("nan"),
+        # "with RC > 1 spillage depends on FU and RD only": S _||_ RC | FU, RD within RC > 1
+        "rc_above_1_p_value_s_indep_rc_given_fu_rd": _independence_p(rc_big),
     }
+
+
+def _independence_p(df: pd.DataFrame) -> float:
+    """p-value of the DG-LRT for S _||_ RC | FU, RD (high: RC adds nothing)."""
+    if len(df) < 10:
+        return float("nan")
+    arr = df[["spilled", "rc", "fu", "rd"]].to_numpy(dtype=float)
+    return float(DegenerateGaussianLRT(arr, discrete=[0])(0, 1, [2, 3]))
 
 
 def plot(result: dict, path: Path) -> None:

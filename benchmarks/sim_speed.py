@@ -17,10 +17,12 @@ Run: ``python benchmarks/sim_speed.py`` (defaults as committed), or ``--quick`` 
 from __future__ import annotations
 
 import dataclasses
+import json
 import statistics
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import tyro
@@ -49,7 +51,7 @@ class Args:
 NAIVE_FIXED = dataclasses.replace(NAIVE_CONFIG, max_sim_time_s=5.0)
 
 
-def main(args: Args) -> dict:
+def main(args: Args) -> dict[str, Any]:
     if args.quick:
         args = dataclasses.replace(args, n_speed=3, n_naive=1, n_converge=4)
     shipped = SimConfig()
@@ -74,7 +76,8 @@ def main(args: Args) -> dict:
         )
 
     reference = reference_config(shipped)
-    conv = {}
+    conv: dict[str, dict[str, np.ndarray]] = {}
+    invalid: dict[str, int] = {}
     for name, cfg in (("shipped", shipped), ("reference", reference)):
         tasks = [TrialTask(i, p, s, cfg) for i, (p, s) in enumerate(trials[: args.n_converge])]
         recs = sorted(map_trials(tasks, args.workers), key=lambda r: r["trial"])
@@ -82,8 +85,8 @@ def main(args: Args) -> dict:
         conv[name] = {
             "spilled": np.array([r["spilled"] for r in valid], dtype=float),
             "fraction": np.array([r["spilled_fraction"] for r in valid]),
-            "invalid": len(recs) - len(valid),
         }
+        invalid[name] = len(recs) - len(valid)
         print(f"convergence {name}: spill rate {conv[name]['spilled'].mean():.3f}", flush=True)
     rng = np.random.default_rng(0)
     ds = conv["shipped"]["spilled"] - conv["reference"]["spilled"]
@@ -117,12 +120,12 @@ def main(args: Args) -> dict:
             "mean_spilled_fraction_reference": float(conv["reference"]["fraction"].mean()),
             "spilled_fraction_diff_pp": 100 * float(df.mean()),
             "per_trial_spill_agreement": float((ds == 0).mean()),
-            "invalid": {k: v["invalid"] for k, v in conv.items()},
+            "invalid": invalid,
             "within_2pp": bool(abs(ds.mean()) <= 0.02 and abs(df.mean()) <= 0.02),
         },
     }
     write_json(args.out, result)
-    print(result["speed_one_core"], result["naive_vs_shipped"]["median_wall_ratio"], result["convergence"])
+    print(json.dumps({k: result[k] for k in ("speed_one_core", "naive_vs_shipped", "convergence")}, indent=1))
     return result
 
 

@@ -100,3 +100,16 @@ def test_sigkill_mid_run_then_resume_gives_exactly_the_uninterrupted_rows(tmp_pa
     assert list(a["trial"]) == list(range(16))  # none missing, none duplicated
     pd.testing.assert_frame_equal(a[DETERMINISTIC], b[DETERMINISTIC])
     assert json.loads((out / "manifest.json").read_text())["n"] == 16
+
+
+@pytest.mark.slow
+def test_ray_backend_matches_process_backend(tmp_path: Path) -> None:
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
+    try:
+        generate(4, 9, tmp_path / "ray", backend="ray", config=FAST, shard_size=2, progress=False)
+    finally:
+        ray.shutdown()
+    generate(4, 9, tmp_path / "proc", workers=2, config=FAST, shard_size=2, progress=False)
+    a, b = load_dataset(tmp_path / "ray"), load_dataset(tmp_path / "proc")
+    pd.testing.assert_frame_equal(a[DETERMINISTIC], b[DETERMINISTIC])

@@ -1,0 +1,281 @@
+"""Retry policies compared in the real simulator on held-out spill trials.
+
+Every retry is judged by running the simulator, never by the learned model. For each policy and
+seed, each spill trial of the test set is an episode: the policy proposes retry parameters from
+the failed trial, the pour is simulated, and on another spill the policy proposes again from the
+new outcome, up to ``max_retries``. A policy that declines ends the episode as a failure (and
+counts against its coverage when it declines at the first retry).
+
+The simulator seed of a retry depends only on (trial, seed, attempt): every policy faces the same
+marble arrangements (common random numbers). Records are appended to ``records.jsonl`` after each
+batch of pours, so a killed run continues where it stopped with the same command.
+
+Run: ``python -m benchmarks.retry_policies`` (see Args), ``--quick`` for a smoke run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import tyro
+from tqdm.auto import tqdm
+
+from benchmarks.common import bootstrap_mean_ci, command_line, machine, write_json
+from causal_agent.agent import CausalRetryAgent
+from causal_agent.baselines import AutoCausal, BreadthFirstSearch, PredictiveGreedy, RandomRetry
+from causal_agent.policy import FailedTrial, Proposal, RetryPolicy
+from pouring_env.dataset import TrialTask, load_dataset, map_trials
+from pouring_env.params import PourParams
+from pouring_env.sim import SimConfig
+
+STOCHASTIC = ("random",)
+
+
+@dataclass
+class Args:
+    dataset: Path = Path("data/test")
+    n_trials: int = 200
+    """spill trials evaluated (the first ones by trial index)"""
+    max_retries: int = 3
+    seeds: int = 3
+    """seeds for stochastic policies (deterministic policies run once)"""
+    policies: tuple[str, ...] = (
+        "causal-rd",
+        "causal-fu",
+        "causal-rc",
+        "causal-auto",
+        "random-rd",
+        "random-fu",
+        "greedy-rd",
+        "bfs-rc+fu+rd",
+    )
+    workers: int = 2
+    out_dir: Path = Path("benchmarks/results/retry")
+    weights: Path | None = None
+    quick: bool = False
+    """a few trials and one retry, for a smoke test"""
+
+
+def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
+    kind, _, variables = name.partition("-")
+    vars_ = tuple(variables.split("+")) if variables else ("rd",)
+    if name == "causal-auto":
+        return AutoCausal(agent)
+    if kind == "causal":
+        return CausalRetryAgent(agent.model, variables=vars_, threshold=agent.threshold, name=name)
+    if kind == "random":
+        return RandomRetry(vars_, name=name)
+    if kind == "greedy":
+        return PredictiveGreedy(agent, vars_, name=name)
+    if kind == "bfs":
+        return BreadthFirstSearch(agent, vars_, name=name)
+    raise ValueError(f"unknown policy {name!r}")
+
+
+def retry_seed(trial: int, seed: int, attempt: int) -> int:
+    digest = hashlib.sha256(f"{trial}/{seed}/{attempt}".encode()).digest()
+    return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
+
+
+@dataclass
+class Episode:
+    policy: str
+    seed: int
+    trial: int
+    state: FailedTrial
+    original: FailedTrial
+    attempts: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def done(self) -> bool:
+        return bool(self.attempts) and (self.attempts[-1]["success"] or self.attempts[-1]["declined"])
+
+
+def _load_records(path: Path) -> list[dict[str, Any]]:
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:  # a line cut by a kill: its pour is simply redone
+            continue
+    return out
+
+
+def run(args: Args) -> dict[str, Any]:
+    if args.quick:
+        args = dataclasses.replace(args, n_trials=4, max_retries=1, seeds=1)
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    df = load_dataset(args.dataset)
+    spills = df[df["spilled"]].sort_values("trial").head(args.n_trials)
+    agent = CausalRetryAgent.load(args.weights)
+    policies = {name: make_policy(name, agent) for name in args.policies}
+    records_path = args.out_dir / ("records-quick.jsonl" if args.quick else "records.jsonl")
+
+    episodes: dict[tuple[str, int, int], Episode] = {}
+    for name in policies:
+        n_seeds = args.seeds if name.startswith(STOCHASTIC) else 1
+        for seed in range(n_seeds):
+            for row in spills.itertuples():
+                trial = FailedTrial(row.rc, row.fu, row.rd, row.rv, True)
+                episodes[(name, seed, int(row.trial))] = Episode(name, seed, int(row.trial), trial, trial)
+    for rec in _load_records(records_path):  # resume
+        ep = episodes.get((rec["policy"], rec["seed"], rec["trial"]))
+        if ep is not None and rec["attempt"] == len(ep.attempts) + 1:
+            ep.attempts.append(rec)
+            if not rec["declined"]:
+                ep.state = FailedTrial(rec["rc"], rec["fu"], rec["rd"], rec["rv"], True)
+
+    propose_time: dict[str, float] = defaultdict(float)
+    with records_path.open("a") as sink:
+        for attempt in range(1, args.max_retries + 1):
+            active = [ep for ep in episodes.values() if not ep.done and len(ep.attempts) == attempt - 1]
+            if not active:
+                continue
+            tasks: list[TrialTask] = []
+            pending: dict[int, tuple[Episode, dict[str, Any], Proposal]] = {}
+            for ep in active:
+                policy = policies[ep.policy]
+                rng = np.random.default_rng([ep.seed, ep.trial, attempt])
+                t0 = time.perf_counter()
+                prop: Proposal = policy.propose(ep.state, rng)
+                propose_time[ep.policy] += time.perf_counter() - t0
+                base = {"policy": ep.policy, "seed": ep.seed, "trial": ep.trial, "attempt": attempt}
+                if prop.params is None:
+                    rec = {**base, "declined": True, "success": False, "reason": prop.reason}
+                    ep.attempts.append(rec)
+                    sink.write(json.dumps(rec) + "\n")
+                    continue
+                key = len(tasks)
+                params = PourParams.from_mapping(prop.params)
+                tasks.append(TrialTask(key, params, retry_seed(ep.trial, ep.seed, attempt), SimConfig()))
+                pending[key] = (ep, base, prop)
+            sink.flush()
+            bar = tqdm(total=len(tasks), desc=f"retry {attempt}", unit="pour")
+            for out in map_trials(tasks, args.workers):
+                ep, base, prop = pending[out["trial"]]
+                assert prop.params is not None
+                rec = {
+                    **base,
+                    "declined": False,
+                    "invalid": "invalid_reason" in out,
+                    "success": bool("invalid_reason" not in out and not out["spilled"]),
+                    "rc": prop.params["rc"],
+                    "fu": prop.params["fu"],
+                    "rd": prop.params["rd"],
+                    "rv": float(out.get("rv", ep.state.rv)),
+                    "spilled_fraction": float(out.get("spilled_fraction", float("nan"))),
+                    "changed": list(prop.changed),
+                    "change": prop.normalized_change(ep.original),
+                    "predicted_spill": prop.predicted_spill,
+                    "reason": prop.reason,
+                }
+                ep.attempts.append(rec)
+                ep.state = FailedTrial(rec["rc"], rec["fu"], rec["rd"], rec["rv"], True)
+                sink.write(json.dumps(rec) + "\n")
+                sink.flush()
+                bar.update(1)
+            bar.close()
+    return summarize(args, episodes, propose_time)
+
+
+def summarize(args: Args, episodes: dict, propose_time: dict[str, float]) -> dict[str, Any]:
+    rng = np.random.default_rng(0)
+    results: dict[str, Any] = {}
+    for name in args.policies:
+        eps = [ep for ep in episodes.values() if ep.policy == name]
+        if not eps:
+            continue
+        first = [ep.attempts[0] if ep.attempts else None for ep in eps]
+        covered = np.array([a is not None and not a["declined"] for a in first], dtype=float)
+        success_k = {}
+        for k in range(1, args.max_retries + 1):
+            s = np.array([any(a["success"] for a in ep.attempts[:k]) for ep in eps], dtype=float)
+            success_k[k] = {"rate": float(s.mean()), "ci": bootstrap_mean_ci(s, rng)}
+        first_ok = np.array([a is not None and a["success"] for a in first], dtype=float)
+        given = first_ok[covered == 1]
+        changes = np.array([a["change"] for a in first if a is not None and not a["declined"]])
+        calls = sum(sum(1 for a in ep.attempts if not a["declined"]) for ep in eps)
+        results[name] = {
+            "episodes": len(eps),
+            "coverage": {"rate": float(covered.mean()), "ci": bootstrap_mean_ci(covered, rng)},
+            "first_retry_success": {"rate": float(first_ok.mean()), "ci": bootstrap_mean_ci(first_ok, rng)},
+            "first_retry_success_given_proposal": float(given.mean()) if given.size else None,
+            "success_within_k": success_k,
+            "mean_normalized_change": float(changes.mean()) if changes.size else None,
+            "simulator_calls_evaluation": calls,
+            "simulator_calls_training": 0,
+            "proposal_time_s": propose_time.get(name),
+        }
+    out = {
+        "command": command_line(),
+        "machine": machine(),
+        "dataset": str(args.dataset),
+        "spill_trials": args.n_trials,
+        "max_retries": args.max_retries,
+        "note": "training simulator calls are 0 for policies using the shipped model, which was fitted "
+        "on data/train (6000 pours, shared by causal, greedy and bfs)",
+        "policies": results,
+    }
+    stem = "results-quick" if args.quick else "results"
+    write_json(args.out_dir / f"{stem}.json", out)
+    (args.out_dir / f"{stem}.md").write_text(markdown(out))
+    plot(out, args.out_dir / f"{stem}.png")
+    print(markdown(out))
+    return out
+
+
+def markdown(out: dict[str, Any]) -> str:
+    k = out["max_retries"]
+    lines = [
+        f"Spill trials: {out['spill_trials']} of `{out['dataset']}`; command: `{out['command']}`",
+        "",
+        f"| policy | coverage | first-retry success (95% CI) | success within {k} | given a proposal | "
+        "mean change | sim calls |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, r in out["policies"].items():
+        fr = r["first_retry_success"]
+        sk = r["success_within_k"][k] if k in r["success_within_k"] else r["success_within_k"][str(k)]
+        given = r["first_retry_success_given_proposal"]
+        change = r["mean_normalized_change"]
+        lines.append(
+            f"| {name} | {100 * r['coverage']['rate']:.1f}% | {100 * fr['rate']:.1f}% "
+            f"({100 * fr['ci'][0]:.1f}-{100 * fr['ci'][1]:.1f}) | {100 * sk['rate']:.1f}% | "
+            f"{'-' if given is None else f'{100 * given:.1f}%'} | "
+            f"{'-' if change is None else f'{change:.3f}'} | {r['simulator_calls_evaluation']} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def plot(out: dict[str, Any], path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, r in out["policies"].items():
+        ks = sorted(int(k) for k in r["success_within_k"])
+        rates = [r["success_within_k"][k]["rate"] for k in ks]
+        ax.plot(ks, rates, "o-", label=name)
+    ax.set_xlabel("retries allowed")
+    ax.set_ylabel("share of spill trials fixed")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    run(tyro.cli(Args))
