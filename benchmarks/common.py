@@ -51,4 +51,11 @@ def write_json(path: Path, payload: dict[str, Any]) -> None:
 
 
 def command_line() -> str:
-    return "python " + " ".join([Path(sys.argv[0]).as_posix(), *sys.argv[1:]])
+    """The command that produced a result, as a user would type it from the repository root."""
+    script = Path(sys.argv[0])
+    try:
+        rel = script.resolve().relative_to(Path.cwd().resolve())
+        head = "python -m " + ".".join(rel.with_suffix("").parts)
+    except ValueError:
+        head = f"python {script.as_posix()}"
+    return " ".join([head, *sys.argv[1:]])

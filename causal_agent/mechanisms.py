@@ -107,30 +107,34 @@ class Mechanism(nn.Module):
             raise TypeError(f"{self.variable.name} is not binary")
         return torch.sigmoid(self(parents)[..., 0])
 
-    def sample(self, parents: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-        """One draw per row of ``parents`` (shape (..., n, n_parents)), clipped to the range.
+    def sample(self, parents: torch.Tensor, generator: torch.Generator, n: int | None = None) -> torch.Tensor:
+        """Draws for parents of shape (..., m, n_parents), clipped to the node's range.
 
-        The noise has shape (n,) and is shared by all leading (batch) dimensions: common random
-        numbers, so a query's result for one intervention value does not depend on which other
-        values are in the batch, and contrastive curves are smooth.
+        With ``n`` given, ``parents`` may have m = 1 (the same parents for every draw: the network
+        runs once per batch row) and the result has n draws per row. The noise has shape (n,)
+        and is shared by all leading (batch) dimensions: common random numbers, so a query's
+        result for one intervention value does not depend on which other values are in the
+        batch, and contrastive curves are smooth.
         """
         out = self(parents)
-        n = out.shape[-2]
+        n = out.shape[-2] if n is None else n
+        shape = (*out.shape[:-2], n)
         if self.family == "bernoulli":
             p = torch.sigmoid(out[..., 0])
-            return (torch.rand(n, generator=generator) < p).float()
+            return (torch.rand(n, generator=generator) < p).float().expand(shape)
         if self.family == "gaussian":
             mu, sd = out[..., 0], out[..., 1].clamp(-7, 3).exp()
         else:
             k = self.components
-            cdf = torch.softmax(out[..., :k], -1).cumsum(-1)
+            full = (*shape, k)
+            cdf = torch.softmax(out[..., :k], -1).cumsum(-1).expand(full)
             u = torch.rand(n, generator=generator)
             idx = (u[:, None] > cdf).sum(-1, keepdim=True).clamp_max(k - 1)
-            mu = out[..., k : 2 * k].gather(-1, idx)[..., 0]
-            sd = out[..., 2 * k :].clamp(-7, 3).exp().gather(-1, idx)[..., 0]
+            mu = out[..., k : 2 * k].expand(full).gather(-1, idx)[..., 0]
+            sd = out[..., 2 * k :].clamp(-7, 3).exp().expand(full).gather(-1, idx)[..., 0]
         z = mu + sd * torch.randn(n, generator=generator)
         y = self.y_mid + self.y_half * z
-        return y.clamp(self.variable.low, self.variable.high)
+        return y.clamp(self.variable.low, self.variable.high).expand(shape)
 
 
 @dataclass

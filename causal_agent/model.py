@@ -158,8 +158,13 @@ class CausalModel:
                 out[node] = values[node].reshape(-1, 1).expand(batch, n)
                 continue
             parents = self.parents[node]
-            x = torch.stack([out[p] for p in parents], -1) if parents else torch.zeros(batch, n, 0)
-            out[node] = self.mechanisms[node].sample(x, gen)
+            if not parents:
+                x = torch.zeros(batch, 1, 0)
+            elif all(p in values for p in parents):  # parents fixed: run the network once per row
+                x = torch.stack([values[p].reshape(-1, 1).expand(batch, 1) for p in parents], -1)
+            else:
+                x = torch.stack([out[p] for p in parents], -1)
+            out[node] = self.mechanisms[node].sample(x, gen, n)
         return out
 
     @torch.no_grad()
