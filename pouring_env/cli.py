@@ -120,8 +120,9 @@ def explain(
     variables: Annotated[str, typer.Option(help="comma-separated variables to analyse")] = "rd,fu,rc",
     weights: Annotated[Path | None, typer.Option(help="model file (default: shipped weights)")] = None,
     figures: Annotated[Path, typer.Option(help="directory for the figures")] = Path("figures"),
+    retry: Annotated[bool, typer.Option(help="run the proposed retry in the simulator")] = True,
 ) -> None:
-    """Explain a pour by actual causation, propose the retry and write the figures."""
+    """Explain a pour by actual causation, propose the retry, run it, and write the figures."""
     from causal_agent.agent import CausalRetryAgent
     from causal_agent.plots import actual_causation_figure, causal_probability_figure
     from causal_agent.policy import FailedTrial
@@ -131,17 +132,22 @@ def explain(
     if rv is None:
         from pouring_env.sim import simulate_pour
 
-        result = simulate_pour(params, seed)
-        rv, spilled = result.outcome.rv, result.outcome.spilled
-        typer.echo(
-            f"simulated pour (seed {seed}): spilled={spilled} "
-            f"({result.outcome.spilled_count}/{result.outcome.marble_count}), RV={rv:.3f}"
-        )
+        # The analysis is of a spill: pour with seeds seed, seed+1, ... until one spills.
+        for attempt in range(20):
+            result = simulate_pour(params, seed + attempt)
+            rv, spilled = result.outcome.rv, result.outcome.spilled
+            typer.echo(
+                f"simulated pour (seed {seed + attempt}): spilled={spilled} "
+                f"({result.outcome.spilled_count}/{result.outcome.marble_count}), RV={rv:.3f}"
+            )
+            if spilled:
+                break
     names = [v.strip() for v in variables.split(",") if v.strip()]
     try:
         agent = CausalRetryAgent.load(weights, variables=names, threshold=threshold)
     except ValueError as err:
         raise typer.BadParameter(str(err)) from err
+    assert rv is not None
     trial = FailedTrial(params.rc, params.fu, params.rd, rv, True if spilled is None else spilled)
     explanations = agent.explain(trial)
     for name, exp in explanations.items():
@@ -164,6 +170,14 @@ def explain(
         typer.echo(
             f"proposal: retry with RC={p['rc']:.3f} FU={p['fu']:.3f} RD={p['rd']:.3f} ({proposal.reason})"
         )
+        if retry:
+            from pouring_env.sim import simulate_pour
+
+            again = simulate_pour(PourParams.from_mapping(p), seed + 1000).outcome
+            typer.echo(
+                f"retry in the simulator (seed {seed + 1000}): spilled={again.spilled} "
+                f"({again.spilled_count}/{again.marble_count}), RV={again.rv:.3f}"
+            )
     ac = actual_causation_figure(
         explanations,
         figures / "actual_causation.png",
