@@ -1,0 +1,110 @@
+"""The causal agent on the shipped weights (fitted on data/train)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from causal_agent.agent import CausalRetryAgent
+from causal_agent.baselines import AutoCausal, BreadthFirstSearch, PredictiveGreedy, RandomRetry
+from causal_agent.policy import FailedTrial, PolicyPredictor, Proposal, RetryPolicy
+from pouring_env.envs import PouringSpillEnv
+
+EXAMPLE_1 = FailedTrial(rc=0.70, fu=0.51, rd=0.70, rv=0.72)  # the paper's example 1
+
+
+@pytest.fixture(scope="module")
+def agent() -> CausalRetryAgent:
+    return CausalRetryAgent.load()
+
+
+def test_shipped_weights_load_with_metadata(agent: CausalRetryAgent) -> None:
+    assert set(agent.model.variables) == {"RC", "FU", "RD", "RV", "S"}
+    assert agent.model.extra["rows"] >= 1000
+    assert {("RD", "S"), ("RV", "S")} <= set(agent.model.dag.edges)
+
+
+def test_narrow_target_is_the_actual_cause_and_a_wider_one_is_proposed(agent: CausalRetryAgent) -> None:
+    exp = agent.explain(EXAMPLE_1, variables=("rd",))["rd"]
+    assert exp.analysis.is_actual_cause
+    assert exp.alternative.value is not None
+    assert EXAMPLE_1.rd < exp.alternative.value <= 1.2
+    assert exp.alternative.probability is not None and exp.alternative.probability < 0.1
+    proposal = agent.propose(EXAMPLE_1, variables=("rd",))
+    assert proposal.params == {"rc": 0.70, "fu": 0.51, "rd": exp.alternative.value}
+    assert proposal.changed == ("rd",)
+
+
+def test_overflow_cannot_be_fixed_by_the_rim(agent: CausalRetryAgent) -> None:
+    overflow = FailedTrial(rc=0.5, fu=1.0, rd=1.0, rv=1.3)
+    proposal = agent.propose(overflow, variables=("rd",))
+    assert proposal.params is None and proposal.reason
+    fu = agent.propose(overflow, variables=("fu",))
+    assert fu.params is not None and fu.params["fu"] < 0.6  # pour less instead
+
+
+def test_fu_path_tests_both_subsets_of_the_mediator(agent: CausalRetryAgent) -> None:
+    exp = agent.explain(EXAMPLE_1, variables=("fu",))["fu"]
+    assert exp.analysis.path == ("FU", "RV", "S")
+    assert set(exp.analysis.references) == {(), ("RV",)}
+    assert exp.analysis.w == ("RC", "RD")
+
+
+@pytest.mark.parametrize(
+    ("trial", "match"),
+    [
+        (FailedTrial(rc=0.7, fu=math.nan, rd=0.7, rv=0.7), "FU"),
+        (FailedTrial(rc=0.7, fu=0.5, rd=1.9, rv=0.7), r"RD.*\[0.5, 1.5\]"),
+    ],
+)
+def test_bad_trials_raise(agent: CausalRetryAgent, trial: FailedTrial, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        agent.explain(trial)
+
+
+def test_bad_agent_arguments(agent: CausalRetryAgent) -> None:
+    with pytest.raises(ValueError, match="variables"):
+        agent.explain(EXAMPLE_1, variables=("xx",))
+    with pytest.raises(ValueError, match="threshold"):
+        CausalRetryAgent(agent.model, threshold=0.0)
+
+
+def test_extrapolation_is_flagged(agent: CausalRetryAgent) -> None:
+    lo = agent.model.support["RD"][0]
+    inside = agent.explain(EXAMPLE_1, variables=("rd",))["rd"].analysis
+    assert not inside.extrapolated
+    if lo > 0.5:  # the training data never reached RD = 0.5 exactly
+        edge = FailedTrial(rc=0.7, fu=0.5, rd=0.5, rv=0.7)
+        assert agent.explain(edge, variables=("rd",))["rd"].analysis.extrapolated
+
+
+def test_every_policy_implements_the_interface(agent: CausalRetryAgent) -> None:
+    rng = np.random.default_rng(0)
+    policies = [
+        agent,
+        RandomRetry(("rd",)),
+        PredictiveGreedy(agent, ("rd",)),
+        BreadthFirstSearch(agent),
+        AutoCausal(agent),
+    ]
+    for policy in policies:
+        assert isinstance(policy, RetryPolicy)
+        proposal = policy.propose(EXAMPLE_1, rng)
+        assert isinstance(proposal, Proposal)
+        if proposal.params is not None:
+            assert 0.5 <= proposal.params["rd"] <= 1.5 and proposal.normalized_change(EXAMPLE_1) > 0
+
+
+def test_agent_acts_in_the_env(agent: CausalRetryAgent) -> None:
+    env = PouringSpillEnv(correct=("rd",))
+    predictor = PolicyPredictor(CausalRetryAgent(agent.model, variables=("rd",)), correct=("rd",))
+    obs, _ = env.reset(seed=0, options={"params": {"rc": 0.7, "fu": 0.51, "rd": 0.7}})
+    action, _ = predictor.predict(obs)
+    assert action.shape == (1,) and env.action_space.contains(action)
+    assert action[0] > 0.7
+    obs2, *_ = env.step(action)
+    assert obs2[5] == pytest.approx(action[0])
+    batch, _ = predictor.predict(np.stack([obs, obs]))
+    assert batch.shape == (2, 1)
