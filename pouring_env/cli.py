@@ -68,7 +68,8 @@ def pour(
         f"RC={params.rc:.3f} FU={params.fu:.3f} RD={params.rd:.3f} seed={seed}\n"
         f"  spilled: {o.spilled} ({o.spilled_count} of {o.marble_count} marbles, "
         f"{100 * o.spilled_fraction:.1f}%)\n"
-        f"  poured: {o.poured_count} marbles, RV={o.rv:.3f}; left in source: {o.remaining_in_source}\n"
+        f"  poured: {o.poured_count} marbles ({o.in_target_count} in the target), RV={o.rv:.3f}; "
+        f"left in source: {o.remaining_in_source}\n"
         f"  simulated {d.sim_time_s:.2f} s in {d.wall_time_s:.2f} s wall ({d.steps} steps)"
     )
     if video is not None:
@@ -95,6 +96,21 @@ def generate(
     except (DatasetError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(code=2) from err
+
+
+@app.command()
+def migrate(
+    path: Annotated[Path, typer.Option(help="dataset directory")],
+) -> None:
+    """Recompute a dataset's derived outcome columns for this version (no simulation)."""
+    from pouring_env.dataset import DatasetError, migrate_dataset
+
+    try:
+        n = migrate_dataset(path)
+    except DatasetError as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(code=2) from err
+    typer.echo(f"{path}: {n} shards migrated")
 
 
 @app.command("measure-nfull")

@@ -39,6 +39,9 @@ from pouring_env.sim import SimConfig, SimulationError, result_record, simulate_
 Backend = Literal["process", "ray"]
 MANIFEST = "manifest.json"
 DEFAULT_SHARD_SIZE = 100
+# Version of the outcome columns. 2: ``poured_count`` counts marbles that left the source and RV
+# follows from it (the paper's RV); ``in_target_count`` added. 1 counted marbles in the target.
+OUTCOME_SCHEMA = 2
 
 
 class DatasetError(RuntimeError):
@@ -181,7 +184,10 @@ def _write_shard(out: Path, k: int, records: list[dict[str, Any]]) -> None:
     )
     table = pa.Table.from_pylist(valid) if valid else pa.table({"trial": pa.array([], pa.int64())})
     _atomic_write_bytes(data, lambda p: pq.write_table(table, p))
-    _atomic_write_json(meta, {"sha256": _sha256(data), "rows": len(valid), "invalid": invalid})
+    _atomic_write_json(
+        meta,
+        {"sha256": _sha256(data), "rows": len(valid), "invalid": invalid, "outcome_schema": OUTCOME_SCHEMA},
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -227,10 +233,12 @@ def generate(
         "config_hash": config.config_hash(),
         "config": dataclasses.asdict(config),
         "package_version": _package_version(),
+        "outcome_schema": OUTCOME_SCHEMA,
     }
     existing = out / MANIFEST
     if existing.exists():
         old = json.loads(existing.read_text())
+        _check_schema(out, old)
         for key in ("n", "seed", "shard_size", "config_hash", "package_version"):
             if old.get(key) != manifest[key]:
                 raise DatasetError(
@@ -271,6 +279,55 @@ def generate(
     return summary
 
 
+def _check_schema(path: Path, manifest: dict[str, Any]) -> None:
+    found = manifest.get("outcome_schema", 1)
+    if found != OUTCOME_SCHEMA:
+        raise DatasetError(
+            f"{path} has outcome schema {found}, this version reads {OUTCOME_SCHEMA}: "
+            f"run `pouring-spill migrate --path {path}` (recomputes the derived columns, no simulation)"
+        )
+
+
+def migrate_dataset(path: str | Path, n_full: int | None = None) -> int:
+    """Bring a dataset's outcome columns to ``OUTCOME_SCHEMA`` without re-simulating.
+
+    Schema 1 -> 2: ``in_target_count`` = old ``poured_count``; ``poured_count`` = marbles out of
+    the source (``marble_count - remaining_in_source``); ``rv`` = poured_count / N_full / rc.
+    Each shard is rewritten atomically and marked in its sidecar, so a killed migration resumes.
+    Returns the number of shards rewritten.
+    """
+    from pouring_env.geometry import N_FULL
+
+    path = Path(path)
+    manifest_path = path / MANIFEST
+    manifest = json.loads(manifest_path.read_text())
+    n_full = n_full or N_FULL
+    rewritten = 0
+    for meta in sorted(path.glob("shard-*.json")):
+        info = json.loads(meta.read_text())
+        if info.get("outcome_schema", 1) == OUTCOME_SCHEMA:
+            continue
+        data = meta.with_suffix(".parquet")
+        if info.get("sha256") != _sha256(data):
+            raise DatasetError(f"{data} is corrupt: its checksum does not match {meta.name}")
+        df = pd.read_parquet(data)
+        if len(df):
+            pos = list(df.columns).index("poured_count")
+            df.insert(pos + 1, "in_target_count", df["poured_count"].astype("int64"))
+            df["poured_count"] = (df["marble_count"] - df["remaining_in_source"]).astype("int64")
+            df["rv"] = df["poured_count"] / n_full / df["rc"]
+        table = pa.Table.from_pandas(df, preserve_index=False)
+
+        def write(p: Path, t: pa.Table = table) -> None:
+            pq.write_table(t, p)
+
+        _atomic_write_bytes(data, write)
+        _atomic_write_json(meta, {**info, "sha256": _sha256(data), "outcome_schema": OUTCOME_SCHEMA})
+        rewritten += 1
+    _atomic_write_json(manifest_path, {**manifest, "outcome_schema": OUTCOME_SCHEMA})
+    return rewritten
+
+
 def load_dataset(path: str | Path, verify: bool = True) -> pd.DataFrame:
     """Load every complete shard of a dataset into one DataFrame sorted by trial.
 
@@ -280,6 +337,7 @@ def load_dataset(path: str | Path, verify: bool = True) -> pd.DataFrame:
     path = Path(path)
     if not (path / MANIFEST).exists():
         raise DatasetError(f"{path} is not a dataset directory (no {MANIFEST})")
+    _check_schema(path, json.loads((path / MANIFEST).read_text()))
     frames = []
     for meta in sorted(path.glob("shard-*.json")):
         data = meta.with_suffix(".parquet")

@@ -143,8 +143,9 @@ class PourOutcome:
     spilled: bool  # S: any marble ended outside the target
     spilled_count: int
     spilled_fraction: float  # of the marbles loaded
-    poured_count: int  # marbles that ended inside the target
-    rv: float  # poured volume / target capacity
+    poured_count: int  # marbles that left the source (the paper's "poured amount")
+    in_target_count: int  # marbles that ended inside the target
+    rv: float  # RV = poured volume / target capacity, poured volume = poured_count * V_source / N_full
     marble_count: int
     remaining_in_source: int
 
@@ -445,17 +446,21 @@ def classify(
     layout: SceneLayout,
     n_full: int = geo.N_FULL,
 ) -> PourOutcome:
-    """Outcome of the marbles' current positions: spilled = neither in the target nor in the source."""
+    """Outcome of the marbles' current positions: spilled = neither in the target nor in the source;
+    poured = out of the source (in the target or spilled)."""
     inside_t = in_target(positions, layout.target)
     inside_s = in_source(positions, data, index, layout) & ~inside_t
     spilled = ~inside_t & ~inside_s
     n = len(positions)
-    poured = int(inside_t.sum())
+    # RV is the paper's: the amount poured out of the source against the target's capacity
+    # ("recall that all the marbles are poured"), a cause of S, not a count of what landed.
+    poured = n - int(inside_s.sum())
     return PourOutcome(
         spilled=bool(spilled.any()),
         spilled_count=int(spilled.sum()),
         spilled_fraction=float(spilled.sum()) / n,
         poured_count=poured,
+        in_target_count=int(inside_t.sum()),
         rv=geo.poured_volume_m3(poured, n_full) / layout.target.capacity_m3,
         marble_count=n,
         remaining_in_source=int(inside_s.sum()),

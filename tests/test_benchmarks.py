@@ -12,14 +12,18 @@ from benchmarks import calibration, retry_policies, sim_speed
 
 @pytest.mark.slow
 def test_retry_benchmark_quick(tmp_path: Path) -> None:
-    out = retry_policies.run(retry_policies.Args(quick=True, out_dir=tmp_path, policies=("causal-rd", "random-rd")))
+    out = retry_policies.run(
+        retry_policies.Args(quick=True, out_dir=tmp_path, policies=("causal-rd", "random-rd"))
+    )
     assert set(out["policies"]) == {"causal-rd", "random-rd"}
     for r in out["policies"].values():
         assert r["episodes"] == 4 and 0 <= r["first_retry_success"]["rate"] <= 1
     assert (tmp_path / "results-quick.md").exists() and (tmp_path / "results-quick.png").exists()
     # resuming finds every record and runs no pour
     lines = (tmp_path / "records-quick.jsonl").read_text().splitlines()
-    again = retry_policies.run(retry_policies.Args(quick=True, out_dir=tmp_path, policies=("causal-rd", "random-rd")))
+    again = retry_policies.run(
+        retry_policies.Args(quick=True, out_dir=tmp_path, policies=("causal-rd", "random-rd"))
+    )
     assert (tmp_path / "records-quick.jsonl").read_text().splitlines() == lines
     assert again["policies"]["causal-rd"] == out["policies"]["causal-rd"] | {"proposal_time_s": None}
 

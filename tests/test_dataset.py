@@ -113,3 +113,35 @@ def test_ray_backend_matches_process_backend(tmp_path: Path) -> None:
     generate(4, 9, tmp_path / "proc", workers=2, config=FAST, shard_size=2, progress=False)
     a, b = load_dataset(tmp_path / "ray"), load_dataset(tmp_path / "proc")
     pd.testing.assert_frame_equal(a[DETERMINISTIC], b[DETERMINISTIC])
+
+
+def test_schema_1_dataset_is_refused_then_migrated_without_simulation(tmp_path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    from pouring_env.dataset import _sha256, migrate_dataset
+
+    out = tmp_path / "ds"
+    generate(4, 5, out, workers=1, config=FAST, shard_size=2, progress=False)
+    current = load_dataset(out)
+    # rewrite it as schema 1 did: poured_count counted the marbles in the target
+    for meta in out.glob("shard-*.json"):
+        data = meta.with_suffix(".parquet")
+        df = pd.read_parquet(data)
+        df["poured_count"] = df.pop("in_target_count")
+        df["rv"] = 0.0
+        pq.write_table(__import__("pyarrow").Table.from_pandas(df, preserve_index=False), data)
+        info = json.loads(meta.read_text())
+        info.pop("outcome_schema")
+        info["sha256"] = _sha256(data)
+        meta.write_text(json.dumps(info))
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest.pop("outcome_schema")
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(DatasetError, match="migrate"):
+        load_dataset(out)
+    assert migrate_dataset(out) == 2
+    assert migrate_dataset(out) == 0  # idempotent
+    migrated = load_dataset(out)
+    pd.testing.assert_frame_equal(
+        migrated[[*DETERMINISTIC, "in_target_count"]], current[[*DETERMINISTIC, "in_target_count"]]
+    )

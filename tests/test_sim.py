@@ -27,12 +27,13 @@ def test_classification_of_hand_placed_marbles() -> None:
     pos[2] = (0.5, 0.3, geo.MARBLE_RADIUS_M)  # on the floor
     pos[3] = (pour.layout.target.apothem_m + 0.02, 0.0, TARGET_RIM_Z_M - 0.02)  # beside the target
     outcome = classify(pos, pour.data, pour.index, pour.layout)
-    assert outcome.poured_count == 2
+    assert outcome.in_target_count == 2
+    assert outcome.poured_count == 4  # out of the source: in the target or spilled
     assert outcome.spilled_count == 2
     assert outcome.spilled
     assert outcome.remaining_in_source == n - 4
     assert outcome.spilled_fraction == pytest.approx(2 / n)
-    expected_rv = geo.poured_volume_m3(2) / pour.layout.target.capacity_m3
+    expected_rv = geo.poured_volume_m3(4) / pour.layout.target.capacity_m3
     assert outcome.rv == pytest.approx(expected_rv)
 
 
@@ -46,7 +47,7 @@ def test_generous_target_does_not_spill() -> None:
     result = simulate_pour(PourParams(rc=2.0, fu=0.3, rd=1.5), seed=3)
     out = result.outcome
     assert not out.spilled
-    assert out.poured_count == out.marble_count
+    assert out.poured_count == out.in_target_count == out.marble_count
     assert result.diagnostics.early_exit
     assert out.rv == pytest.approx(out.poured_count / (geo.N_FULL * 2.0))
 
