@@ -115,7 +115,8 @@ def _load_records(path: Path) -> list[dict[str, Any]]:
     return out
 
 
-def run(args: Args) -> dict[str, Any]:
+def run(args: Args, extra_policies: dict[str, RetryPolicy] | None = None) -> dict[str, Any]:
+    """Evaluate ``args.policies`` plus any ``extra_policies`` (name -> your own RetryPolicy)."""
     if args.quick:
         args = dataclasses.replace(args, n_trials=4, max_retries=1, seeds=1)
     args.out_dir.mkdir(parents=True, exist_ok=True)
@@ -123,6 +124,8 @@ def run(args: Args) -> dict[str, Any]:
     spills = df[df["spilled"]].sort_values("trial").head(args.n_trials)
     agent = CausalRetryAgent.load(args.weights)
     policies = {name: make_policy(name, agent) for name in args.policies}
+    policies.update(extra_policies or {})
+    args = dataclasses.replace(args, policies=tuple(policies))
     records_path = args.out_dir / ("records-quick.jsonl" if args.quick else "records.jsonl")
 
     episodes: dict[tuple[str, int, int], Episode] = {}
