@@ -5,9 +5,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from benchmarks import calibration, retry_policies, sim_speed
+from causal_agent.policy import FailedTrial, Proposal
 
 
 @pytest.mark.slow
@@ -42,3 +44,18 @@ def test_sim_speed_quick(tmp_path: Path) -> None:
     assert res["speed_one_core"]["trials"] == 3 and res["speed_one_core"]["pours_per_s"] > 0
     assert res["naive_vs_shipped"]["median_wall_ratio"] > 0
     assert res["convergence"]["trials"] == 4
+
+
+@pytest.mark.slow
+def test_ppo_trains_on_the_env_a_few_steps() -> None:
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    import pouring_env  # noqa: F401
+
+    env = gym.make("PouringSpill-v0", correct=("rd",), max_retries=2, max_episode_steps=2)
+    env = gym.wrappers.RescaleAction(env, np.float32(-1), np.float32(1))
+    model = PPO("MlpPolicy", env, n_steps=8, batch_size=4, n_epochs=1, seed=0)
+    model.learn(total_timesteps=8)
+    action, _ = model.predict(env.observation_space.sample(), deterministic=True)
+    assert env.action_space.contains(action)
