@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from benchmarks import calibration, retry_policies, sim_speed
-from causal_agent.policy import FailedTrial, Proposal
 
 
 @pytest.mark.slow
