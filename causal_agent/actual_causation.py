@@ -124,6 +124,7 @@ def analyse_path(
     n_grid: int = 201,
     n_mc: int = 2000,
     seed: int = 0,
+    cache: dict[tuple, float] | None = None,
 ) -> PathAnalysis:
     """Reference probabilities and the contrastive curve of ``cause`` along ``path``.
 
@@ -134,6 +135,8 @@ def analyse_path(
         path: A directed path from X to Y in the model's DAG.
         grid: Contrastive values x'; default ``n_grid`` evenly spaced over X's range.
         n_mc: Monte Carlo samples per probability.
+        cache: Reference probabilities already computed for this trial (analyses of several
+            causes share them: RC's and FU's references are the same queries).
     """
     dag = model.dag
     path = tuple(path)
@@ -155,7 +158,14 @@ def analyse_path(
     for k in range(len(z) + 1):
         for subset in itertools.combinations(z, k):
             do = {**w_do, cause: float(actual[cause]), **{m: float(actual[m]) for m in subset}}
-            references[subset] = float(model.prob(outcome, do, n_mc, seed)[0])
+            key = (outcome, n_mc, seed, *sorted(do.items()))
+            if cache is None or key not in cache:
+                value = float(model.prob(outcome, do, n_mc, seed)[0])
+                if cache is None:
+                    references[subset] = value
+                    continue
+                cache[key] = value
+            references[subset] = cache[key]
     contrast = model.prob(outcome, {**w_do, cause: grid}, n_mc, seed)
     raising = contrast < min(references.values())
     extrapolated = any(

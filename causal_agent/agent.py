@@ -143,13 +143,22 @@ class CausalRetryAgent:
         threshold = self.threshold if threshold is None else threshold
         actual = self._actual(trial)
         out = {}
+        cache: dict[tuple, float] = {}
         for v in variables:
             node = NODE[v]
             path = (
                 tuple(paths[v]) if paths and v in paths else default_path(self.model.dag, node, self.outcome)
             )
             analysis = analyse_path(
-                self.model, actual, node, self.outcome, path, n_grid=self.n_grid, n_mc=self.n_mc, seed=seed
+                self.model,
+                actual,
+                node,
+                self.outcome,
+                path,
+                n_grid=self.n_grid,
+                n_mc=self.n_mc,
+                seed=seed,
+                cache=cache,
             )
             out[v] = VariableExplanation(v, analysis, select_alternative(analysis, threshold, self.selector))
         return out

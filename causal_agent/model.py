@@ -139,7 +139,7 @@ class CausalModel:
             out[name] = bool(((arr < lo) | (arr > hi)).any())
         return out
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def sample(
         self, n: int, do: Mapping[str, Any] | None = None, seed: int = 0, nodes: list[str] | None = None
     ) -> dict[str, torch.Tensor]:
@@ -167,7 +167,7 @@ class CausalModel:
             out[node] = self.mechanisms[node].sample(x, gen, n)
         return out
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def prob(
         self, target: str, do: Mapping[str, Any] | None = None, n_mc: int = 1000, seed: int = 0
     ) -> np.ndarray:
@@ -186,7 +186,7 @@ class CausalModel:
         x = torch.stack([samples[p] for p in parents], -1)
         return self.mechanisms[target].prob_one(x).mean(-1).numpy().astype(float)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def log_likelihood(self, data: pd.DataFrame) -> dict[str, float]:
         """Mean log-likelihood per row of each node's mechanism on ``data``."""
         out = {}
