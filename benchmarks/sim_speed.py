@@ -40,6 +40,8 @@ class Args:
     """of those, trials also run with the naive configuration"""
     n_converge: int = 200
     """trials for the convergence check"""
+    converge_start: int = 0
+    """index of the first convergence trial (to extend an earlier run with new trials)"""
     workers: int = 2
     """processes for the convergence check"""
     seed: int = 1000
@@ -55,7 +57,9 @@ def main(args: Args) -> dict[str, Any]:
     if args.quick:
         args = dataclasses.replace(args, n_speed=3, n_naive=1, n_converge=4)
     shipped = SimConfig()
-    trials = [trial_params(args.seed, i) for i in range(max(args.n_speed, args.n_converge))]
+    trials = [
+        trial_params(args.seed, i) for i in range(max(args.n_speed, args.converge_start + args.n_converge))
+    ]
 
     walls, sims, marbles = [], [], []
     pairs = []
@@ -77,10 +81,13 @@ def main(args: Args) -> dict[str, Any]:
 
     reference = reference_config(shipped)
     conv: dict[str, dict[str, np.ndarray]] = {}
+    conv_records: dict[str, list[dict[str, Any]]] = {}
     invalid: dict[str, int] = {}
     for name, cfg in (("shipped", shipped), ("reference", reference)):
-        tasks = [TrialTask(i, p, s, cfg) for i, (p, s) in enumerate(trials[: args.n_converge])]
+        span = range(args.converge_start, args.converge_start + args.n_converge)
+        tasks = [TrialTask(i, *trials[i], cfg) for i in span]
         recs = sorted(map_trials(tasks, args.workers), key=lambda r: r["trial"])
+        conv_records[name] = recs
         valid = [r for r in recs if "invalid_reason" not in r]
         conv[name] = {
             "spilled": np.array([r["spilled"] for r in valid], dtype=float),
@@ -102,7 +109,9 @@ def main(args: Args) -> dict[str, Any]:
             "pours_per_s": len(walls) / sum(walls),
             "real_time_factor": sum(sims) / sum(walls),
             "median_marbles": statistics.median(marbles),
-        },
+        }
+        if walls
+        else None,
         "naive_vs_shipped": {
             "trials": len(pairs),
             "naive_config": dataclasses.asdict(NAIVE_FIXED),
@@ -111,7 +120,16 @@ def main(args: Args) -> dict[str, Any]:
         },
         "convergence": {
             "trials": args.n_converge,
+            "first_trial": args.converge_start,
             "reference_config": dataclasses.asdict(reference),
+            "per_trial": [
+                {
+                    "trial": a["trial"],
+                    "spilled": [a.get("spilled"), b.get("spilled")],
+                    "spilled_fraction": [a.get("spilled_fraction"), b.get("spilled_fraction")],
+                }
+                for a, b in zip(conv_records["shipped"], conv_records["reference"], strict=True)
+            ],
             "spill_rate_shipped": float(conv["shipped"]["spilled"].mean()),
             "spill_rate_reference": float(conv["reference"]["spilled"].mean()),
             "spill_rate_diff_pp": 100 * float(ds.mean()),
