@@ -69,18 +69,22 @@ class Args:
 
 
 def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
-    kind, _, variables = name.partition("-")
+    """Policies by name: ``kind-variables[@threshold]``, e.g. ``causal-rd``, ``causal-auto@0.05``,
+    ``random-fu``, ``greedy-rd``, ``bfs-rc+fu+rd``."""
+    spec, _, thr = name.partition("@")
+    threshold = float(thr) if thr else agent.threshold
+    kind, _, variables = spec.partition("-")
     vars_ = tuple(variables.split("+")) if variables else ("rd",)
-    if name == "causal-auto":
-        return AutoCausal(agent)
+    if spec == "causal-auto":
+        return AutoCausal(CausalRetryAgent(agent.model, threshold=threshold), name=name)
     if kind == "causal":
-        return CausalRetryAgent(agent.model, variables=vars_, threshold=agent.threshold, name=name)
+        return CausalRetryAgent(agent.model, variables=vars_, threshold=threshold, name=name)
     if kind == "random":
         return RandomRetry(vars_, name=name)
     if kind == "greedy":
-        return PredictiveGreedy(agent, vars_, name=name)
+        return PredictiveGreedy(agent, vars_, threshold=threshold, name=name)
     if kind == "bfs":
-        return BreadthFirstSearch(agent, vars_, name=name)
+        return BreadthFirstSearch(agent, vars_, threshold=threshold, name=name)
     raise ValueError(f"unknown policy {name!r}")
 
 

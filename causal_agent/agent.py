@@ -67,7 +67,9 @@ class CausalRetryAgent:
         name: Policy name in benchmarks.
 
     ``propose`` with several variables analyses each and returns the alternative with the
-    smallest normalized change (|x' - x| / range); with none it returns a ``Proposal`` whose
+    smallest normalized change (|x' - x| / range). With none, if the predicted spill probability
+    at the actual values is already below the threshold (``repeat_when_low``, the paper's example
+    2) it proposes repeating the action unchanged; otherwise it returns a ``Proposal`` whose
     ``params`` is None and whose ``reason`` says why.
     """
 
@@ -81,6 +83,7 @@ class CausalRetryAgent:
         n_mc: int = 500,
         name: str | None = None,
         outcome: str = "S",
+        repeat_when_low: bool = True,
     ) -> None:
         self._check_variables(variables)
         if not 0.0 < threshold <= 1.0:
@@ -91,6 +94,7 @@ class CausalRetryAgent:
         self.selector = selector
         self.n_grid, self.n_mc = n_grid, n_mc
         self.outcome = outcome
+        self.repeat_when_low = repeat_when_low
         self.name = name or f"causal-{'+'.join(self.variables)}"
 
     @staticmethod
@@ -174,6 +178,17 @@ class CausalRetryAgent:
         explanations = self.explain(trial, variables, threshold)
         found = [e for e in explanations.values() if e.alternative.value is not None]
         if not found:
+            threshold = self.threshold if threshold is None else threshold
+            reference = min(e.analysis.reference for e in explanations.values())
+            if self.repeat_when_low and reference < threshold:
+                # the paper's example 2: no change is needed, repeating is likely to succeed
+                return Proposal(
+                    trial.params(),
+                    (),
+                    f"repeat unchanged: P(S) at the actual values is {reference:.3f}",
+                    reference,
+                    {"explanations": explanations},
+                )
             reasons = "; ".join(f"{v}: {e.alternative.reason}" for v, e in explanations.items())
             return Proposal(None, (), reasons, None, {"explanations": explanations})
 

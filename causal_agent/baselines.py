@@ -151,7 +151,7 @@ class AutoCausal:
 
     def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
         single = self.agent.propose(trial, variables=("rd", "fu", "rc"))
-        if single.params is not None:
+        if single.params is not None:  # an alternative, or repeat unchanged when already likely
             return single
         # two variables: pick FU (relaxed to chance level), then RD in that context
         fu_exp = self.agent.explain(trial, variables=("fu",), threshold=0.5)["fu"].alternative
