@@ -196,10 +196,13 @@ def run(args: Args, extra_policies: dict[str, RetryPolicy] | None = None) -> dic
                 sink.flush()
                 bar.update(1)
             bar.close()
-    return summarize(args, episodes, propose_time)
+    training = int(agent.model.extra.get("rows", 0))
+    return summarize(args, episodes, propose_time, training)
 
 
-def summarize(args: Args, episodes: dict, propose_time: dict[str, float]) -> dict[str, Any]:
+def summarize(
+    args: Args, episodes: dict, propose_time: dict[str, float], training_pours: int = 0
+) -> dict[str, Any]:
     rng = np.random.default_rng(0)
     results: dict[str, Any] = {}
     for name in args.policies:
@@ -224,7 +227,8 @@ def summarize(args: Args, episodes: dict, propose_time: dict[str, float]) -> dic
             "success_within_k": success_k,
             "mean_normalized_change": float(changes.mean()) if changes.size else None,
             "simulator_calls_evaluation": calls,
-            "simulator_calls_training": 0,
+            # model-based policies share the shipped model, fitted on the training set's pours
+            "simulator_calls_training": 0 if name.startswith(STOCHASTIC) else training_pours,
             "proposal_time_s": propose_time.get(name),
         }
     out = {
@@ -233,8 +237,9 @@ def summarize(args: Args, episodes: dict, propose_time: dict[str, float]) -> dic
         "dataset": str(args.dataset),
         "spill_trials": args.n_trials,
         "max_retries": args.max_retries,
-        "note": "training simulator calls are 0 for policies using the shipped model, which was fitted "
-        "on data/train (6000 pours, shared by causal, greedy and bfs)",
+        "note": "training simulator calls: the pours of the shipped model's training set, shared by "
+        "every model-based policy (causal, greedy, bfs); a user policy added through extra_policies "
+        "is counted the same way unless its name starts with 'random'",
         "policies": results,
     }
     stem = "results-quick" if args.quick else "results"
@@ -251,8 +256,8 @@ def markdown(out: dict[str, Any]) -> str:
         f"Spill trials: {out['spill_trials']} of `{out['dataset']}`; command: `{out['command']}`",
         "",
         f"| policy | coverage | first-retry success (95% CI) | success within {k} | given a proposal | "
-        "mean change | sim calls |",
-        "|---|---|---|---|---|---|---|",
+        "mean change | sim calls (evaluation) | sim calls (training) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name, r in out["policies"].items():
         fr = r["first_retry_success"]
@@ -263,7 +268,8 @@ def markdown(out: dict[str, Any]) -> str:
             f"| {name} | {100 * r['coverage']['rate']:.1f}% | {100 * fr['rate']:.1f}% "
             f"({100 * fr['ci'][0]:.1f}-{100 * fr['ci'][1]:.1f}) | {100 * sk['rate']:.1f}% | "
             f"{'-' if given is None else f'{100 * given:.1f}%'} | "
-            f"{'-' if change is None else f'{change:.3f}'} | {r['simulator_calls_evaluation']} |"
+            f"{'-' if change is None else f'{change:.3f}'} | {r['simulator_calls_evaluation']} | "
+            f"{r['simulator_calls_training']} |"
         )
     return "\n".join(lines) + "\n"
 
