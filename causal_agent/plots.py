@@ -15,6 +15,15 @@ from causal_agent.agent import VariableExplanation
 from causal_agent.model import CausalModel
 
 
+def _save(fig: plt.Figure, path: str | Path) -> Path:
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def causal_probability_figure(
     model: CausalModel, path: str | Path, n_mc: int = 4000, n_grid: int = 101
 ) -> Path:
@@ -37,12 +46,7 @@ def causal_probability_figure(
         ax.set_ylim(0, 1.02)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("probability of spillage")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def actual_causation_figure(
@@ -69,9 +73,4 @@ def actual_causation_figure(
         ax.grid(alpha=0.3)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
