@@ -21,6 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import tyro
+from tqdm.auto import tqdm
 
 from benchmarks.common import command_line, machine, write_json
 from causal_agent.agent import CausalRetryAgent
@@ -75,7 +76,7 @@ def main(args: Args) -> dict[str, Any]:
                 tasks.append(TrialTask(key, PourParams.from_mapping(prop.params), seed, SimConfig()))
                 meta[key] = (int(row["trial"]), v, rep)
     with records_path.open("a") as sink:
-        for out in map_trials(tasks, args.workers):
+        for out in tqdm(map_trials(tasks, args.workers), total=len(tasks), desc="replications", unit="pour"):
             index, v, rep = meta[out["trial"]]
             ok = "invalid_reason" not in out and not out["spilled"]
             sink.write(json.dumps({"trial": index, "variable": v, "rep": rep, "success": ok}) + "\n")
