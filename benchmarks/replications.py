@@ -81,7 +81,9 @@ def main(args: Args) -> dict[str, Any]:
             ok = "invalid_reason" not in out and not out["spilled"]
             sink.write(json.dumps({"trial": index, "variable": v, "rep": rep, "success": ok}) + "\n")
             sink.flush()
+    selected = {int(row["trial"]) for row in rows}
     recs = [json.loads(x) for x in records_path.read_text().splitlines() if x.strip()]
+    recs = [r for r in recs if r["trial"] in selected and r["rep"] < args.reps]  # this selection only
     result: dict[str, Any] = {
         "command": command_line(),
         "machine": machine(),
