@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from causal_agent.agent import NODE, CausalRetryAgent
+from causal_agent.agent import CausalRetryAgent
 from causal_agent.policy import FailedTrial, Proposal
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES
 
@@ -171,4 +171,4 @@ class AutoCausal:
         )
 
 
-__all__ = ["NODE", "AutoCausal", "BreadthFirstSearch", "PredictiveGreedy", "RandomRetry"]
+__all__ = ["AutoCausal", "BreadthFirstSearch", "PredictiveGreedy", "RandomRetry"]

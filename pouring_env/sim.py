@@ -242,10 +242,6 @@ class SceneLayout:
     lip_pos: tuple[float, float, float]
     source_bottom_local: tuple[float, float, float]  # inner bottom centre in the source frame
 
-    @property
-    def target_rim_z(self) -> float:
-        return TARGET_RIM_Z_M
-
 
 def scene_layout(params: PourParams, config: SimConfig) -> SceneLayout:
     """Place the target on the axis x = y = 0 and the source's lip relative to its near rim."""
@@ -285,8 +281,6 @@ def build_spec(params: PourParams, config: SimConfig, n_marbles: int) -> mujoco.
     )
     opt.iterations = config.iterations
     opt.tolerance = config.tolerance
-    # Gravity compensation lets frozen (decided) marbles stay put; it needs a non-zero
-    # value at compile time for MuJoCo to compute it at all, so marbles get a negligible one.
     spec.visual.global_.offwidth = 640
     spec.visual.global_.offheight = 480
     spec.stat.center = [0.0, 0.0, TARGET_RIM_Z_M]
@@ -338,6 +332,8 @@ def build_spec(params: PourParams, config: SimConfig, n_marbles: int) -> mujoco.
     act.set_to_velocity(kv=50.0)
 
     for i in range(n_marbles):
+        # Gravity compensation lets frozen (decided) marbles stay put; it needs a non-zero value
+        # at compile time for MuJoCo to compute it at all, so marbles get a negligible one.
         marble = world.add_body(name=f"marble{i}", pos=[0.0, 0.0, 0.0], gravcomp=1e-9)
         marble.add_freejoint(name=f"marble{i}_free")
         marble.add_geom(
