@@ -154,17 +154,14 @@ def analyse_path(
     var = model.variables[cause]
     grid = np.linspace(var.low, var.high, n_grid) if grid is None else np.asarray(grid, dtype=float)
     w_do = {n: float(actual[n]) for n in w}
+    cache = {} if cache is None else cache
     references = {}
     for k in range(len(z) + 1):
         for subset in itertools.combinations(z, k):
             do = {**w_do, cause: float(actual[cause]), **{m: float(actual[m]) for m in subset}}
             key = (outcome, n_mc, seed, *sorted(do.items()))
-            if cache is None or key not in cache:
-                value = float(model.prob(outcome, do, n_mc, seed)[0])
-                if cache is None:
-                    references[subset] = value
-                    continue
-                cache[key] = value
+            if key not in cache:
+                cache[key] = float(model.prob(outcome, do, n_mc, seed)[0])
             references[subset] = cache[key]
     contrast = model.prob(outcome, {**w_do, cause: grid}, n_mc, seed)
     raising = contrast < min(references.values())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from importlib import resources
@@ -24,7 +25,7 @@ from causal_agent.mechanisms import Family, TrainConfig
 from causal_agent.model import CausalModel
 from causal_agent.policy import FailedTrial, Proposal
 from causal_agent.variables import POURING_COLUMNS, POURING_VARIABLES, paper_dag
-from pouring_env.params import PARAM_NAMES, PARAM_RANGES
+from pouring_env.params import PARAM_NAMES
 
 SHIPPED_WEIGHTS = "pouring_nade.pt"
 NODE = {"rc": "RC", "fu": "FU", "rd": "RD"}
@@ -192,24 +193,17 @@ class CausalRetryAgent:
             reasons = "; ".join(f"{v}: {e.alternative.reason}" for v, e in explanations.items())
             return Proposal(None, (), reasons, None, {"explanations": explanations})
 
-        def cost(e: VariableExplanation) -> float:
-            lo, hi = PARAM_RANGES[e.variable]  # type: ignore[index]
-            return abs(float(e.alternative.value) - getattr(trial, e.variable)) / (hi - lo)  # type: ignore[arg-type]
-
-        best = min(found, key=cost)
-        proposal = Proposal.change(
-            trial,
-            reason=f"{best.variable}: {best.alternative.reason} (P(S) {best.alternative.probability:.3f})",
-            predicted_spill=best.alternative.probability,
-            **{best.variable: float(best.alternative.value)},  # type: ignore[arg-type]
-        )
-        return Proposal(
-            proposal.params,
-            proposal.changed,
-            proposal.reason,
-            proposal.predicted_spill,
-            {"explanations": explanations},
-        )
+        candidates = [
+            Proposal.change(
+                trial,
+                reason=f"{e.variable}: {e.alternative.reason} (P(S) {e.alternative.probability:.3f})",
+                predicted_spill=e.alternative.probability,
+                **{e.variable: float(e.alternative.value)},  # type: ignore[arg-type]
+            )
+            for e in found
+        ]
+        best = min(candidates, key=lambda p: p.normalized_change(trial))
+        return dataclasses.replace(best, details={"explanations": explanations})
 
     def predict_spill(
         self,
