@@ -30,11 +30,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import tyro
+from matplotlib.ticker import MaxNLocator
 from tqdm.auto import tqdm
 
 from benchmarks.common import bootstrap_mean_ci, command_line, machine, write_json
 from causal_agent.agent import CausalRetryAgent
-from causal_agent.baselines import AutoCausal, BreadthFirstSearch, PredictiveGreedy, RandomRetry
+from causal_agent.baselines import AutoCausal, BreadthFirstSearch, PredictiveGreedy, RandomRetry, SafeCorner
 from causal_agent.policy import FailedTrial, Proposal, RetryPolicy
 from pouring_env.dataset import TrialTask, load_dataset, map_trials
 from pouring_env.params import PourParams
@@ -47,7 +48,10 @@ STOCHASTIC = ("random",)
 class Args:
     dataset: Path = Path("data/test")
     n_trials: int = 200
-    """spill trials evaluated (the first ones by trial index)"""
+    """spill trials evaluated (the first ones by trial index, after ``skip``)"""
+    skip: int = 0
+    """spill trials skipped first: e.g. ``--skip 100`` gives a validation set disjoint from the
+    first 100 (tune a policy there, report it on the first 100)"""
     max_retries: int = 3
     seeds: int = 3
     """seeds for stochastic policies (deterministic policies run once)"""
@@ -70,21 +74,33 @@ class Args:
 
 def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
     """Policies by name: ``kind-variables[@threshold]``, e.g. ``causal-rd``, ``causal-auto@0.05``,
-    ``random-fu``, ``greedy-rd``, ``bfs-rc+fu+rd``."""
+    ``causal-auto@0.05,0.1`` (a margin first, then the plain threshold: ``AutoCausal.thresholds``),
+    ``random-fu``, ``greedy-rd``, ``bfs-rc+fu+rd``, ``corner-rc+fu+rd``; ``rl-ppo`` / ``rl-sac``
+    load the latest checkpoint of ``benchmarks.rl_train`` (named with its training pours, e.g.
+    rl-ppo-3000p)."""
     spec, _, thr = name.partition("@")
-    threshold = float(thr) if thr else agent.threshold
+    thresholds = tuple(float(t) for t in thr.split(",")) if thr else (agent.threshold,)
+    threshold = thresholds[-1]
     kind, _, variables = spec.partition("-")
     vars_ = tuple(variables.split("+")) if variables else ("rd",)
     if spec == "causal-auto":
-        return AutoCausal(CausalRetryAgent(agent.model, threshold=threshold), name=name)
+        return AutoCausal(
+            CausalRetryAgent(agent.model, threshold=threshold), name=name, thresholds=thresholds
+        )
     if kind == "causal":
         return CausalRetryAgent(agent.model, variables=vars_, threshold=threshold, name=name)
     if kind == "random":
         return RandomRetry(vars_, name=name)
+    if kind == "corner":
+        return SafeCorner(vars_, name=name)
     if kind == "greedy":
         return PredictiveGreedy(agent, vars_, threshold=threshold, name=name)
     if kind == "bfs":
         return BreadthFirstSearch(agent, vars_, threshold=threshold, name=name)
+    if kind == "rl":  # the latest checkpoint of benchmarks.rl_train, named with its training pours
+        from benchmarks.rl_train import load_policy
+
+        return load_policy(variables)
     raise ValueError(f"unknown policy {name!r}")
 
 
@@ -107,6 +123,21 @@ class Episode:
         return bool(self.attempts) and (self.attempts[-1]["success"] or self.attempts[-1]["declined"])
 
 
+def _retry_state(ep: Episode, rec: dict[str, Any], max_retries: int) -> FailedTrial:
+    """The failed retry as the next proposal's input (what the env would observe)."""
+    o = ep.original
+    return FailedTrial(
+        rec["rc"],
+        rec["fu"],
+        rec["rd"],
+        rec["rv"],
+        True,
+        rec["spilled_fraction"],
+        (o.rc, o.fu, o.rd),
+        max_retries - rec["attempt"],
+    )
+
+
 def _load_records(path: Path) -> list[dict[str, Any]]:
     if not path.exists():
         return []
@@ -125,9 +156,9 @@ def run(args: Args, extra_policies: dict[str, RetryPolicy] | None = None) -> dic
         args = dataclasses.replace(args, n_trials=4, max_retries=1, seeds=1)
     args.out_dir.mkdir(parents=True, exist_ok=True)
     df = load_dataset(args.dataset)
-    spills = df[df["spilled"]].sort_values("trial").head(args.n_trials)
+    spills = df[df["spilled"]].sort_values("trial").iloc[args.skip : args.skip + args.n_trials]
     agent = CausalRetryAgent.load(args.weights)
-    policies = {name: make_policy(name, agent) for name in args.policies}
+    policies = {p.name: p for p in (make_policy(name, agent) for name in args.policies)}
     policies.update(extra_policies or {})
     args = dataclasses.replace(args, policies=tuple(policies))
     records_path = args.out_dir / ("records-quick.jsonl" if args.quick else "records.jsonl")
@@ -137,14 +168,23 @@ def run(args: Args, extra_policies: dict[str, RetryPolicy] | None = None) -> dic
         n_seeds = args.seeds if name.startswith(STOCHASTIC) else 1
         for seed in range(n_seeds):
             for row in spills.itertuples():
-                trial = FailedTrial(row.rc, row.fu, row.rd, row.rv, True)
+                trial = FailedTrial(
+                    row.rc,
+                    row.fu,
+                    row.rd,
+                    row.rv,
+                    True,
+                    float(row.spilled_fraction),
+                    (row.rc, row.fu, row.rd),
+                    args.max_retries,
+                )
                 episodes[(name, seed, int(row.trial))] = Episode(name, seed, int(row.trial), trial, trial)
     for rec in _load_records(records_path):  # resume
         ep = episodes.get((rec["policy"], rec["seed"], rec["trial"]))
         if ep is not None and rec["attempt"] == len(ep.attempts) + 1:
             ep.attempts.append(rec)
             if not rec["declined"]:
-                ep.state = FailedTrial(rec["rc"], rec["fu"], rec["rd"], rec["rv"], True)
+                ep.state = _retry_state(ep, rec, args.max_retries)
 
     propose_time: dict[str, float] = defaultdict(float)
     with records_path.open("a") as sink:
@@ -191,17 +231,23 @@ def run(args: Args, extra_policies: dict[str, RetryPolicy] | None = None) -> dic
                     "reason": prop.reason,
                 }
                 ep.attempts.append(rec)
-                ep.state = FailedTrial(rec["rc"], rec["fu"], rec["rd"], rec["rv"], True)
+                ep.state = _retry_state(ep, rec, args.max_retries)
                 sink.write(json.dumps(rec) + "\n")
                 sink.flush()
                 bar.update(1)
             bar.close()
-    training = int(agent.model.extra.get("rows", 0))
+    model_rows = int(agent.model.extra.get("rows", 0))
+    training = {}
+    for name, policy in policies.items():
+        declared = getattr(policy, "training_pours", None)
+        training[name] = (
+            declared if declared is not None else 0 if name.startswith(STOCHASTIC) else model_rows
+        )
     return summarize(args, episodes, propose_time, training)
 
 
 def summarize(
-    args: Args, episodes: dict, propose_time: dict[str, float], training_pours: int = 0
+    args: Args, episodes: dict, propose_time: dict[str, float], training_pours: dict[str, int]
 ) -> dict[str, Any]:
     rng = np.random.default_rng(0)
     results: dict[str, Any] = {}
@@ -228,7 +274,7 @@ def summarize(
             "mean_normalized_change": float(changes.mean()) if changes.size else None,
             "simulator_calls_evaluation": calls,
             # model-based policies share the shipped model, fitted on the training set's pours
-            "simulator_calls_training": 0 if name.startswith(STOCHASTIC) else training_pours,
+            "simulator_calls_training": training_pours.get(name, 0),
             "proposal_time_s": propose_time.get(name),
         }
     out = {
@@ -236,10 +282,12 @@ def summarize(
         "machine": machine(),
         "dataset": str(args.dataset),
         "spill_trials": args.n_trials,
+        "skipped_spill_trials": args.skip,
         "max_retries": args.max_retries,
         "note": "training simulator calls: the pours of the shipped model's training set, shared by "
-        "every model-based policy (causal, greedy, bfs); a user policy added through extra_policies "
-        "is counted the same way unless its name starts with 'random'",
+        "every model-based policy (causal, greedy, bfs); RL agents and user policies report their "
+        "own through a training_pours attribute (without one, a user policy is counted like the "
+        "model-based ones unless its name starts with 'random')",
         "policies": results,
     }
     stem = "results-quick" if args.quick else "results"
@@ -253,7 +301,9 @@ def summarize(
 def markdown(out: dict[str, Any]) -> str:
     k = out["max_retries"]
     lines = [
-        f"Spill trials: {out['spill_trials']} of `{out['dataset']}`; command: `{out['command']}`",
+        f"Spill trials: {out['spill_trials']} of `{out['dataset']}`"
+        + (f" after the first {out['skipped_spill_trials']}" if out.get("skipped_spill_trials") else "")
+        + f"; command: `{out['command']}`",
         "",
         f"| policy | coverage | first-retry success (95% CI) | success within {k} | given a proposal | "
         "mean change | sim calls (evaluation) | sim calls (training) |",
@@ -275,16 +325,28 @@ def markdown(out: dict[str, Any]) -> str:
 
 
 def plot(out: dict[str, Any], path: Path) -> None:
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for name, r in out["policies"].items():
+    """Success within k retries per policy, and first-retry success against the size of the
+    change (up and to the left is better: a clean pour with a smaller change)."""
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.2))
+    for i, (name, r) in enumerate(out["policies"].items()):
+        color, marker = f"C{i % 10}", "osD^v"[i // 10 % 5]
         ks = sorted(int(k) for k in r["success_within_k"])
-        rates = [r["success_within_k"][k]["rate"] for k in ks]
-        ax.plot(ks, rates, "o-", label=name)
+        rates = [r["success_within_k"][k if k in r["success_within_k"] else str(k)]["rate"] for k in ks]
+        ax.plot(ks, rates, marker=marker, color=color, label=name)
+        fr, change = r["first_retry_success"], r["mean_normalized_change"]
+        if change is not None:
+            err = [[fr["rate"] - fr["ci"][0]], [fr["ci"][1] - fr["rate"]]]
+            bx.errorbar(change, fr["rate"], yerr=err, marker=marker, color=color, capsize=2)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("retries allowed")
     ax.set_ylabel("share of spill trials fixed")
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
+    bx.set_xlabel("mean normalized change of the first retry (sum over RC, FU, RD)")
+    bx.set_ylabel("first-retry success (95% CI)")
+    bx.set_ylim(0, 1.02)
+    bx.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
+from typing import ClassVar
 
 import numpy as np
 
@@ -27,6 +28,30 @@ class RandomRetry:
     def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
         new = {v: float(rng.uniform(*PARAM_RANGES[v])) for v in self.variables}  # type: ignore[index]
         return Proposal.change(trial, reason="uniform random", **new)
+
+
+class SafeCorner:
+    """No model, no search: every corrected variable goes to the end of its range that physics
+    says is safest (largest target RC, emptiest source FU, widest rim RD). It shows what success
+    costs when the size of the change does not matter."""
+
+    SAFEST: ClassVar[dict[str, float]] = {
+        "rc": PARAM_RANGES["rc"][1],
+        "fu": PARAM_RANGES["fu"][0],
+        "rd": PARAM_RANGES["rd"][1],
+    }
+
+    def __init__(self, variables: Sequence[str] = PARAM_NAMES, name: str | None = None) -> None:
+        bad = [v for v in variables if v not in PARAM_NAMES]
+        if bad or not variables:
+            raise ValueError(
+                f"variables must be a non-empty subset of {list(PARAM_NAMES)}, got {list(variables)}"
+            )
+        self.variables = tuple(variables)
+        self.name = name or f"corner-{'+'.join(self.variables)}"
+
+    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
+        return Proposal.change(trial, reason="safest corner", **{v: self.SAFEST[v] for v in self.variables})
 
 
 class PredictiveGreedy:
@@ -143,14 +168,28 @@ class AutoCausal:
     """The causal agent choosing the variable itself: it analyses RD, FU and RC and takes the
     alternative with the smallest normalized change; when no single variable has one, it falls
     back to changing two: the best RD alternative after setting FU to the agent's FU proposal at a
-    relaxed threshold (or, failing that, RD after lowering FU to its minimum)."""
+    relaxed threshold (or, failing that, RD after lowering FU to its minimum).
 
-    def __init__(self, agent: CausalRetryAgent, name: str = "causal-auto") -> None:
+    ``thresholds`` (default: the agent's threshold alone) are tried in order for the single
+    variable step, e.g. ``(0.05, 0.1)``: an alternative with a margin below the agent's
+    threshold when one exists, else one just under it. The two-variable fallback uses the last.
+    """
+
+    def __init__(
+        self, agent: CausalRetryAgent, name: str = "causal-auto", thresholds: tuple[float, ...] = ()
+    ) -> None:
         self.agent = agent
         self.name = name
+        self.thresholds = tuple(thresholds) or (agent.threshold,)
+        if any(not 0.0 < t <= 1.0 for t in self.thresholds):
+            raise ValueError(f"thresholds must be in (0, 1], got {self.thresholds}")
 
     def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
-        single = self.agent.propose(trial, variables=("rd", "fu", "rc"))
+        for threshold in self.thresholds[:-1]:
+            margin = self.agent.propose(trial, variables=("rd", "fu", "rc"), threshold=threshold)
+            if margin.params is not None and margin.changed:  # a change, not "repeat unchanged"
+                return margin
+        single = self.agent.propose(trial, variables=("rd", "fu", "rc"), threshold=self.thresholds[-1])
         if single.params is not None:  # an alternative, or repeat unchanged when already likely
             return single
         # two variables: pick FU (relaxed to chance level), then RD in that context
@@ -159,7 +198,7 @@ class AutoCausal:
         # RV scales with the load: the retry's expected RV in the new context
         rv_new = trial.rv * fu_new / trial.fu if trial.fu > 0 else trial.rv
         moved = FailedTrial(trial.rc, fu_new, trial.rd, float(np.clip(rv_new, 0, 2)), True)
-        rd_alt = self.agent.explain(moved, variables=("rd",))["rd"].alternative
+        rd_alt = self.agent.explain(moved, variables=("rd",), threshold=self.thresholds[-1])["rd"].alternative
         if rd_alt.value is None:
             return Proposal.none(f"no single variable works ({single.reason}); two-variable fallback failed")
         return Proposal.change(
@@ -171,4 +210,4 @@ class AutoCausal:
         )
 
 
-__all__ = ["AutoCausal", "BreadthFirstSearch", "PredictiveGreedy", "RandomRetry"]
+__all__ = ["AutoCausal", "BreadthFirstSearch", "PredictiveGreedy", "RandomRetry", "SafeCorner"]

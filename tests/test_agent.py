@@ -8,8 +8,14 @@ import numpy as np
 import pytest
 
 from causal_agent.agent import CausalRetryAgent
-from causal_agent.baselines import AutoCausal, BreadthFirstSearch, PredictiveGreedy, RandomRetry
-from causal_agent.policy import FailedTrial, PolicyPredictor, Proposal, RetryPolicy
+from causal_agent.baselines import (
+    AutoCausal,
+    BreadthFirstSearch,
+    PredictiveGreedy,
+    RandomRetry,
+    SafeCorner,
+)
+from causal_agent.policy import FailedTrial, PolicyPredictor, PredictorPolicy, Proposal, RetryPolicy
 from pouring_env.envs import PouringSpillEnv
 
 EXAMPLE_1 = FailedTrial(rc=0.70, fu=0.51, rd=0.70, rv=0.72)  # the paper's example 1
@@ -88,6 +94,8 @@ def test_every_policy_implements_the_interface(agent: CausalRetryAgent) -> None:
         PredictiveGreedy(agent, ("rd",)),
         BreadthFirstSearch(agent),
         AutoCausal(agent),
+        AutoCausal(agent, thresholds=(0.05, 0.1)),
+        SafeCorner(),
     ]
     for policy in policies:
         assert isinstance(policy, RetryPolicy)
@@ -108,3 +116,37 @@ def test_agent_acts_in_the_env(agent: CausalRetryAgent) -> None:
     assert obs2[5] == pytest.approx(action[0])
     batch, _ = predictor.predict(np.stack([obs, obs]))
     assert batch.shape == (2, 1)
+    # the observation round trip the RL adapter relies on
+    back = FailedTrial.from_observation(obs2).to_observation(env.max_retries)
+    np.testing.assert_allclose(back, obs2, atol=1e-6)
+    assert env.pour_count == 2  # reset + one retry
+
+
+class _FixedAction:
+    """Stands in for a trained SB3 model: always the same scaled action."""
+
+    def __init__(self, action: list[float]) -> None:
+        self.action = np.asarray(action, dtype=np.float32)
+        self.seen: list[np.ndarray] = []
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> tuple[np.ndarray, None]:
+        self.seen.append(obs)
+        return self.action, None
+
+
+def test_predictor_policy_maps_scaled_actions_to_ranges() -> None:
+    rl = _FixedAction([-1.0, 0.0, 1.0])
+    policy = PredictorPolicy(rl, max_retries=5, training_pours=123)
+    assert isinstance(policy, RetryPolicy)
+    retry = FailedTrial(0.9, 0.6, 0.8, 0.7, True, 0.2, original=(1.0, 0.7, 0.9), retries_left=3)
+    prop = policy.propose(retry, np.random.default_rng(0))
+    assert prop.params == pytest.approx({"rc": 0.5, "fu": 0.65, "rd": 1.5})
+    obs = rl.seen[-1]
+    np.testing.assert_allclose(obs[:3], [1.0, 0.7, 0.9])  # the episode's original, as the env shows
+    assert obs[7] == pytest.approx(0.2) and obs[9] == 3
+    # an agent trained on RD only keeps RC and FU at the episode's original values
+    only_rd = PredictorPolicy(_FixedAction([0.0]), correct=("rd",))
+    prop = only_rd.propose(retry, np.random.default_rng(0))
+    assert prop.params == pytest.approx({"rc": 1.0, "fu": 0.7, "rd": 1.0})
+    with pytest.raises(TypeError, match="predict"):
+        PredictorPolicy(object())

@@ -46,6 +46,34 @@ def test_sim_speed_quick(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> None:
+    from benchmarks import rl_train
+
+    args = rl_train.Args(algo="sac", budget=4, chunk=2, n_envs=1, out_dir=tmp_path)
+    state = rl_train.train(args)
+    # every step is a pour, and so is every reset (the first and one per finished episode)
+    assert state["pours"] >= state["steps"] + 1 >= 5
+    lines = (tmp_path / "sac" / "progress.jsonl").read_text().splitlines()
+    assert len(lines) == state["chunks"] >= 2
+    # a larger budget continues from the checkpoint (the replay buffer comes back too)
+    more = rl_train.train(
+        rl_train.Args(algo="sac", budget=state["pours"] + 1, chunk=2, n_envs=1, out_dir=tmp_path)
+    )
+    assert more["steps"] > state["steps"] and more["chunks"] == state["chunks"] + 1
+    assert more["pours"] > state["pours"]
+    with pytest.raises(ValueError, match="n_envs must stay 1"):
+        rl_train.train(rl_train.Args(algo="sac", budget=10**6, n_envs=2, out_dir=tmp_path))
+    # the trained agent is a RetryPolicy; the retry benchmark reports its training budget
+    policy = rl_train.load_policy("sac", tmp_path)
+    assert policy.name == f"rl-sac-{more['pours']}p" and policy.training_pours == more["pours"]
+    out = retry_policies.run(
+        retry_policies.Args(quick=True, out_dir=tmp_path, policies=()), extra_policies={policy.name: policy}
+    )
+    assert out["policies"][policy.name]["simulator_calls_training"] == more["pours"]
+    assert out["policies"][policy.name]["coverage"]["rate"] == 1.0
+
+
+@pytest.mark.slow
 def test_ppo_trains_on_the_env_a_few_steps() -> None:
     import gymnasium as gym
     from stable_baselines3 import PPO

@@ -64,8 +64,10 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
     - ``render_mode`` (None, "rgb_array", "human").
     - ``width``/``height`` (int): rendered frame size.
 
-    ``info`` holds every outcome field and the simulation diagnostics of the last pour
-    (see ``pouring_env.sim.result_record``), plus ``action_clipped`` and ``clipped_variables``.
+    ``env.unwrapped.pour_count`` counts the simulations run (resets included), the budget an
+    RL agent's training spent. ``info`` holds every outcome field and the simulation diagnostics
+    of the last pour (see ``pouring_env.sim.result_record``), plus ``action_clipped`` and
+    ``clipped_variables``.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 25}  # noqa: RUF012 (gymnasium API)
@@ -116,11 +118,14 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
         self._last_pour: Pour | None = None
         self._retries_left = 0
         self._viewer: Any = None
+        self.pour_count = 0
+        """simulations run by this env so far (resets included): the simulator budget"""
 
     # ------------------------------------------------------------------ helpers
     def _pour(self, params: PourParams) -> PourResult:
         seed = int(self.np_random.integers(0, 2**31 - 1))
         result, pour = run_pour(params, seed, self.sim_config, N_FULL)
+        self.pour_count += 1
         self._last, self._last_pour = result, pour
         if self.render_mode == "human":
             self.render()

@@ -1,0 +1,254 @@
+"""Train stable-baselines3 PPO or SAC on ``PouringSpill-v0`` under a recorded simulator budget.
+
+Every env step is a simulated pour (about 1 s on one core here), so the budget is counted in
+pours, resets included (``env.unwrapped.pour_count``), and stops training once spent. Episodes
+start from the spill scenarios of ``data/train``, the pours the causal agent learned from (the
+first pour is simulated again, so it may not spill; then the step's pour is judged as usual).
+Actions are rescaled to [-1, 1] (``RescaleAction``); the agent sets all of RC, FU, RD.
+
+Training runs in chunks of ``chunk`` env steps; after each one the model (and SAC's replay
+buffer) is saved atomically with ``state.json`` and a line of ``progress.jsonl`` (pours so far,
+episodes, success rate of the chunk's episodes). A killed run continues from the last chunk with
+the same command; a larger ``--budget`` continues a finished one. The trained agent is evaluated
+by the retry benchmark: ``python -m benchmarks.retry_policies --policies rl-ppo rl-sac ...``.
+
+Run: ``python -m benchmarks.rl_train --algo ppo --budget 3000`` (see Args).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+import tyro
+from gymnasium.wrappers import RescaleAction
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+from tqdm.auto import tqdm
+
+import pouring_env  # noqa: F401  (registers PouringSpill-v0)
+from causal_agent.policy import PredictorPolicy
+from pouring_env.dataset import load_dataset
+from pouring_env.params import PARAM_NAMES
+
+ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
+DEFAULT_DIR = Path("benchmarks/results/rl")
+
+
+@dataclass
+class Args:
+    algo: Literal["ppo", "sac"] = "ppo"
+    budget: int = 3000
+    """simulator calls (pours, resets included) training may spend in all"""
+    chunk: int = 256
+    """env steps between checkpoints"""
+    n_envs: int = 2
+    """parallel envs (one process each)"""
+    seed: int = 0
+    max_retries: int = 5
+    change_cost: float = 0.1
+    scenarios: Path = Path("data/train")
+    out_dir: Path = DEFAULT_DIR
+    """checkpoints go to out_dir/algo"""
+
+
+class TrainingScenarios(gym.Wrapper):
+    """Start each episode from a scenario drawn from ``scenarios`` (rows of rc, fu, rd)."""
+
+    def __init__(self, env: gym.Env, scenarios: np.ndarray, seed: int) -> None:
+        super().__init__(env)
+        self.scenarios = np.asarray(scenarios, dtype=float)
+        if self.scenarios.ndim != 2 or self.scenarios.shape[1] != 3 or len(self.scenarios) == 0:
+            raise ValueError("scenarios must be a non-empty (n, 3) array of rc, fu, rd")
+        self._rng = np.random.default_rng(seed)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng([seed, 1])
+        row = self.scenarios[self._rng.integers(len(self.scenarios))]
+        params = dict(zip(PARAM_NAMES, map(float, row), strict=True))
+        return self.env.reset(seed=seed, options={**(options or {}), "params": params})
+
+
+def make_env(scenarios: np.ndarray, seed: int, max_retries: int, change_cost: float) -> gym.Env:
+    env = gym.make("PouringSpill-v0", max_retries=max_retries, change_cost=change_cost)
+    env = TrainingScenarios(env, scenarios, seed)
+    env = RescaleAction(env, np.float32(-1.0), np.float32(1.0))
+    return Monitor(env)
+
+
+def _env_factory(scenarios: np.ndarray, seed: int, max_retries: int, change_cost: float):
+    return lambda: make_env(scenarios, seed, max_retries, change_cost)
+
+
+def new_model(algo: str, env: VecEnv, seed: int) -> BaseAlgorithm:
+    """Small networks and short horizons: episodes last at most a few retries, and the budget is
+    a few thousand steps, so a discount of 0.9 and updates after every few hundred steps."""
+    if algo == "ppo":
+        return PPO(
+            "MlpPolicy",
+            env,
+            n_steps=64,
+            batch_size=64,
+            n_epochs=10,
+            learning_rate=3e-4,
+            gamma=0.9,
+            ent_coef=0.0,
+            policy_kwargs={"net_arch": [64, 64]},
+            seed=seed,
+            device="cpu",
+        )
+    return SAC(
+        "MlpPolicy",
+        env,
+        learning_starts=128,
+        buffer_size=20_000,
+        batch_size=64,
+        gamma=0.9,
+        train_freq=1,
+        gradient_steps=1,
+        learning_rate=3e-4,
+        policy_kwargs={"net_arch": [64, 64]},
+        seed=seed,
+        device="cpu",
+    )
+
+
+class EpisodeLog(BaseCallback):
+    """Collects finished episodes (success = the last pour did not spill) and shows progress."""
+
+    def __init__(self, bar: tqdm, pours_before: int) -> None:
+        super().__init__()
+        self.bar, self.pours_before = bar, pours_before
+        self.episodes: list[dict[str, float]] = []
+
+    def _on_step(self) -> bool:
+        for info in self.locals["infos"]:
+            if "episode" in info:
+                self.episodes.append(
+                    {
+                        "return": float(info["episode"]["r"]),
+                        "length": int(info["episode"]["l"]),
+                        "success": float(not info["spilled"]),
+                    }
+                )
+        self.bar.update(self.training_env.num_envs)
+        return True
+
+
+def _save(model: BaseAlgorithm, algo_dir: Path, state: dict[str, Any]) -> None:
+    """Model, replay buffer and state, each written to a temporary file and renamed."""
+    tmp = algo_dir / "model.tmp.zip"
+    model.save(tmp)
+    os.replace(tmp, algo_dir / "model.zip")
+    if isinstance(model, SAC):
+        tmpb = algo_dir / "replay_buffer.tmp.pkl"
+        model.save_replay_buffer(tmpb)
+        os.replace(tmpb, algo_dir / "replay_buffer.pkl")
+    tmps = algo_dir / "state.tmp.json"
+    tmps.write_text(json.dumps(state, indent=2) + "\n")
+    os.replace(tmps, algo_dir / "state.json")
+
+
+def train(args: Args) -> dict[str, Any]:
+    if args.budget < 1 or args.chunk < 1 or args.n_envs < 1:
+        raise ValueError("budget, chunk and n_envs must be >= 1")
+    algo_dir = args.out_dir / args.algo
+    algo_dir.mkdir(parents=True, exist_ok=True)
+    state_path = algo_dir / "state.json"
+    state: dict[str, Any] = (
+        json.loads(state_path.read_text())
+        if state_path.exists()
+        else {"algo": args.algo, "pours": 0, "steps": 0, "episodes": 0, "wall_s": 0.0, "chunks": 0}
+    )
+    if state.get("n_envs", args.n_envs) != args.n_envs:
+        raise ValueError(
+            f"n_envs must stay {state['n_envs']} to resume {algo_dir} (the replay buffer and "
+            f"rollouts are per env), got {args.n_envs}; use another --out-dir for a new run"
+        )
+    state["n_envs"] = args.n_envs
+    if state["pours"] >= args.budget:
+        print(f"{args.algo}: budget {args.budget} already spent ({state['pours']} pours)")
+        return state
+    df = load_dataset(args.scenarios)
+    scenarios = df.loc[df["spilled"], list(PARAM_NAMES)].to_numpy()
+    # each start of this command gets its own env seeds, so a resumed run does not replay pours
+    base = args.seed * 1000 + state["chunks"]
+    fns = [_env_factory(scenarios, base + i, args.max_retries, args.change_cost) for i in range(args.n_envs)]
+    venv: VecEnv = SubprocVecEnv(fns) if args.n_envs > 1 else DummyVecEnv(fns)
+    venv.seed(base)
+    cls = ALGOS[args.algo]
+    if (algo_dir / "model.zip").exists():
+        model = cls.load(algo_dir / "model.zip", env=venv, device="cpu")
+        if isinstance(model, SAC) and (algo_dir / "replay_buffer.pkl").exists():
+            model.load_replay_buffer(algo_dir / "replay_buffer.pkl")
+    else:
+        model = new_model(args.algo, venv, args.seed)
+    bar = tqdm(total=args.budget, initial=state["pours"], desc=f"{args.algo} pours", unit="pour")
+    progress = algo_dir / "progress.jsonl"
+    try:
+        while state["pours"] < args.budget:
+            pours_before = sum(venv.get_attr("pour_count"))
+            log = EpisodeLog(bar, pours_before)
+            t0 = time.perf_counter()
+            model.learn(
+                total_timesteps=args.chunk, reset_num_timesteps=False, callback=log, progress_bar=False
+            )
+            pours = sum(venv.get_attr("pour_count")) - pours_before
+            eps = log.episodes
+            state["pours"] += pours
+            state["steps"] = int(model.num_timesteps)
+            state["episodes"] += len(eps)
+            state["wall_s"] += time.perf_counter() - t0
+            state["chunks"] += 1
+            state["args"] = {k: str(v) for k, v in asdict(args).items()}
+            line = {
+                "chunk": state["chunks"],
+                "pours": state["pours"],
+                "steps": state["steps"],
+                "episodes": len(eps),
+                "success_rate": float(np.mean([e["success"] for e in eps])) if eps else None,
+                "mean_return": float(np.mean([e["return"] for e in eps])) if eps else None,
+                "mean_length": float(np.mean([e["length"] for e in eps])) if eps else None,
+                "wall_s": state["wall_s"],
+            }
+            _save(model, algo_dir, state)
+            with progress.open("a") as f:  # after the checkpoint: a line means a saved chunk
+                f.write(json.dumps(line) + "\n")
+            bar.set_postfix(success=line["success_rate"])
+    finally:
+        bar.close()
+        venv.close()
+    return state
+
+
+def load_policy(algo: str, out_dir: Path = DEFAULT_DIR) -> PredictorPolicy:
+    """The trained agent as a ``RetryPolicy``, named with the pours its training used."""
+    algo_dir = out_dir / algo
+    if not (algo_dir / "model.zip").exists():
+        raise FileNotFoundError(
+            f"no trained {algo} agent in {algo_dir}; train one: python -m benchmarks.rl_train --algo {algo}"
+        )
+    state = json.loads((algo_dir / "state.json").read_text())
+    model = ALGOS[algo].load(algo_dir / "model.zip", device="cpu")
+    max_retries = int(state.get("args", {}).get("max_retries", 5))
+    return PredictorPolicy(
+        model,
+        action_scaled=True,
+        max_retries=max_retries,
+        name=f"rl-{algo}-{state['pours']}p",
+        training_pours=int(state["pours"]),
+    )
+
+
+if __name__ == "__main__":
+    train(tyro.cli(Args))
