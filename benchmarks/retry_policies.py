@@ -19,7 +19,6 @@ import dataclasses
 import hashlib
 import json
 import time
-from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -186,7 +185,6 @@ def run(args: Args, extra_policies: dict[str, RetryPolicy] | None = None) -> dic
             if not rec["declined"]:
                 ep.state = _retry_state(ep, rec, args.max_retries)
 
-    propose_time: dict[str, float] = defaultdict(float)
     with records_path.open("a") as sink:
         for attempt in range(1, args.max_retries + 1):
             active = [ep for ep in episodes.values() if not ep.done and len(ep.attempts) == attempt - 1]
@@ -197,9 +195,7 @@ def run(args: Args, extra_policies: dict[str, RetryPolicy] | None = None) -> dic
             for ep in active:
                 policy = policies[ep.policy]
                 rng = np.random.default_rng([ep.seed, ep.trial, attempt])
-                t0 = time.perf_counter()
                 prop: Proposal = policy.propose(ep.state, rng)
-                propose_time[ep.policy] += time.perf_counter() - t0
                 base = {"policy": ep.policy, "seed": ep.seed, "trial": ep.trial, "attempt": attempt}
                 if prop.params is None:
                     rec = {**base, "declined": True, "success": False, "reason": prop.reason}
@@ -243,11 +239,28 @@ def run(args: Args, extra_policies: dict[str, RetryPolicy] | None = None) -> dic
         training[name] = (
             declared if declared is not None else 0 if name.startswith(STOCHASTIC) else model_rows
         )
-    return summarize(args, episodes, propose_time, training)
+    latency = {
+        name: proposal_latency_ms(p, [ep.original for ep in episodes.values()])
+        for name, p in policies.items()
+    }
+    return summarize(args, episodes, latency, training)
+
+
+def proposal_latency_ms(policy: RetryPolicy, trials: list[FailedTrial], n: int = 20) -> float:
+    """Median wall time of one proposal (no simulation), over up to ``n`` distinct trials; timed
+    apart from the pours, so a resumed run reports it too."""
+    unique = list(dict.fromkeys(trials))[:n]
+    rng = np.random.default_rng(0)
+    times = []
+    for trial in unique:
+        t0 = time.perf_counter()
+        policy.propose(trial, rng)
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times) * 1e3) if times else float("nan")
 
 
 def summarize(
-    args: Args, episodes: dict, propose_time: dict[str, float], training_pours: dict[str, int]
+    args: Args, episodes: dict, latency_ms: dict[str, float], training_pours: dict[str, int]
 ) -> dict[str, Any]:
     rng = np.random.default_rng(0)
     results: dict[str, Any] = {}
@@ -275,7 +288,7 @@ def summarize(
             "simulator_calls_evaluation": calls,
             # model-based policies share the shipped model, fitted on the training set's pours
             "simulator_calls_training": training_pours.get(name, 0),
-            "proposal_time_s": propose_time.get(name),
+            "proposal_ms": latency_ms.get(name),
         }
     out = {
         "command": command_line(),
@@ -298,6 +311,10 @@ def summarize(
     return out
 
 
+def _ms(x: float | None) -> str:
+    return "-" if x is None or not np.isfinite(x) else f"{x:.1f}"
+
+
 def markdown(out: dict[str, Any]) -> str:
     k = out["max_retries"]
     lines = [
@@ -306,8 +323,8 @@ def markdown(out: dict[str, Any]) -> str:
         + f"; command: `{out['command']}`",
         "",
         f"| policy | coverage | first-retry success (95% CI) | success within {k} | given a proposal | "
-        "mean change | sim calls (evaluation) | sim calls (training) |",
-        "|---|---|---|---|---|---|---|---|",
+        "mean change | sim calls (evaluation) | sim calls (training) | ms per proposal |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r in out["policies"].items():
         fr = r["first_retry_success"]
@@ -319,7 +336,7 @@ def markdown(out: dict[str, Any]) -> str:
             f"({100 * fr['ci'][0]:.1f}-{100 * fr['ci'][1]:.1f}) | {100 * sk['rate']:.1f}% | "
             f"{'-' if given is None else f'{100 * given:.1f}%'} | "
             f"{'-' if change is None else f'{change:.3f}'} | {r['simulator_calls_evaluation']} | "
-            f"{r['simulator_calls_training']} |"
+            f"{r['simulator_calls_training']} | {_ms(r.get('proposal_ms'))} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -26,7 +26,10 @@ def test_retry_benchmark_quick(tmp_path: Path) -> None:
         retry_policies.Args(quick=True, out_dir=tmp_path, policies=("causal-rd", "random-rd"))
     )
     assert (tmp_path / "records-quick.jsonl").read_text().splitlines() == lines
-    assert again["policies"]["causal-rd"] == out["policies"]["causal-rd"] | {"proposal_time_s": None}
+    assert again["policies"]["causal-rd"] == out["policies"]["causal-rd"] | {
+        "proposal_ms": again["policies"]["causal-rd"]["proposal_ms"]
+    }
+    assert out["policies"]["causal-rd"]["proposal_ms"] > 0
 
 
 @pytest.mark.slow
