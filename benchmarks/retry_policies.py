@@ -75,8 +75,8 @@ def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
     """Policies by name: ``kind-variables[@threshold]``, e.g. ``causal-rd``, ``causal-auto@0.05``,
     ``causal-auto@0.05,0.1`` (a margin first, then the plain threshold: ``AutoCausal.thresholds``),
     ``random-fu``, ``greedy-rd``, ``bfs-rc+fu+rd``, ``corner-rc+fu+rd``; ``rl-ppo`` / ``rl-sac``
-    load the latest checkpoint of ``benchmarks.rl_train`` (named with its training pours, e.g.
-    rl-ppo-3000p)."""
+    (``rl-ppo-s1``: training seed 1) load the latest checkpoint of ``benchmarks.rl_train``
+    (named with its seed and training pours, e.g. rl-ppo-s0-3000p)."""
     spec, _, thr = name.partition("@")
     thresholds = tuple(float(t) for t in thr.split(",")) if thr else (agent.threshold,)
     threshold = thresholds[-1]
@@ -96,10 +96,11 @@ def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
         return PredictiveGreedy(agent, vars_, threshold=threshold, name=name)
     if kind == "bfs":
         return BreadthFirstSearch(agent, vars_, threshold=threshold, name=name)
-    if kind == "rl":  # the latest checkpoint of benchmarks.rl_train, named with its training pours
+    if kind == "rl":  # rl-ppo, rl-sac-s1: the latest checkpoint of benchmarks.rl_train (seed 0 default)
         from benchmarks.rl_train import load_policy
 
-        return load_policy(variables)
+        algo, _, seed = variables.partition("-s")
+        return load_policy(algo, int(seed or 0))
     raise ValueError(f"unknown policy {name!r}")
 
 

@@ -58,7 +58,7 @@ class Args:
     change_cost: float = 0.1
     scenarios: Path = Path("data/train")
     out_dir: Path = DEFAULT_DIR
-    """checkpoints go to out_dir/algo"""
+    """checkpoints go to out_dir/{algo}-s{seed}"""
 
 
 class TrainingScenarios(gym.Wrapper):
@@ -162,7 +162,7 @@ def _save(model: BaseAlgorithm, algo_dir: Path, state: dict[str, Any]) -> None:
 def train(args: Args) -> dict[str, Any]:
     if args.budget < 1 or args.chunk < 1 or args.n_envs < 1:
         raise ValueError("budget, chunk and n_envs must be >= 1")
-    algo_dir = args.out_dir / args.algo
+    algo_dir = run_dir(args.out_dir, args.algo, args.seed)
     algo_dir.mkdir(parents=True, exist_ok=True)
     state_path = algo_dir / "state.json"
     state: dict[str, Any] = (
@@ -231,12 +231,21 @@ def train(args: Args) -> dict[str, Any]:
     return state
 
 
-def load_policy(algo: str, out_dir: Path = DEFAULT_DIR) -> PredictorPolicy:
-    """The trained agent as a ``RetryPolicy``, named with the pours its training used."""
-    algo_dir = out_dir / algo
+def run_dir(out_dir: Path, algo: str, seed: int) -> Path:
+    """Where one training run lives: ``out_dir/ppo-s0`` etc."""
+    return out_dir / f"{algo}-s{seed}"
+
+
+def load_policy(algo: str, seed: int = 0, out_dir: Path = DEFAULT_DIR) -> PredictorPolicy:
+    """The trained agent as a ``RetryPolicy``, named with its seed and the pours its training
+    used (``rl-ppo-s0-3012p``)."""
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {list(ALGOS)}, got {algo!r}")
+    algo_dir = run_dir(out_dir, algo, seed)
     if not (algo_dir / "model.zip").exists():
         raise FileNotFoundError(
-            f"no trained {algo} agent in {algo_dir}; train one: python -m benchmarks.rl_train --algo {algo}"
+            f"no trained {algo} agent in {algo_dir}; train one: "
+            f"python -m benchmarks.rl_train --algo {algo} --seed {seed}"
         )
     state = json.loads((algo_dir / "state.json").read_text())
     model = ALGOS[algo].load(algo_dir / "model.zip", device="cpu")
@@ -245,7 +254,7 @@ def load_policy(algo: str, out_dir: Path = DEFAULT_DIR) -> PredictorPolicy:
         model,
         action_scaled=True,
         max_retries=max_retries,
-        name=f"rl-{algo}-{state['pours']}p",
+        name=f"rl-{algo}-s{seed}-{state['pours']}p",
         training_pours=int(state["pours"]),
     )
 

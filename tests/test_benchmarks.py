@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from benchmarks import calibration, retry_policies, sim_speed
+from benchmarks import calibration, oracle_ablation, retry_policies, sim_speed
 
 
 @pytest.mark.slow
@@ -30,6 +30,25 @@ def test_retry_benchmark_quick(tmp_path: Path) -> None:
         "proposal_ms": again["policies"]["causal-rd"]["proposal_ms"]
     }
     assert out["policies"]["causal-rd"]["proposal_ms"] > 0
+
+
+@pytest.mark.slow
+def test_oracle_ablation_tiny(tmp_path: Path) -> None:
+    args = oracle_ablation.Args(n_trials=1, grid=2, grid_reps=1, eval_reps=1, out=tmp_path / "oa.json")
+    res = oracle_ablation.main(args)
+    assert set(res["choices"]) == {
+        "model-closest",
+        "model-lowest",
+        "simulator-closest",
+        "simulator-lowest",
+        "agent-auto",
+    }
+    assert res["model_vs_simulator"]["points"] == 6  # 3 variables x 2 grid points
+    # 6 grid pours plus one judging pour per distinct choice
+    assert 6 < res["simulator_calls"] <= 11
+    lines = (tmp_path / "oa.jsonl").read_text().splitlines()
+    assert oracle_ablation.main(args)["choices"] == res["choices"]  # resumed: no new pour
+    assert (tmp_path / "oa.jsonl").read_text().splitlines() == lines
 
 
 @pytest.mark.slow
@@ -56,7 +75,7 @@ def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> No
     state = rl_train.train(args)
     # every step is a pour, and so is every reset (the first and one per finished episode)
     assert state["pours"] >= state["steps"] + 1 >= 5
-    lines = (tmp_path / "sac" / "progress.jsonl").read_text().splitlines()
+    lines = (tmp_path / "sac-s0" / "progress.jsonl").read_text().splitlines()
     assert len(lines) == state["chunks"] >= 2
     # a larger budget continues from the checkpoint (the replay buffer comes back too)
     more = rl_train.train(
@@ -67,8 +86,8 @@ def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> No
     with pytest.raises(ValueError, match="n_envs must stay 1"):
         rl_train.train(rl_train.Args(algo="sac", budget=10**6, n_envs=2, out_dir=tmp_path))
     # the trained agent is a RetryPolicy; the retry benchmark reports its training budget
-    policy = rl_train.load_policy("sac", tmp_path)
-    assert policy.name == f"rl-sac-{more['pours']}p" and policy.training_pours == more["pours"]
+    policy = rl_train.load_policy("sac", 0, tmp_path)
+    assert policy.name == f"rl-sac-s0-{more['pours']}p" and policy.training_pours == more["pours"]
     out = retry_policies.run(
         retry_policies.Args(quick=True, out_dir=tmp_path, policies=()), extra_policies={policy.name: policy}
     )
