@@ -71,13 +71,34 @@ class Args:
     """a few trials and one retry, for a smoke test"""
 
 
+MODELS_DIR = Path("benchmarks/results/models")
+
+
+def budget_agent(rows: int, data: Path = Path("data/train")) -> CausalRetryAgent:
+    """The causal agent refitted on the first ``rows`` pours of the training set (by trial
+    index): the same agent at a smaller simulator budget, e.g. an RL agent's. Fitted once (seed
+    0, the paper's DAG) and cached in ``benchmarks/results/models``."""
+    path = MODELS_DIR / f"pouring_nade_{rows}rows.pt"
+    if not path.exists():
+        df = load_dataset(data).sort_values("trial")
+        if not 0 < rows <= len(df):
+            raise ValueError(f"rows must be in [1, {len(df)}] (the pours of {data}), got {rows}")
+        fitted = CausalRetryAgent.fit(df.head(rows), seed=0)
+        fitted.model.save(path, extra={"data": str(data), "rows": rows, "dag": "paper", "seed": 0})
+    return CausalRetryAgent.load(path)
+
+
 def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
     """Policies by name: ``kind-variables[@threshold]``, e.g. ``causal-rd``, ``causal-auto@0.05``,
     ``causal-auto@0.05,0.1`` (a margin first, then the plain threshold: ``AutoCausal.thresholds``),
+    ``causal-auto~3000`` (any model-based policy, with the model fitted on 3000 training pours),
     ``random-fu``, ``greedy-rd``, ``bfs-rc+fu+rd``, ``corner-rc+fu+rd``; ``rl-ppo`` / ``rl-sac``
     (``rl-ppo-s1``: training seed 1) load the latest checkpoint of ``benchmarks.rl_train``
     (named with its seed and training pours, e.g. rl-ppo-s0-3000p)."""
-    spec, _, thr = name.partition("@")
+    base, _, rows = name.partition("~")
+    if rows:  # causal-auto~3000: the model fitted on the first 3000 training pours
+        agent = budget_agent(int(rows))
+    spec, _, thr = base.partition("@")
     thresholds = tuple(float(t) for t in thr.split(",")) if thr else (agent.threshold,)
     threshold = thresholds[-1]
     kind, _, variables = spec.partition("-")
@@ -237,6 +258,8 @@ def run(args: Args, extra_policies: dict[str, RetryPolicy] | None = None) -> dic
     training = {}
     for name, policy in policies.items():
         declared = getattr(policy, "training_pours", None)
+        if declared is None and "~" in name:
+            declared = int(name.partition("~")[2])
         training[name] = (
             declared if declared is not None else 0 if name.startswith(STOCHASTIC) else model_rows
         )

@@ -115,7 +115,7 @@ def new_model(algo: str, env: VecEnv, seed: int) -> BaseAlgorithm:
         batch_size=64,
         gamma=0.9,
         train_freq=1,
-        gradient_steps=1,
+        gradient_steps=-1,  # one update per transition collected, with every env
         learning_rate=3e-4,
         policy_kwargs={"net_arch": [64, 64]},
         seed=seed,
