@@ -166,13 +166,16 @@ class BreadthFirstSearch:
 
 class AutoCausal:
     """The causal agent choosing the variable itself: it analyses RD, FU and RC and takes the
-    alternative with the smallest normalized change; when no single variable has one, it falls
+    alternative with the smallest normalized change; when no single variable has one (and the
+    spill was not already unlikely, when it repeats the action: the paper's example 2), it falls
     back to changing two: the best RD alternative after setting FU to the agent's FU proposal at a
     relaxed threshold (or, failing that, RD after lowering FU to its minimum).
 
-    ``thresholds`` (default: the agent's threshold alone) are tried in order for the single
-    variable step, e.g. ``(0.05, 0.1)``: an alternative with a margin below the agent's
-    threshold when one exists, else one just under it. The two-variable fallback uses the last.
+    ``thresholds`` (default: the agent's threshold alone) are tried in order, each through the
+    whole rule (one variable, then two), e.g. ``(0.03, 0.1)``: a retry predicted to spill with
+    probability under 0.03 if one or two changed variables reach it, else one under 0.1. A
+    margin under the agent's threshold absorbs model error at the selected value, which the
+    closest-value selection otherwise meets head on.
     """
 
     def __init__(
@@ -185,25 +188,33 @@ class AutoCausal:
             raise ValueError(f"thresholds must be in (0, 1], got {self.thresholds}")
 
     def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
-        for threshold in self.thresholds[:-1]:
-            margin = self.agent.propose(trial, variables=("rd", "fu", "rc"), threshold=threshold)
-            if margin.params is not None and margin.changed:  # a change, not "repeat unchanged"
-                return margin
-        single = self.agent.propose(trial, variables=("rd", "fu", "rc"), threshold=self.thresholds[-1])
-        if single.params is not None:  # an alternative, or repeat unchanged when already likely
-            return single
-        # two variables: pick FU (relaxed to chance level), then RD in that context
+        reasons = []
+        for threshold in self.thresholds:
+            single = self.agent.propose(trial, variables=("rd", "fu", "rc"), threshold=threshold)
+            if single.params is not None:  # an alternative, or repeat unchanged when already likely
+                return single
+            pair = self._fu_then_rd(trial, threshold)
+            if pair is not None:
+                return pair
+            reasons.append(f"at {threshold}: {single.reason}")
+        return Proposal.none(
+            "no single variable works and two-variable fallback failed; " + "; ".join(reasons)
+        )
+
+    def _fu_then_rd(self, trial: FailedTrial, threshold: float) -> Proposal | None:
+        """Two variables: FU (its alternative at chance level, else its minimum), then the RD
+        alternative in that context."""
         fu_exp = self.agent.explain(trial, variables=("fu",), threshold=0.5)["fu"].alternative
         fu_new = fu_exp.value if fu_exp.value is not None else PARAM_RANGES["fu"][0]
         # RV scales with the load: the retry's expected RV in the new context
         rv_new = trial.rv * fu_new / trial.fu if trial.fu > 0 else trial.rv
         moved = FailedTrial(trial.rc, fu_new, trial.rd, float(np.clip(rv_new, 0, 2)), True)
-        rd_alt = self.agent.explain(moved, variables=("rd",), threshold=self.thresholds[-1])["rd"].alternative
+        rd_alt = self.agent.explain(moved, variables=("rd",), threshold=threshold)["rd"].alternative
         if rd_alt.value is None:
-            return Proposal.none(f"no single variable works ({single.reason}); two-variable fallback failed")
+            return None
         return Proposal.change(
             trial,
-            reason="two variables: fu then rd",
+            reason=f"two variables: fu then rd (P(S) {rd_alt.probability:.3f})",
             predicted_spill=rd_alt.probability,
             fu=fu_new,
             rd=rd_alt.value,
