@@ -150,3 +150,21 @@ def test_predictor_policy_maps_scaled_actions_to_ranges() -> None:
     assert prop.params == pytest.approx({"rc": 1.0, "fu": 0.7, "rd": 1.0})
     with pytest.raises(TypeError, match="predict"):
         PredictorPolicy(object())
+
+
+def test_auto_threshold_chain_prefers_the_margin(agent: CausalRetryAgent) -> None:
+    rng = np.random.default_rng(0)
+    chain = AutoCausal(agent, thresholds=(0.03, 0.1))
+    plain = AutoCausal(agent)
+    for trial in (EXAMPLE_1, FailedTrial(rc=0.9, fu=0.8, rd=0.8, rv=0.85), FailedTrial(1.2, 0.95, 0.6, 0.8)):
+        margin = agent.propose(trial, threshold=0.03)
+        got = chain.propose(trial, rng)
+        assert got.params is not None and got.predicted_spill is not None
+        if margin.params is not None:  # a single variable clears the margin: the chain takes it
+            assert got == margin
+        else:
+            assert got.predicted_spill < 0.1
+        if got.predicted_spill >= 0.03:  # relaxed only when no 1- or 2-variable retry clears 0.03
+            assert got == plain.propose(trial, rng)
+    with pytest.raises(ValueError, match="thresholds"):
+        AutoCausal(agent, thresholds=(0.0, 0.1))
