@@ -28,6 +28,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+import torch
 import tyro
 from matplotlib.ticker import MaxNLocator
 from tqdm.auto import tqdm
@@ -271,16 +272,21 @@ def run(args: Args, extra_policies: dict[str, RetryPolicy] | None = None) -> dic
 
 
 def proposal_latency_ms(policy: RetryPolicy, trials: list[FailedTrial], n: int = 20) -> float:
-    """Median wall time of one proposal (no simulation), over up to ``n`` distinct trials; timed
-    apart from the pours, so a resumed run reports it too."""
+    """Median wall time of one proposal (no simulation, one torch thread), over up to ``n``
+    distinct trials; timed apart from the pours, so a resumed run reports it too."""
     unique = list(dict.fromkeys(trials))[:n]
     rng = np.random.default_rng(0)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as benchmarks.agent_speed: comparable on a loaded machine
     times = []
-    for trial in unique:
-        t0 = time.perf_counter()
-        policy.propose(trial, rng)
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times) * 1e3) if times else float("nan")
+    try:
+        for trial in [unique[0], *unique] if unique else []:  # the first call warms up
+            t0 = time.perf_counter()
+            policy.propose(trial, rng)
+            times.append(time.perf_counter() - t0)
+    finally:
+        torch.set_num_threads(threads)
+    return float(np.median(times[1:]) * 1e3) if times else float("nan")
 
 
 def summarize(

@@ -26,6 +26,7 @@ from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
+import torch
 import tyro
 from gymnasium.wrappers import RescaleAction
 from stable_baselines3 import PPO, SAC
@@ -179,6 +180,7 @@ def train(args: Args) -> dict[str, Any]:
     if state["pours"] >= args.budget:
         print(f"{args.algo}: budget {args.budget} already spent ({state['pours']} pours)")
         return state
+    torch.set_num_threads(1)  # the pours are the work; torch's own threads would only contend
     df = load_dataset(args.scenarios)
     scenarios = df.loc[df["spilled"], list(PARAM_NAMES)].to_numpy()
     # each start of this command gets its own env seeds, so a resumed run does not replay pours
