@@ -230,7 +230,34 @@ def train(args: Args) -> dict[str, Any]:
     finally:
         bar.close()
         venv.close()
+    plot_progress(args.out_dir)
     return state
+
+
+def plot_progress(out_dir: Path = DEFAULT_DIR) -> Path:
+    """Training curves of every run under ``out_dir``: the success rate of each chunk's episodes
+    (within ``max_retries`` retries, on training scenarios) against the pours spent so far."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for progress in sorted(out_dir.glob("*/progress.jsonl")):
+        lines = [json.loads(x) for x in progress.read_text().splitlines() if x.strip()]
+        pts = [(x["pours"], x["success_rate"]) for x in lines if x["success_rate"] is not None]
+        if pts:
+            ax.plot(*zip(*pts, strict=True), "o-", label=progress.parent.name)
+    ax.set_xlabel("simulator calls spent on training (pours, resets included)")
+    ax.set_ylabel("episode success rate in the chunk")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    path = out_dir / "progress.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def run_dir(out_dir: Path, algo: str, seed: int) -> Path:
