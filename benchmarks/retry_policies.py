@@ -244,6 +244,7 @@ def run(args: Args, extra_policies: dict[str, RetryPolicy] | None = None) -> dic
                     "rd": prop.params["rd"],
                     "rv": float(out.get("rv", ep.state.rv)),
                     "spilled_fraction": float(out.get("spilled_fraction", float("nan"))),
+                    "wall_s": float(out.get("wall_time_s", float("nan"))),
                     "changed": list(prop.changed),
                     "change": prop.normalized_change(ep.original),
                     "predicted_spill": prop.predicted_spill,
@@ -256,7 +257,8 @@ def run(args: Args, extra_policies: dict[str, RetryPolicy] | None = None) -> dic
                 bar.update(1)
             bar.close()
     model_rows = int(agent.model.extra.get("rows", 0))
-    training = {}
+    train_walls = load_dataset(Path(agent.model.extra.get("data", "data/train"))).sort_values("trial")
+    training, training_wall = {}, {}
     for name, policy in policies.items():
         declared = getattr(policy, "training_pours", None)
         if declared is None and "~" in name:
@@ -264,11 +266,16 @@ def run(args: Args, extra_policies: dict[str, RetryPolicy] | None = None) -> dic
         training[name] = (
             declared if declared is not None else 0 if name.startswith(STOCHASTIC) else model_rows
         )
+        # model-based: the one-core simulation time of the pours the model learned from
+        wall = getattr(policy, "training_wall_s", None)
+        training_wall[name] = (
+            float(wall) if wall is not None else float(train_walls["wall_time_s"].head(training[name]).sum())
+        )
     latency = {
         name: proposal_latency_ms(p, [ep.original for ep in episodes.values()])
         for name, p in policies.items()
     }
-    return summarize(args, episodes, latency, training)
+    return summarize(args, episodes, latency, training, training_wall, float(df["wall_time_s"].median()))
 
 
 def proposal_latency_ms(policy: RetryPolicy, trials: list[FailedTrial], n: int = 20) -> float:
@@ -289,11 +296,24 @@ def proposal_latency_ms(policy: RetryPolicy, trials: list[FailedTrial], n: int =
     return float(np.median(times[1:]) * 1e3) if times else float("nan")
 
 
+def _measured(attempt: dict[str, Any]) -> bool:
+    return bool(np.isfinite(attempt.get("wall_s", np.nan)))
+
+
 def summarize(
-    args: Args, episodes: dict, latency_ms: dict[str, float], training_pours: dict[str, int]
+    args: Args,
+    episodes: dict,
+    latency_ms: dict[str, float],
+    training_pours: dict[str, int],
+    training_wall_s: dict[str, float] | None = None,
+    fallback_pour_s: float = float("nan"),
 ) -> dict[str, Any]:
     rng = np.random.default_rng(0)
     results: dict[str, Any] = {}
+    # records from before pours' wall times were kept: estimated at the median measured pour
+    # (of these records, or else of the evaluation dataset's own pours)
+    walls = [a["wall_s"] for ep in episodes.values() for a in ep.attempts if _measured(a)]
+    median_pour_s = float(np.median(walls)) if walls else fallback_pour_s
     for name in args.policies:
         eps = [ep for ep in episodes.values() if ep.policy == name]
         if not eps:
@@ -308,6 +328,11 @@ def summarize(
         given = first_ok[covered == 1]
         changes = np.array([a["change"] for a in first if a is not None and not a["declined"]])
         calls = sum(sum(1 for a in ep.attempts if not a["declined"]) for ep in eps)
+        poured = [a for ep in eps for a in ep.attempts if not a["declined"]]
+        unmeasured = sum(1 for a in poured if not _measured(a))
+        sim_wall = sum(a["wall_s"] for a in poured if _measured(a))
+        proposals = sum(len(ep.attempts) for ep in eps)
+        ms = latency_ms.get(name)
         results[name] = {
             "episodes": len(eps),
             "coverage": {"rate": float(covered.mean()), "ci": bootstrap_mean_ci(covered, rng)},
@@ -318,7 +343,13 @@ def summarize(
             "simulator_calls_evaluation": calls,
             # model-based policies share the shipped model, fitted on the training set's pours
             "simulator_calls_training": training_pours.get(name, 0),
-            "proposal_ms": latency_ms.get(name),
+            "proposal_ms": ms,
+            # one-core simulation time of the evaluation pours plus the proposals' compute
+            "wall_s_evaluation": sim_wall
+            + unmeasured * median_pour_s
+            + (proposals * ms / 1e3 if ms is not None and np.isfinite(ms) else 0.0),
+            "wall_s_evaluation_estimated_pours": unmeasured,
+            "wall_s_training": (training_wall_s or {}).get(name),
         }
     out = {
         "command": command_line(),
@@ -330,7 +361,10 @@ def summarize(
         "note": "training simulator calls: the pours of the shipped model's training set, shared by "
         "every model-based policy (causal, greedy, bfs); RL agents and user policies report their "
         "own through a training_pours attribute (without one, a user policy is counted like the "
-        "model-based ones unless its name starts with 'random')",
+        "model-based ones unless its name starts with 'random'). Wall times: one-core simulation "
+        "time of the pours (training: the training set's pours, or the RL run's wall time, "
+        "learning included) plus the proposals' compute; wall_s_evaluation_estimated_pours "
+        "pours recorded before wall times were kept count at the median measured pour",
         "policies": results,
     }
     stem = "results-quick" if args.quick else "results"
@@ -345,6 +379,10 @@ def _ms(x: float | None) -> str:
     return "-" if x is None or not np.isfinite(x) else f"{x:.1f}"
 
 
+def _scaled(x: float | None, unit: float) -> str:
+    return "-" if x is None or not np.isfinite(x) else f"{x / unit:.2f}"
+
+
 def markdown(out: dict[str, Any]) -> str:
     k = out["max_retries"]
     lines = [
@@ -353,8 +391,9 @@ def markdown(out: dict[str, Any]) -> str:
         + f"; command: `{out['command']}`",
         "",
         f"| policy | coverage | first-retry success (95% CI) | success within {k} | given a proposal | "
-        "mean change | sim calls (evaluation) | sim calls (training) | ms per proposal |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "mean change | sim calls (evaluation) | sim calls (training) | ms per proposal | "
+        "wall, evaluation (min) | wall, training (h) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r in out["policies"].items():
         fr = r["first_retry_success"]
@@ -366,7 +405,8 @@ def markdown(out: dict[str, Any]) -> str:
             f"({100 * fr['ci'][0]:.1f}-{100 * fr['ci'][1]:.1f}) | {100 * sk['rate']:.1f}% | "
             f"{'-' if given is None else f'{100 * given:.1f}%'} | "
             f"{'-' if change is None else f'{change:.3f}'} | {r['simulator_calls_evaluation']} | "
-            f"{r['simulator_calls_training']} | {_ms(r.get('proposal_ms'))} |"
+            f"{r['simulator_calls_training']} | {_ms(r.get('proposal_ms'))} | "
+            f"{_scaled(r.get('wall_s_evaluation'), 60)} | {_scaled(r.get('wall_s_training'), 3600)} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -285,6 +285,7 @@ def load_policy(algo: str, seed: int = 0, out_dir: Path = DEFAULT_DIR) -> Predic
         max_retries=max_retries,
         name=f"rl-{algo}-s{seed}-{state['pours']}p",
         training_pours=int(state["pours"]),
+        training_wall_s=float(state["wall_s"]),
     )
 
 

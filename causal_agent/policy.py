@@ -180,6 +180,7 @@ class PredictorPolicy:
         max_retries: The training env's ``max_retries`` (fills unknown retries left).
         name: Policy name in benchmarks.
         training_pours: Simulator calls spent on training (reported by the retry benchmark).
+        training_wall_s: Wall time of that training, in seconds (reported too).
         deterministic: Use the policy's mean action.
     """
 
@@ -191,6 +192,7 @@ class PredictorPolicy:
         max_retries: int = 5,
         name: str = "rl",
         training_pours: int | None = None,
+        training_wall_s: float | None = None,
         deterministic: bool = True,
     ) -> None:
         if not callable(getattr(predictor, "predict", None)):
@@ -201,6 +203,7 @@ class PredictorPolicy:
         self.max_retries = max_retries
         self.name = name
         self.training_pours = training_pours
+        self.training_wall_s = training_wall_s
         self.deterministic = deterministic
 
     def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:

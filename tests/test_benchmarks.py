@@ -26,10 +26,20 @@ def test_retry_benchmark_quick(tmp_path: Path) -> None:
         retry_policies.Args(quick=True, out_dir=tmp_path, policies=("causal-rd", "random-rd"))
     )
     assert (tmp_path / "records-quick.jsonl").read_text().splitlines() == lines
-    assert again["policies"]["causal-rd"] == out["policies"]["causal-rd"] | {
-        "proposal_ms": again["policies"]["causal-rd"]["proposal_ms"]
+    timed = ("proposal_ms", "wall_s_evaluation")  # proposal latency is timed again
+    first, resumed = out["policies"]["causal-rd"], again["policies"]["causal-rd"]
+    assert {k: v for k, v in resumed.items() if k not in timed} == {
+        k: v for k, v in first.items() if k not in timed
     }
-    assert out["policies"]["causal-rd"]["proposal_ms"] > 0
+    assert first["proposal_ms"] > 0
+    # wall times: every pour measured; proposal compute adds a little on a resumed run too
+    pours_s = sum(json.loads(x).get("wall_s", 0.0) for x in lines if '"policy": "causal-rd"' in x)
+    assert first["wall_s_evaluation_estimated_pours"] == 0
+    assert pours_s > 0 and first["wall_s_evaluation"] == pytest.approx(pours_s, rel=0.5)
+    assert resumed["wall_s_evaluation"] > pours_s
+    # training: the shipped model's 6000 training pours (about 1 s each) and none for random
+    assert 3000 < first["wall_s_training"] < 20000
+    assert out["policies"]["random-rd"]["wall_s_training"] == 0
 
 
 @pytest.mark.slow
@@ -92,6 +102,7 @@ def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> No
         retry_policies.Args(quick=True, out_dir=tmp_path, policies=()), extra_policies={policy.name: policy}
     )
     assert out["policies"][policy.name]["simulator_calls_training"] == more["pours"]
+    assert out["policies"][policy.name]["wall_s_training"] == pytest.approx(more["wall_s"])
     assert out["policies"][policy.name]["coverage"]["rate"] == 1.0
 
 
