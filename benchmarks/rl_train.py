@@ -127,9 +127,10 @@ def new_model(algo: str, env: VecEnv, seed: int) -> BaseAlgorithm:
 class EpisodeLog(BaseCallback):
     """Collects finished episodes (success = the last pour did not spill) and shows progress."""
 
-    def __init__(self, bar: tqdm, pours_before: int) -> None:
+    def __init__(self, bar: tqdm, offset: int) -> None:
+        """``offset``: the run's pours in earlier chunks minus the envs' own count at this start."""
         super().__init__()
-        self.bar, self.pours_before = bar, pours_before
+        self.bar, self.offset = bar, offset
         self.episodes: list[dict[str, float]] = []
 
     def _on_step(self) -> bool:
@@ -142,7 +143,10 @@ class EpisodeLog(BaseCallback):
                         "success": float(not info["spilled"]),
                     }
                 )
-        self.bar.update(self.training_env.num_envs)
+        # the bar counts pours, resets included, as the budget does
+        pours = self.offset + sum(self.training_env.get_attr("pour_count"))
+        if pours > self.bar.n:
+            self.bar.update(pours - self.bar.n)
         return True
 
 
@@ -200,7 +204,7 @@ def train(args: Args) -> dict[str, Any]:
     try:
         while state["pours"] < args.budget:
             pours_before = sum(venv.get_attr("pour_count"))
-            log = EpisodeLog(bar, pours_before)
+            log = EpisodeLog(bar, state["pours"] - pours_before)
             t0 = time.perf_counter()
             model.learn(
                 total_timesteps=args.chunk, reset_num_timesteps=False, callback=log, progress_bar=False
