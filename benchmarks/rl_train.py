@@ -246,17 +246,21 @@ def plot_progress(out_dir: Path = DEFAULT_DIR) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 4))
     for progress in sorted(out_dir.glob("*/progress.jsonl")):
         lines = [json.loads(x) for x in progress.read_text().splitlines() if x.strip()]
-        pts = [(x["pours"], x["success_rate"]) for x in lines if x["success_rate"] is not None]
-        if pts:
-            ax.plot(*zip(*pts, strict=True), "o-", label=progress.parent.name)
-    ax.set_xlabel("simulator calls spent on training (pours, resets included)")
+        done = [x for x in lines if x["success_rate"] is not None]
+        if done:
+            pours = [x["pours"] for x in done]
+            ax.plot(pours, [x["success_rate"] for x in done], "o-", label=progress.parent.name)
+            bx.plot(pours, [x["mean_return"] for x in done], "o-", label=progress.parent.name)
+    for axis in (ax, bx):
+        axis.set_xlabel("simulator calls spent on training (pours, resets included)")
+        axis.grid(alpha=0.3)
+        axis.legend()
     ax.set_ylabel("episode success rate in the chunk")
     ax.set_ylim(0, 1.02)
-    ax.grid(alpha=0.3)
-    ax.legend()
+    bx.set_ylabel("mean episode return")
     fig.tight_layout()
     path = out_dir / "progress.png"
     fig.savefig(path, dpi=110)
