@@ -35,7 +35,14 @@ from tqdm.auto import tqdm
 
 from benchmarks.common import bootstrap_mean_ci, command_line, machine, write_json
 from causal_agent.agent import CausalRetryAgent
-from causal_agent.baselines import AutoCausal, BreadthFirstSearch, PredictiveGreedy, RandomRetry, SafeCorner
+from causal_agent.baselines import (
+    AutoCausal,
+    BreadthFirstSearch,
+    JointCausal,
+    PredictiveGreedy,
+    RandomRetry,
+    SafeCorner,
+)
 from causal_agent.policy import FailedTrial, Proposal, RetryPolicy
 from pouring_env.dataset import TrialTask, load_dataset, map_trials
 from pouring_env.params import PourParams
@@ -92,6 +99,8 @@ def budget_agent(rows: int, data: Path = Path("data/train")) -> CausalRetryAgent
 def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
     """Policies by name: ``kind-variables[@threshold]``, e.g. ``causal-rd``, ``causal-auto@0.05``,
     ``causal-auto@0.05,0.1`` (a margin first, then the plain threshold: ``AutoCausal.thresholds``),
+    ``causal-joint@0.05,0.1`` (actual causes changed together: ``JointCausal``; ``greedy-joint``
+    is the same search without the actual-causation test),
     ``causal-auto~3000`` (any model-based policy, with the model fitted on 3000 training pours),
     ``random-fu``, ``greedy-rd``, ``bfs-rc+fu+rd``, ``corner-rc+fu+rd``; ``rl-ppo`` / ``rl-sac``
     (``rl-ppo-s1``: training seed 1) load the latest checkpoint of ``benchmarks.rl_train``
@@ -107,6 +116,13 @@ def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
     if spec == "causal-auto":
         return AutoCausal(
             CausalRetryAgent(agent.model, threshold=threshold), name=name, thresholds=thresholds
+        )
+    if spec in ("causal-joint", "greedy-joint"):  # greedy-joint: the same search, no AC test
+        return JointCausal(
+            CausalRetryAgent(agent.model, threshold=threshold),
+            name=name,
+            thresholds=thresholds,
+            causes_only=kind == "causal",
         )
     if kind == "causal":
         return CausalRetryAgent(agent.model, variables=vars_, threshold=threshold, name=name)

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
-from typing import ClassVar
+from typing import ClassVar, cast
 
 import numpy as np
 
 from causal_agent.agent import CausalRetryAgent
 from causal_agent.policy import FailedTrial, Proposal
-from pouring_env.params import PARAM_NAMES, PARAM_RANGES
+from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName
 
 
 class RandomRetry:
@@ -222,3 +222,73 @@ class AutoCausal:
 
 
 __all__ = ["AutoCausal", "BreadthFirstSearch", "PredictiveGreedy", "RandomRetry", "SafeCorner"]
+
+
+class JointCausal:
+    """The causal agent changing its actual causes together. RD, FU and RC are each tested for
+    actual causation of the spill (``CausalRetryAgent.explain``); each variable that is an actual
+    cause contributes the values of its raising region (the x' for which x rather than x' raised
+    the spill probability) and its actual value, and every combination of those is scored by the
+    model's P(S | do(RC, FU, RD)). The retry is the combination with the smallest normalized
+    change predicted below the threshold (``thresholds`` tried in order, as in ``AutoCausal``);
+    ties go to the lower probability. With no actual cause or no combination under the last
+    threshold it defers to ``AutoCausal`` with the same thresholds.
+
+    ``causes_only=False`` is the predictive ablation: every variable over its whole range, no
+    actual-causation test. ``per_variable`` caps the values kept per variable (evenly spaced
+    over the candidates), so one proposal scores at most ``per_variable ** 3`` combinations.
+    """
+
+    def __init__(
+        self,
+        agent: CausalRetryAgent,
+        name: str = "causal-joint",
+        thresholds: tuple[float, ...] = (),
+        causes_only: bool = True,
+        per_variable: int = 11,
+    ) -> None:
+        if per_variable < 2:
+            raise ValueError(f"per_variable must be >= 2, got {per_variable}")
+        self.agent = agent
+        self.name = name
+        self.thresholds = tuple(thresholds) or (agent.threshold,)
+        self.causes_only = causes_only
+        self.per_variable = per_variable
+        self.fallback = AutoCausal(agent, name=name, thresholds=self.thresholds)
+
+    def _candidates(self, trial: FailedTrial) -> dict[ParamName, np.ndarray]:
+        if not self.causes_only:
+            return {v: np.linspace(*PARAM_RANGES[v], self.per_variable) for v in PARAM_NAMES}
+        out: dict[ParamName, np.ndarray] = {}
+        for v, e in self.agent.explain(trial, variables=PARAM_NAMES).items():
+            values = e.analysis.grid[e.analysis.raising]
+            if values.size:
+                keep = np.unique(np.linspace(0, values.size - 1, min(values.size, self.per_variable)).round())
+                out[cast(ParamName, v)] = values[keep.astype(int)]
+        return out
+
+    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
+        candidates = self._candidates(trial)
+        if candidates:
+            names = list(candidates)
+            axes = [np.append(candidates[v], getattr(trial, v)) for v in names]  # or keep it
+            mesh = [m.ravel() for m in np.meshgrid(*axes, indexing="ij")]
+            params: dict[str, np.ndarray] = {k: np.full(mesh[0].size, getattr(trial, k)) for k in PARAM_NAMES}
+            change = np.zeros(mesh[0].size)
+            for v, values in zip(names, mesh, strict=True):
+                params[v] = values
+                lo, hi = PARAM_RANGES[v]
+                change += np.abs(values - getattr(trial, v)) / (hi - lo)
+            p = self.agent.predict_spill(params)
+            for threshold in self.thresholds:
+                ok = np.flatnonzero((p < threshold) & (change > 0))
+                if ok.size:
+                    i = ok[np.lexsort((p[ok], change[ok]))[0]]
+                    new = {v: float(params[v][i]) for v in names if params[v][i] != getattr(trial, v)}
+                    return Proposal.change(
+                        trial,
+                        reason=f"{'+'.join(new)} changed together (P(S) {p[i]:.3f} < {threshold})",
+                        predicted_spill=float(p[i]),
+                        **new,
+                    )
+        return self.fallback.propose(trial, rng)

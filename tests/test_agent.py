@@ -11,6 +11,7 @@ from causal_agent.agent import CausalRetryAgent
 from causal_agent.baselines import (
     AutoCausal,
     BreadthFirstSearch,
+    JointCausal,
     PredictiveGreedy,
     RandomRetry,
     SafeCorner,
@@ -95,6 +96,7 @@ def test_every_policy_implements_the_interface(agent: CausalRetryAgent) -> None:
         BreadthFirstSearch(agent),
         AutoCausal(agent),
         AutoCausal(agent, thresholds=(0.05, 0.1)),
+        JointCausal(agent, thresholds=(0.05, 0.1), per_variable=4),
         SafeCorner(),
     ]
     for policy in policies:
@@ -168,3 +170,34 @@ def test_auto_threshold_chain_prefers_the_margin(agent: CausalRetryAgent) -> Non
             assert got == plain.propose(trial, rng)
     with pytest.raises(ValueError, match="thresholds"):
         AutoCausal(agent, thresholds=(0.0, 0.1))
+
+
+def test_joint_causal_changes_only_actual_causes_and_least(agent: CausalRetryAgent) -> None:
+    rng = np.random.default_rng(0)
+    trial = FailedTrial(rc=0.9, fu=0.8, rd=0.8, rv=0.85)
+    joint = JointCausal(agent, thresholds=(0.05,), per_variable=6)
+    got = joint.propose(trial, rng)
+    assert got.params is not None and got.predicted_spill is not None and got.predicted_spill < 0.05
+    explained = agent.explain(trial, variables=("rc", "fu", "rd"))
+    for v in got.changed:  # each changed value lies in that variable's raising region
+        analysis = explained[v].analysis
+        assert analysis.is_actual_cause
+        assert min(abs(analysis.grid[analysis.raising] - got.params[v])) < 1e-9
+    # no candidate combination with a smaller change is predicted under the threshold
+    cands = joint._candidates(trial)
+    axes = [np.append(cands[v], getattr(trial, v)) for v in cands]
+    mesh = np.stack([m.ravel() for m in np.meshgrid(*axes, indexing="ij")], 1)
+    params = {k: np.full(len(mesh), getattr(trial, k)) for k in ("rc", "fu", "rd")}
+    for j, v in enumerate(cands):
+        params[v] = mesh[:, j]
+    p = agent.predict_spill(params)
+    change = sum(
+        np.abs(params[v] - getattr(trial, v)) / (hi - lo)
+        for v, (lo, hi) in {"rc": (0.5, 2.0), "fu": (0.3, 1.0), "rd": (0.5, 1.5)}.items()
+    )
+    better = (change < got.normalized_change(trial) - 1e-9) & (change > 0)
+    assert not np.any(p[better] < 0.05)
+    # the ablation searches every variable over its whole range
+    assert set(JointCausal(agent, causes_only=False, per_variable=3)._candidates(trial)) == {"rc", "fu", "rd"}
+    with pytest.raises(ValueError, match="per_variable"):
+        JointCausal(agent, per_variable=1)
