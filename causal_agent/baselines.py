@@ -49,6 +49,7 @@ class SafeCorner:
             )
         self.variables = tuple(variables)
         self.name = name or f"corner-{'+'.join(self.variables)}"
+        self.training_pours = 0  # a fixed rule: it learns nothing from simulated pours
 
     def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
         return Proposal.change(trial, reason="safest corner", **{v: self.SAFEST[v] for v in self.variables})
