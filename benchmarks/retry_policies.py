@@ -428,29 +428,36 @@ def markdown(out: dict[str, Any]) -> str:
 
 
 def plot(out: dict[str, Any], path: Path) -> None:
-    """Success within k retries per policy, and first-retry success against the size of the
-    change (up and to the left is better: a clean pour with a smaller change)."""
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.2))
+    """Success within k retries per policy; first-retry success against the size of the change
+    (up and to the left is better: a clean pour with a smaller change); and that panel zoomed
+    on the policies that fix at least 85% with a change under 0.6, labelled."""
+    fig, (ax, bx, cx) = plt.subplots(1, 3, figsize=(16, 5.2))
     for i, (name, r) in enumerate(out["policies"].items()):
         color, marker = f"C{i % 10}", "osD^v"[i // 10 % 5]
         ks = sorted(int(k) for k in r["success_within_k"])
         rates = [r["success_within_k"][k if k in r["success_within_k"] else str(k)]["rate"] for k in ks]
         ax.plot(ks, rates, marker=marker, color=color, label=name)
         fr, change = r["first_retry_success"], r["mean_normalized_change"]
-        if change is not None:
-            err = [[fr["rate"] - fr["ci"][0]], [fr["ci"][1] - fr["rate"]]]
-            bx.errorbar(change, fr["rate"], yerr=err, marker=marker, color=color, capsize=2)
+        if change is None:
+            continue
+        err = [[fr["rate"] - fr["ci"][0]], [fr["ci"][1] - fr["rate"]]]
+        bx.errorbar(change, fr["rate"], yerr=err, marker=marker, color=color, capsize=2)
+        if fr["rate"] >= 0.85 and change <= 0.6:
+            cx.errorbar(change, fr["rate"], yerr=err, marker=marker, color=color, capsize=2)
+            cx.annotate(name, (change, fr["rate"]), fontsize=6, xytext=(3, 2), textcoords="offset points")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("retries allowed")
     ax.set_ylabel("share of spill trials fixed")
     ax.set_ylim(0, 1.02)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    bx.set_xlabel("mean normalized change of the first retry (sum over RC, FU, RD)")
-    bx.set_ylabel("first-retry success (95% CI)")
+    for axis in (bx, cx):
+        axis.set_xlabel("mean normalized change of the first retry (sum over RC, FU, RD)")
+        axis.set_ylabel("first-retry success (95% CI)")
     bx.set_ylim(0, 1.02)
-    bx.grid(alpha=0.3)
-    fig.tight_layout()
+    cx.set_title("zoom: success >= 0.85, change <= 0.6", fontsize=9)
+    for axis in (ax, bx, cx):
+        axis.grid(alpha=0.3)
+    fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=6, fontsize=7)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
