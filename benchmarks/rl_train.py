@@ -52,8 +52,9 @@ class Args:
     """simulator calls (pours, resets included) training may spend in all"""
     chunk: int = 256
     """env steps between checkpoints"""
-    n_envs: int = 2
-    """parallel envs (one process each)"""
+    n_envs: int = 1
+    """parallel envs (one process each). Two envs in one run gave 1.2 pours/s on 2 cores (the
+    envs wait for each other's pours); two runs side by side with one env each give ~1 each"""
     seed: int = 0
     max_retries: int = 5
     change_cost: float = 0.1
