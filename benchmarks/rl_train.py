@@ -185,6 +185,7 @@ def train(args: Args) -> dict[str, Any]:
     if state["pours"] >= args.budget:
         print(f"{args.algo}: budget {args.budget} already spent ({state['pours']} pours)")
         return state
+    threads = torch.get_num_threads()
     torch.set_num_threads(1)  # the pours are the work; torch's own threads would only contend
     df = load_dataset(args.scenarios)
     scenarios = df.loc[df["spilled"], list(PARAM_NAMES)].to_numpy()
@@ -235,6 +236,7 @@ def train(args: Args) -> dict[str, Any]:
     finally:
         bar.close()
         venv.close()
+        torch.set_num_threads(threads)
     plot_progress(args.out_dir)
     return state
 

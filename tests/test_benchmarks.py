@@ -81,8 +81,12 @@ def test_sim_speed_quick(tmp_path: Path) -> None:
 def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> None:
     from benchmarks import rl_train
 
+    import torch
+
+    threads = torch.get_num_threads()
     args = rl_train.Args(algo="sac", budget=4, chunk=2, n_envs=1, out_dir=tmp_path)
     state = rl_train.train(args)
+    assert torch.get_num_threads() == threads  # training runs on one thread, then gives them back
     # every step is a pour, and so is every reset (the first and one per finished episode)
     assert state["pours"] >= state["steps"] + 1 >= 5
     lines = (tmp_path / "sac-s0" / "progress.jsonl").read_text().splitlines()

@@ -164,17 +164,18 @@ def test_no_raising_gives_reason(model: CausalModel) -> None:
     assert alt.value is None and ("already below" in alt.reason or "no raising" in alt.reason)
 
 
-def test_mixture_family_fits_a_step_better(data: pd.DataFrame) -> None:
+def test_mixture_family_fits_two_modes_better(data: pd.DataFrame) -> None:
     rng = np.random.default_rng(5)
     x = rng.uniform(0, 1, 4000)
-    y = np.where(x > 0.5, 1.0, 0.0) + rng.normal(0, 0.03, 4000)  # a sharp step in x
+    # given x, y sits near 0 or near 1 (probability x): two modes no single Gaussian can fit
+    y = (rng.uniform(0, 1, 4000) < x).astype(float) + rng.normal(0, 0.03, 4000)
     df = pd.DataFrame({"X": x, "Y2": y})
     g = nx.DiGraph([("X", "Y2")])
     v = {"X": Variable("X", "continuous", 0, 1), "Y2": Variable("Y2", "continuous", -0.5, 1.5)}
     gauss = CausalModel(g, v).fit(df.iloc[:3000], seed=0)
     mix = CausalModel(g, v, {"Y2": "mixture"}).fit(df.iloc[:3000], seed=0)
     held = df.iloc[3000:]
-    assert mix.log_likelihood(held)["Y2"] > gauss.log_likelihood(held)["Y2"]
+    assert mix.log_likelihood(held)["Y2"] > gauss.log_likelihood(held)["Y2"] + 0.5
 
 
 def test_save_load_roundtrip_and_corruption(model: CausalModel, tmp_path) -> None:
