@@ -79,9 +79,9 @@ def test_sim_speed_quick(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> None:
-    from benchmarks import rl_train
-
     import torch
+
+    from benchmarks import rl_train
 
     threads = torch.get_num_threads()
     args = rl_train.Args(algo="sac", budget=4, chunk=2, n_envs=1, out_dir=tmp_path)
