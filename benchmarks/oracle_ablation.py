@@ -43,7 +43,7 @@ from causal_agent.agent import CausalRetryAgent
 from causal_agent.baselines import AutoCausal
 from causal_agent.policy import FailedTrial
 from pouring_env.dataset import TrialTask, load_dataset, map_trials
-from pouring_env.params import PARAM_NAMES, PARAM_RANGES, PourParams
+from pouring_env.params import PARAM_NAMES, PARAM_RANGES, PourParams, normalized_changes
 from pouring_env.sim import SimConfig
 
 PREDICTORS = ("model", "simulator")
@@ -206,12 +206,7 @@ def main(args: Args) -> dict[str, Any]:
             ]
             succ.append(float(np.mean(ok)) if ok else np.nan)
             trial = FailedTrial.from_record(item["row"])
-            chg.append(
-                sum(
-                    abs(c["params"][k] - getattr(trial, k)) / (PARAM_RANGES[k][1] - PARAM_RANGES[k][0])
-                    for k in PARAM_NAMES
-                )
-            )
+            chg.append(float(normalized_changes(c["params"], trial.params()).sum()))
             pred_p.append(c["p"])
         succ_a = np.array(succ)
         covered = np.array(cover)

@@ -391,12 +391,8 @@ def summarize(
     return out
 
 
-def _ms(x: float | None) -> str:
-    return "-" if x is None or not np.isfinite(x) else f"{x:.1f}"
-
-
-def _scaled(x: float | None, unit: float) -> str:
-    return "-" if x is None or not np.isfinite(x) else f"{x / unit:.2f}"
+def _num(x: float | None, unit: float = 1.0, digits: int = 1) -> str:
+    return "-" if x is None or not np.isfinite(x) else f"{x / unit:.{digits}f}"
 
 
 def markdown(out: dict[str, Any]) -> str:
@@ -421,8 +417,8 @@ def markdown(out: dict[str, Any]) -> str:
             f"({100 * fr['ci'][0]:.1f}-{100 * fr['ci'][1]:.1f}) | {100 * sk['rate']:.1f}% | "
             f"{'-' if given is None else f'{100 * given:.1f}%'} | "
             f"{'-' if change is None else f'{change:.3f}'} | {r['simulator_calls_evaluation']} | "
-            f"{r['simulator_calls_training']} | {_ms(r.get('proposal_ms'))} | "
-            f"{_scaled(r.get('wall_s_evaluation'), 60)} | {_scaled(r.get('wall_s_training'), 3600)} |"
+            f"{r['simulator_calls_training']} | {_num(r.get('proposal_ms'))} | "
+            f"{_num(r.get('wall_s_evaluation'), 60, 2)} | {_num(r.get('wall_s_training'), 3600, 2)} |"
         )
     return "\n".join(lines) + "\n"
 

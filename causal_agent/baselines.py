@@ -10,7 +10,7 @@ import numpy as np
 
 from causal_agent.agent import CausalRetryAgent
 from causal_agent.policy import FailedTrial, Proposal
-from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName
+from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName, normalized_changes
 
 
 class RandomRetry:
@@ -222,9 +222,6 @@ class AutoCausal:
         )
 
 
-__all__ = ["AutoCausal", "BreadthFirstSearch", "PredictiveGreedy", "RandomRetry", "SafeCorner"]
-
-
 class JointCausal:
     """The causal agent changing its actual causes together. RD, FU and RC are each tested for
     actual causation of the spill (``CausalRetryAgent.explain``); each variable that is an actual
@@ -275,11 +272,8 @@ class JointCausal:
             axes = [np.append(candidates[v], getattr(trial, v)) for v in names]  # or keep it
             mesh = [m.ravel() for m in np.meshgrid(*axes, indexing="ij")]
             params: dict[str, np.ndarray] = {k: np.full(mesh[0].size, getattr(trial, k)) for k in PARAM_NAMES}
-            change = np.zeros(mesh[0].size)
-            for v, values in zip(names, mesh, strict=True):
-                params[v] = values
-                lo, hi = PARAM_RANGES[v]
-                change += np.abs(values - getattr(trial, v)) / (hi - lo)
+            params.update(zip(names, mesh, strict=True))
+            change = normalized_changes(params, trial.params()).sum(0)
             p = self.agent.predict_spill(params)
             for threshold in self.thresholds:
                 ok = np.flatnonzero((p < threshold) & (change > 0))
@@ -293,3 +287,6 @@ class JointCausal:
                         **new,
                     )
         return self.fallback.propose(trial, rng)
+
+
+__all__ = ["AutoCausal", "BreadthFirstSearch", "JointCausal", "PredictiveGreedy", "RandomRetry", "SafeCorner"]

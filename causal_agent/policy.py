@@ -23,7 +23,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName
+from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName, normalized_changes
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,10 +116,7 @@ class Proposal:
         """Sum over parameters of |new - old| / range (0 when there is no proposal)."""
         if self.params is None:
             return 0.0
-        old = trial.params()
-        return float(
-            sum(abs(self.params[k] - old[k]) / (PARAM_RANGES[k][1] - PARAM_RANGES[k][0]) for k in PARAM_NAMES)
-        )
+        return float(normalized_changes(self.params, trial.params()).sum())
 
 
 @runtime_checkable

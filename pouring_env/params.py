@@ -9,10 +9,12 @@ The three action variables are ratios against the fixed source cup:
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Final, Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 ParamName = Literal["rc", "fu", "rd"]
 PARAM_NAMES: Final[tuple[ParamName, ...]] = ("rc", "fu", "rd")
@@ -47,6 +49,19 @@ PAPER_DISTRIBUTIONS: Final[dict[ParamName, TruncatedGaussian]] = {
 PARAM_RANGES: Final[dict[ParamName, tuple[float, float]]] = {
     name: (dist.low, dist.high) for name, dist in PAPER_DISTRIBUTIONS.items()
 }
+
+
+def normalized_changes(
+    new: Mapping[str, ArrayLike], old: Mapping[str, float], names: Sequence[ParamName] = PARAM_NAMES
+) -> np.ndarray:
+    """|new - old| / range of each of ``names``, one row per name; ``new``'s values may be arrays
+    (one candidate per column). Its sum over rows is the benchmarks' normalized change, its mean
+    the env's change cost."""
+    rows = []
+    for n in names:
+        lo, hi = PARAM_RANGES[n]
+        rows.append(np.abs(np.asarray(new[n], dtype=float) - old[n]) / (hi - lo))
+    return np.stack(rows)
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,7 +10,14 @@ import numpy as np
 from gymnasium import spaces
 
 from pouring_env.geometry import N_FULL
-from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName, PourParams, sample_params
+from pouring_env.params import (
+    PARAM_NAMES,
+    PARAM_RANGES,
+    ParamName,
+    PourParams,
+    normalized_changes,
+    sample_params,
+)
 from pouring_env.sim import Pour, PourResult, SimConfig, result_record, run_pour
 
 DEFAULT_MAX_RETRIES = 5
@@ -206,14 +213,7 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
         params = PourParams.from_mapping(new)
         result = self._pour(params)
         self._retries_left -= 1
-        change = float(
-            np.mean(
-                [
-                    abs(new[n] - getattr(self._original, n)) / (PARAM_RANGES[n][1] - PARAM_RANGES[n][0])
-                    for n in self.correct
-                ]
-            )
-        )
+        change = float(normalized_changes(new, self._original.as_dict(), self.correct).mean())
         success = not result.outcome.spilled
         reward = float(success) - self.change_cost * change
         terminated = success
