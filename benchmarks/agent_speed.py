@@ -19,9 +19,9 @@ import torch
 import tyro
 
 from benchmarks.common import command_line, machine, write_json
-from causal_agent.agent import CausalRetryAgent
-from causal_agent.policy import FailedTrial
+from causal_agent.agents import CausalRetryAgent
 from pouring_env.dataset import load_dataset
+from pouring_env.task import FailedTrial
 
 
 @dataclass

@@ -1,4 +1,5 @@
-"""Helpers shared by the benchmark scripts: intervals, machine description, result files."""
+"""Helpers shared by the benchmark scripts: machine description, result files; the intervals are
+the harness's (``pouring_env.evaluation``), re-exported here."""
 
 from __future__ import annotations
 
@@ -6,33 +7,13 @@ import json
 import os
 import platform
 import sys
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+import mujoco
 
-
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson score interval of a proportion (well behaved near 0 and 1)."""
-    if n == 0:
-        return (float("nan"), float("nan"))
-    p = successes / n
-    denom = 1 + z**2 / n
-    centre = (p + z**2 / (2 * n)) / denom
-    half = z * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denom
-    return (float(max(0.0, centre - half)), float(min(1.0, centre + half)))
-
-
-def bootstrap_mean_ci(
-    values: np.ndarray, rng: np.random.Generator, resamples: int = 2000
-) -> tuple[float, float]:
-    """95% percentile-bootstrap interval of the mean."""
-    values = np.asarray(values, dtype=float)
-    if values.size == 0:
-        return (float("nan"), float("nan"))
-    idx = rng.integers(0, values.size, size=(resamples, values.size))
-    means = values[idx].mean(axis=1)
-    return (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
+from pouring_env.evaluation import bootstrap_mean_ci, wilson_interval
 
 
 def machine() -> dict[str, Any]:
@@ -42,7 +23,17 @@ def machine() -> dict[str, Any]:
         "platform": platform.platform(),
         "processor": platform.processor() or platform.machine(),
         "cores": cores,
+        # outcomes are bitwise reproducible only within one MuJoCo version and architecture
+        "mujoco": mujoco.__version__,
+        "torch": _version("torch"),
     }
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return version(dist)
+    except PackageNotFoundError:
+        return None
 
 
 def write_json(path: Path, payload: dict[str, Any]) -> None:
@@ -59,3 +50,6 @@ def command_line() -> str:
     except ValueError:
         head = f"python {script.as_posix()}"
     return " ".join([head, *sys.argv[1:]])
+
+
+__all__ = ["bootstrap_mean_ci", "command_line", "machine", "wilson_interval", "write_json"]

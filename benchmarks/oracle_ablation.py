@@ -39,12 +39,12 @@ import tyro
 from tqdm.auto import tqdm
 
 from benchmarks.common import bootstrap_mean_ci, command_line, machine, write_json
-from causal_agent.agent import CausalRetryAgent
-from causal_agent.baselines import AutoCausal
-from causal_agent.policy import FailedTrial
+from causal_agent.agents import AutoCausal, CausalRetryAgent
 from pouring_env.dataset import TrialTask, load_dataset, map_trials
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, PourParams, normalized_changes
+from pouring_env.seeding import derive_seed
 from pouring_env.sim import SimConfig
+from pouring_env.task import FailedTrial
 
 PREDICTORS = ("model", "simulator")
 RULES = ("closest", "lowest")
@@ -62,10 +62,6 @@ class Args:
     threshold: float = 0.1
     workers: int = 2
     out: Path = Path("benchmarks/results/oracle_ablation.json")
-
-
-def _seed(*key: int) -> int:
-    return int(np.random.SeedSequence(list(key)).generate_state(1)[0] >> 1)
 
 
 def _read(path: Path) -> list[dict[str, Any]]:
@@ -135,7 +131,7 @@ def main(args: Args) -> dict[str, Any]:
                 for rep in range(args.grid_reps):
                     params: dict[str, float] = {k: float(row[k]) for k in PARAM_NAMES}
                     params[v] = float(x)
-                    jobs[("grid", t, v, gi, rep)] = (params, _seed(t, vi, gi, rep, 23))
+                    jobs[("grid", t, v, gi, rep)] = (params, derive_seed(t, vi, gi, rep, 23))
     _pour_all(jobs, done, records_path, args.workers, "grid")
     spilled |= {tuple(r["key"]): r["spilled"] for r in _read(records_path) if not r["invalid"]}
 
@@ -184,7 +180,7 @@ def main(args: Args) -> dict[str, Any]:
             )
             c["params"] = params
             for rep in range(args.eval_reps):
-                jobs[("eval", t, name, rep)] = (params, _seed(t, rep, 29))
+                jobs[("eval", t, name, rep)] = (params, derive_seed(t, rep, 29))
     _pour_all(jobs, done, records_path, args.workers, "evaluate")
     spilled |= {tuple(r["key"]): r["spilled"] for r in _read(records_path) if not r["invalid"]}
 

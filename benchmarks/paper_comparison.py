@@ -30,9 +30,10 @@ import tyro
 from tqdm.auto import tqdm
 
 from benchmarks.common import command_line, machine, wilson_interval, write_json
-from causal_agent.agent import CausalRetryAgent, to_model_frame
-from causal_agent.policy import FailedTrial
+from causal_agent.agents import CausalRetryAgent
+from causal_agent.pouring import to_model_frame
 from pouring_env.dataset import load_dataset
+from pouring_env.task import FailedTrial
 
 PAPER = {
     "tp_rate": 0.908,

@@ -24,11 +24,12 @@ import tyro
 from tqdm.auto import tqdm
 
 from benchmarks.common import command_line, machine, write_json
-from causal_agent.agent import CausalRetryAgent
-from causal_agent.policy import FailedTrial
+from causal_agent.agents import CausalRetryAgent
 from pouring_env.dataset import TrialTask, load_dataset, map_trials
 from pouring_env.params import PourParams
+from pouring_env.seeding import derive_seed
 from pouring_env.sim import SimConfig
+from pouring_env.task import FailedTrial
 
 
 @dataclass
@@ -72,7 +73,7 @@ def main(args: Args) -> dict[str, Any]:
                 if (int(row["trial"]), v, rep) in done:
                     continue
                 key = len(tasks)
-                seed = int(np.random.SeedSequence([int(row["trial"]), rep, 17]).generate_state(1)[0] >> 1)
+                seed = derive_seed(int(row["trial"]), rep, 17)
                 tasks.append(TrialTask(key, PourParams.from_mapping(prop.params), seed, SimConfig()))
                 meta[key] = (int(row["trial"]), v, rep)
     with records_path.open("a") as sink:

@@ -1,14 +1,10 @@
 """Retry policies compared in the real simulator on held-out spill trials.
 
-Every retry is judged by running the simulator, never by the learned model. For each policy and
-seed, each spill trial of the test set is an episode: the policy proposes retry parameters from
-the failed trial, the pour is simulated, and on another spill the policy proposes again from the
-new outcome, up to ``max_retries``. A policy that declines ends the episode as a failure (and
-counts against its coverage when it declines at the first retry).
-
-The simulator seed of a retry depends only on (trial, seed, attempt): every policy faces the same
-marble arrangements (common random numbers). Records are appended to ``records.jsonl`` after each
-batch of pours, so a killed run continues where it stopped with the same command.
+The episodes run through the installable harness ``pouring_env.evaluation`` (every retry judged
+by a simulated pour, the episode rules of ``PouringSpill-v0``, common random numbers, resumable
+records); this script builds the policies by name, adds proposal latency and training budgets,
+and writes the results table, JSON and plot. Records are appended to ``records.jsonl`` as pours
+finish, so a killed run continues where it stopped with the same command.
 
 Run: ``python -m benchmarks.retry_policies`` (see Args), ``--quick`` for a smoke run.
 """
@@ -16,10 +12,8 @@ Run: ``python -m benchmarks.retry_policies`` (see Args), ``--quick`` for a smoke
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -31,24 +25,19 @@ import numpy as np
 import torch
 import tyro
 from matplotlib.ticker import MaxNLocator
-from tqdm.auto import tqdm
 
-from benchmarks.common import bootstrap_mean_ci, command_line, machine, write_json
-from causal_agent.agent import CausalRetryAgent
+from benchmarks.common import command_line, machine, write_json
+from causal_agent.agents import AutoCausal, CausalRetryAgent, JointCausal
 from causal_agent.baselines import (
-    AutoCausal,
     BreadthFirstSearch,
-    JointCausal,
+    JointGreedy,
     PredictiveGreedy,
     RandomRetry,
     SafeCorner,
 )
-from causal_agent.policy import FailedTrial, Proposal, RetryPolicy
-from pouring_env.dataset import TrialTask, load_dataset, map_trials
-from pouring_env.params import PourParams
-from pouring_env.sim import SimConfig
-
-STOCHASTIC = ("random",)
+from pouring_env.dataset import load_dataset
+from pouring_env.evaluation import run_episodes, spill_scenarios, summarize
+from pouring_env.task import FailedTrial, RetryPolicy
 
 
 @dataclass
@@ -117,12 +106,13 @@ def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
         return AutoCausal(
             CausalRetryAgent(agent.model, threshold=threshold), name=name, thresholds=thresholds
         )
-    if spec in ("causal-joint", "greedy-joint"):  # greedy-joint: the same search, no AC test
+    if spec == "causal-joint":
         return JointCausal(
-            CausalRetryAgent(agent.model, threshold=threshold),
-            name=name,
-            thresholds=thresholds,
-            causes_only=kind == "causal",
+            CausalRetryAgent(agent.model, threshold=threshold), name=name, thresholds=thresholds
+        )
+    if spec == "greedy-joint":  # the same search over whole ranges, no actual-causation test
+        return JointGreedy(
+            CausalRetryAgent(agent.model, threshold=threshold), name=name, thresholds=thresholds
         )
     if kind == "causal":
         return CausalRetryAgent(agent.model, variables=vars_, threshold=threshold, name=name)
@@ -142,136 +132,26 @@ def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
     raise ValueError(f"unknown policy {name!r}")
 
 
-def retry_seed(trial: int, seed: int, attempt: int) -> int:
-    digest = hashlib.sha256(f"{trial}/{seed}/{attempt}".encode()).digest()
-    return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
-
-
-@dataclass
-class Episode:
-    policy: str
-    seed: int
-    trial: int
-    state: FailedTrial
-    original: FailedTrial
-    attempts: list[dict[str, Any]] = field(default_factory=list)
-
-    @property
-    def done(self) -> bool:
-        return bool(self.attempts) and (self.attempts[-1]["success"] or self.attempts[-1]["declined"])
-
-
-def _retry_state(ep: Episode, rec: dict[str, Any], max_retries: int) -> FailedTrial:
-    """The failed retry as the next proposal's input (what the env would observe)."""
-    o = ep.original
-    return FailedTrial(
-        rec["rc"],
-        rec["fu"],
-        rec["rd"],
-        rec["rv"],
-        True,
-        rec["spilled_fraction"],
-        (o.rc, o.fu, o.rd),
-        max_retries - rec["attempt"],
-    )
-
-
-def _load_records(path: Path) -> list[dict[str, Any]]:
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:  # a line cut by a kill: its pour is simply redone
-            continue
-    return out
-
-
 def run(args: Args, extra_policies: dict[str, RetryPolicy] | None = None) -> dict[str, Any]:
     """Evaluate ``args.policies`` plus any ``extra_policies`` (name -> your own RetryPolicy)."""
     if args.quick:
         args = dataclasses.replace(args, n_trials=4, max_retries=1, seeds=1)
     args.out_dir.mkdir(parents=True, exist_ok=True)
     df = load_dataset(args.dataset)
-    spills = df[df["spilled"]].sort_values("trial").iloc[args.skip : args.skip + args.n_trials]
+    scenarios = spill_scenarios(args.dataset, args.n_trials, args.skip)
     agent = CausalRetryAgent.load(args.weights)
     policies = {p.name: p for p in (make_policy(name, agent) for name in args.policies)}
     policies.update(extra_policies or {})
     args = dataclasses.replace(args, policies=tuple(policies))
     records_path = args.out_dir / ("records-quick.jsonl" if args.quick else "records.jsonl")
-
-    episodes: dict[tuple[str, int, int], Episode] = {}
-    for name in policies:
-        n_seeds = args.seeds if name.startswith(STOCHASTIC) else 1
-        for seed in range(n_seeds):
-            for row in spills.itertuples():
-                trial = FailedTrial(
-                    row.rc,
-                    row.fu,
-                    row.rd,
-                    row.rv,
-                    True,
-                    float(row.spilled_fraction),
-                    (row.rc, row.fu, row.rd),
-                    args.max_retries,
-                )
-                episodes[(name, seed, int(row.trial))] = Episode(name, seed, int(row.trial), trial, trial)
-    for rec in _load_records(records_path):  # resume
-        ep = episodes.get((rec["policy"], rec["seed"], rec["trial"]))
-        if ep is not None and rec["attempt"] == len(ep.attempts) + 1:
-            ep.attempts.append(rec)
-            if not rec["declined"]:
-                ep.state = _retry_state(ep, rec, args.max_retries)
-
-    with records_path.open("a") as sink:
-        for attempt in range(1, args.max_retries + 1):
-            active = [ep for ep in episodes.values() if not ep.done and len(ep.attempts) == attempt - 1]
-            if not active:
-                continue
-            tasks: list[TrialTask] = []
-            pending: dict[int, tuple[Episode, dict[str, Any], Proposal]] = {}
-            for ep in active:
-                policy = policies[ep.policy]
-                rng = np.random.default_rng([ep.seed, ep.trial, attempt])
-                prop: Proposal = policy.propose(ep.state, rng)
-                base = {"policy": ep.policy, "seed": ep.seed, "trial": ep.trial, "attempt": attempt}
-                if prop.params is None:
-                    rec = {**base, "declined": True, "success": False, "reason": prop.reason}
-                    ep.attempts.append(rec)
-                    sink.write(json.dumps(rec) + "\n")
-                    continue
-                key = len(tasks)
-                params = PourParams.from_mapping(prop.params)
-                tasks.append(TrialTask(key, params, retry_seed(ep.trial, ep.seed, attempt), SimConfig()))
-                pending[key] = (ep, base, prop)
-            sink.flush()
-            bar = tqdm(total=len(tasks), desc=f"retry {attempt}", unit="pour")
-            for out in map_trials(tasks, args.workers):
-                ep, base, prop = pending[out["trial"]]
-                assert prop.params is not None
-                rec = {
-                    **base,
-                    "declined": False,
-                    "invalid": "invalid_reason" in out,
-                    "success": bool("invalid_reason" not in out and not out["spilled"]),
-                    "rc": prop.params["rc"],
-                    "fu": prop.params["fu"],
-                    "rd": prop.params["rd"],
-                    "rv": float(out.get("rv", ep.state.rv)),
-                    "spilled_fraction": float(out.get("spilled_fraction", float("nan"))),
-                    "wall_s": float(out.get("wall_time_s", float("nan"))),
-                    "changed": list(prop.changed),
-                    "change": prop.normalized_change(ep.original),
-                    "predicted_spill": prop.predicted_spill,
-                    "reason": prop.reason,
-                }
-                ep.attempts.append(rec)
-                ep.state = _retry_state(ep, rec, args.max_retries)
-                sink.write(json.dumps(rec) + "\n")
-                sink.flush()
-                bar.update(1)
-            bar.close()
+    episodes = run_episodes(
+        policies,
+        scenarios,
+        max_retries=args.max_retries,
+        seeds=args.seeds,
+        records=records_path,
+        workers=args.workers,
+    )
     model_rows = int(agent.model.extra.get("rows", 0))
     train_walls = load_dataset(Path(agent.model.extra.get("data", "data/train"))).sort_values("trial")
     training, training_wall = {}, {}
@@ -279,19 +159,16 @@ def run(args: Args, extra_policies: dict[str, RetryPolicy] | None = None) -> dic
         declared = getattr(policy, "training_pours", None)
         if declared is None and "~" in name:
             declared = int(name.partition("~")[2])
-        training[name] = (
-            declared if declared is not None else 0 if name.startswith(STOCHASTIC) else model_rows
-        )
+        training[name] = declared if declared is not None else model_rows
         # model-based: the one-core simulation time of the pours the model learned from
         wall = getattr(policy, "training_wall_s", None)
         training_wall[name] = (
             float(wall) if wall is not None else float(train_walls["wall_time_s"].head(training[name]).sum())
         )
-    latency = {
-        name: proposal_latency_ms(p, [ep.original for ep in episodes.values()])
-        for name, p in policies.items()
-    }
-    return summarize(args, episodes, latency, training, training_wall, float(df["wall_time_s"].median()))
+    firsts = [ep.first_trial for ep in episodes if ep.seed == 0]
+    latency = {name: proposal_latency_ms(p, firsts) for name, p in policies.items()}
+    metrics = summarize(episodes, args.max_retries, policies)
+    return report(args, metrics, latency, training, training_wall, float(df["wall_time_s"].median()))
 
 
 def proposal_latency_ms(policy: RetryPolicy, trials: list[FailedTrial], n: int = 20) -> float:
@@ -312,57 +189,34 @@ def proposal_latency_ms(policy: RetryPolicy, trials: list[FailedTrial], n: int =
     return float(np.median(times[1:]) * 1e3) if times else float("nan")
 
 
-def _measured(attempt: dict[str, Any]) -> bool:
-    return bool(np.isfinite(attempt.get("wall_s", np.nan)))
-
-
-def summarize(
+def report(
     args: Args,
-    episodes: dict,
+    metrics: dict[str, Any],
     latency_ms: dict[str, float],
     training_pours: dict[str, int],
     training_wall_s: dict[str, float] | None = None,
     fallback_pour_s: float = float("nan"),
 ) -> dict[str, Any]:
-    rng = np.random.default_rng(0)
+    """The harness's metrics plus proposal latency, training budgets and wall times; written as
+    JSON, a markdown table and a plot."""
     results: dict[str, Any] = {}
-    # records from before pours' wall times were kept: estimated at the median measured pour
-    # (of these records, or else of the evaluation dataset's own pours)
-    walls = [a["wall_s"] for ep in episodes.values() for a in ep.attempts if _measured(a)]
-    median_pour_s = float(np.median(walls)) if walls else fallback_pour_s
+    # pours recorded without a wall time count at the median pour of the evaluation dataset
     for name in args.policies:
-        eps = [ep for ep in episodes.values() if ep.policy == name]
-        if not eps:
+        if name not in metrics:
             continue
-        first = [ep.attempts[0] if ep.attempts else None for ep in eps]
-        covered = np.array([a is not None and not a["declined"] for a in first], dtype=float)
-        success_k = {}
-        for k in range(1, args.max_retries + 1):
-            s = np.array([any(a["success"] for a in ep.attempts[:k]) for ep in eps], dtype=float)
-            success_k[k] = {"rate": float(s.mean()), "ci": bootstrap_mean_ci(s, rng)}
-        first_ok = np.array([a is not None and a["success"] for a in first], dtype=float)
-        given = first_ok[covered == 1]
-        changes = np.array([a["change"] for a in first if a is not None and not a["declined"]])
-        calls = sum(sum(1 for a in ep.attempts if not a["declined"]) for ep in eps)
-        poured = [a for ep in eps for a in ep.attempts if not a["declined"]]
-        unmeasured = sum(1 for a in poured if not _measured(a))
-        sim_wall = sum(a["wall_s"] for a in poured if _measured(a))
-        proposals = sum(len(ep.attempts) for ep in eps)
+        m = dict(metrics[name])
         ms = latency_ms.get(name)
+        unmeasured = m.pop("pours_unmeasured")
+        sim_wall = m.pop("pours_wall_s")
+        proposals = m.pop("proposals")
         results[name] = {
-            "episodes": len(eps),
-            "coverage": {"rate": float(covered.mean()), "ci": bootstrap_mean_ci(covered, rng)},
-            "first_retry_success": {"rate": float(first_ok.mean()), "ci": bootstrap_mean_ci(first_ok, rng)},
-            "first_retry_success_given_proposal": float(given.mean()) if given.size else None,
-            "success_within_k": success_k,
-            "mean_normalized_change": float(changes.mean()) if changes.size else None,
-            "simulator_calls_evaluation": calls,
+            **m,
             # model-based policies share the shipped model, fitted on the training set's pours
             "simulator_calls_training": training_pours.get(name, 0),
             "proposal_ms": ms,
             # one-core simulation time of the evaluation pours plus the proposals' compute
             "wall_s_evaluation": sim_wall
-            + unmeasured * median_pour_s
+            + unmeasured * fallback_pour_s
             + (proposals * ms / 1e3 if ms is not None and np.isfinite(ms) else 0.0),
             "wall_s_evaluation_estimated_pours": unmeasured,
             "wall_s_training": (training_wall_s or {}).get(name),
@@ -375,12 +229,12 @@ def summarize(
         "skipped_spill_trials": args.skip,
         "max_retries": args.max_retries,
         "note": "training simulator calls: the pours of the shipped model's training set, shared by "
-        "every model-based policy (causal, greedy, bfs); RL agents and user policies report their "
-        "own through a training_pours attribute (without one, a user policy is counted like the "
-        "model-based ones unless its name starts with 'random'). Wall times: one-core simulation "
-        "time of the pours (training: the training set's pours, or the RL run's wall time, "
-        "learning included) plus the proposals' compute; wall_s_evaluation_estimated_pours "
-        "pours recorded before wall times were kept count at the median measured pour",
+        "every model-based policy (causal, greedy, bfs); RL agents, the model-free baselines and "
+        "user policies declare their own through a training_pours attribute (without one, a user "
+        "policy is counted like the model-based ones). Wall times: one-core simulation time of the "
+        "pours (training: the training set's pours, or the RL run's wall time, learning included) "
+        "plus the proposals' compute. mean_return: the episode return under PouringSpill-v0's "
+        "reward (pouring_env.task.RetryEpisode)",
         "policies": results,
     }
     stem = "results-quick" if args.quick else "results"

@@ -37,7 +37,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from tqdm.auto import tqdm
 
 import pouring_env  # noqa: F401  (registers PouringSpill-v0)
-from causal_agent.policy import PredictorPolicy
+from pouring_env.adapters import RLRetryPolicy
 from pouring_env.dataset import load_dataset
 from pouring_env.params import PARAM_NAMES
 
@@ -276,7 +276,7 @@ def run_dir(out_dir: Path, algo: str, seed: int) -> Path:
     return out_dir / f"{algo}-s{seed}"
 
 
-def load_policy(algo: str, seed: int = 0, out_dir: Path = DEFAULT_DIR) -> PredictorPolicy:
+def load_policy(algo: str, seed: int = 0, out_dir: Path = DEFAULT_DIR) -> RLRetryPolicy:
     """The trained agent as a ``RetryPolicy``, named with its seed and the pours its training
     used (``rl-ppo-s0-3012p``)."""
     if algo not in ALGOS:
@@ -290,7 +290,7 @@ def load_policy(algo: str, seed: int = 0, out_dir: Path = DEFAULT_DIR) -> Predic
     state = json.loads((algo_dir / "state.json").read_text())
     model = ALGOS[algo].load(algo_dir / "model.zip", device="cpu")
     max_retries = int(state.get("args", {}).get("max_retries", 5))
-    return PredictorPolicy(
+    return RLRetryPolicy(
         model,
         action_scaled=True,
         max_retries=max_retries,

@@ -1,16 +1,19 @@
-"""Baseline retry policies, all implementing ``causal_agent.policy.RetryPolicy``."""
+"""Baseline retry policies, all implementing ``pouring_env.task.RetryPolicy``: random retry and the
+safe corner (no model), and the model-based ones without actual causation: greedy prediction,
+breadth-first search after Diehl et al., and ``JointGreedy`` (the joint agent's search over every
+variable's whole range, the ablation of ``causal_agent.agents.JointCausal``)."""
 
 from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
-from typing import ClassVar, cast
+from typing import ClassVar
 
 import numpy as np
 
-from causal_agent.agent import CausalRetryAgent
-from causal_agent.policy import FailedTrial, Proposal
-from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName, normalized_changes
+from causal_agent.agents import CausalRetryAgent, JointCausal
+from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName
+from pouring_env.task import FailedTrial, Proposal
 
 
 class RandomRetry:
@@ -24,6 +27,8 @@ class RandomRetry:
             )
         self.variables = tuple(variables)
         self.name = name or f"random-{'+'.join(self.variables)}"
+        self.stochastic = True  # the evaluation harness runs it once per seed
+        self.training_pours = 0  # no model: it learns nothing from simulated pours
 
     def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
         new = {v: float(rng.uniform(*PARAM_RANGES[v])) for v in self.variables}  # type: ignore[index]
@@ -165,128 +170,21 @@ class BreadthFirstSearch:
         return Proposal.none(f"no bin within {expanded} expansions predicted below {self.threshold}")
 
 
-class AutoCausal:
-    """The causal agent choosing the variable itself: it analyses RD, FU and RC and takes the
-    alternative with the smallest normalized change; when no single variable has one (and the
-    spill was not already unlikely, when it repeats the action: the paper's example 2), it falls
-    back to changing two: the best RD alternative after setting FU to the agent's FU proposal at a
-    relaxed threshold (or, failing that, RD after lowering FU to its minimum).
-
-    ``thresholds`` (default: the agent's threshold alone) are tried in order, each through the
-    whole rule (one variable, then two), e.g. ``(0.03, 0.1)``: a retry predicted to spill with
-    probability under 0.03 if one or two changed variables reach it, else one under 0.1. A
-    margin under the agent's threshold absorbs model error at the selected value, which the
-    closest-value selection otherwise meets head on.
-    """
-
-    def __init__(
-        self, agent: CausalRetryAgent, name: str = "causal-auto", thresholds: tuple[float, ...] = ()
-    ) -> None:
-        self.agent = agent
-        self.name = name
-        self.thresholds = tuple(thresholds) or (agent.threshold,)
-        if any(not 0.0 < t <= 1.0 for t in self.thresholds):
-            raise ValueError(f"thresholds must be in (0, 1], got {self.thresholds}")
-
-    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
-        reasons = []
-        for threshold in self.thresholds:
-            single = self.agent.propose(trial, variables=("rd", "fu", "rc"), threshold=threshold)
-            if single.params is not None:  # an alternative, or repeat unchanged when already likely
-                return single
-            pair = self._fu_then_rd(trial, threshold)
-            if pair is not None:
-                return pair
-            reasons.append(f"at {threshold}: {single.reason}")
-        return Proposal.none(
-            "no single variable works and two-variable fallback failed; " + "; ".join(reasons)
-        )
-
-    def _fu_then_rd(self, trial: FailedTrial, threshold: float) -> Proposal | None:
-        """Two variables: FU (its alternative at chance level, else its minimum), then the RD
-        alternative in that context."""
-        fu_exp = self.agent.explain(trial, variables=("fu",), threshold=0.5)["fu"].alternative
-        fu_new = fu_exp.value if fu_exp.value is not None else PARAM_RANGES["fu"][0]
-        # RV scales with the load: the retry's expected RV in the new context
-        rv_new = trial.rv * fu_new / trial.fu if trial.fu > 0 else trial.rv
-        moved = FailedTrial(trial.rc, fu_new, trial.rd, float(np.clip(rv_new, 0, 2)), True)
-        rd_alt = self.agent.explain(moved, variables=("rd",), threshold=threshold)["rd"].alternative
-        if rd_alt.value is None:
-            return None
-        return Proposal.change(
-            trial,
-            reason=f"two variables: fu then rd (P(S) {rd_alt.probability:.3f})",
-            predicted_spill=rd_alt.probability,
-            fu=fu_new,
-            rd=rd_alt.value,
-        )
-
-
-class JointCausal:
-    """The causal agent changing its actual causes together. RD, FU and RC are each tested for
-    actual causation of the spill (``CausalRetryAgent.explain``); each variable that is an actual
-    cause contributes the values of its raising region (the x' for which x rather than x' raised
-    the spill probability) and its actual value, and every combination of those is scored by the
-    model's P(S | do(RC, FU, RD)). The retry is the combination with the smallest normalized
-    change predicted below the threshold (``thresholds`` tried in order, as in ``AutoCausal``);
-    ties go to the lower probability. With no actual cause or no combination under the last
-    threshold it defers to ``AutoCausal`` with the same thresholds.
-
-    ``causes_only=False`` is the predictive ablation: every variable over its whole range, no
-    actual-causation test. ``per_variable`` caps the values kept per variable (evenly spaced
-    over the candidates), so one proposal scores at most ``per_variable ** 3`` combinations.
-    """
+class JointGreedy(JointCausal):
+    """Ablation of ``JointCausal``: the same joint search and selection, over every variable's
+    whole range (``per_variable`` evenly spaced values each), with no actual-causation test."""
 
     def __init__(
         self,
         agent: CausalRetryAgent,
-        name: str = "causal-joint",
+        name: str = "greedy-joint",
         thresholds: tuple[float, ...] = (),
-        causes_only: bool = True,
         per_variable: int = 11,
     ) -> None:
-        if per_variable < 2:
-            raise ValueError(f"per_variable must be >= 2, got {per_variable}")
-        self.agent = agent
-        self.name = name
-        self.thresholds = tuple(thresholds) or (agent.threshold,)
-        self.causes_only = causes_only
-        self.per_variable = per_variable
-        self.fallback = AutoCausal(agent, name=name, thresholds=self.thresholds)
+        super().__init__(agent, name=name, thresholds=thresholds, per_variable=per_variable)
 
     def _candidates(self, trial: FailedTrial) -> dict[ParamName, np.ndarray]:
-        if not self.causes_only:
-            return {v: np.linspace(*PARAM_RANGES[v], self.per_variable) for v in PARAM_NAMES}
-        out: dict[ParamName, np.ndarray] = {}
-        for v, e in self.agent.explain(trial, variables=PARAM_NAMES).items():
-            values = e.analysis.grid[e.analysis.raising]
-            if values.size:
-                keep = np.unique(np.linspace(0, values.size - 1, min(values.size, self.per_variable)).round())
-                out[cast(ParamName, v)] = values[keep.astype(int)]
-        return out
-
-    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
-        candidates = self._candidates(trial)
-        if candidates:
-            names = list(candidates)
-            axes = [np.append(candidates[v], getattr(trial, v)) for v in names]  # or keep it
-            mesh = [m.ravel() for m in np.meshgrid(*axes, indexing="ij")]
-            params: dict[str, np.ndarray] = {k: np.full(mesh[0].size, getattr(trial, k)) for k in PARAM_NAMES}
-            params.update(zip(names, mesh, strict=True))
-            change = normalized_changes(params, trial.params()).sum(0)
-            p = self.agent.predict_spill(params)
-            for threshold in self.thresholds:
-                ok = np.flatnonzero((p < threshold) & (change > 0))
-                if ok.size:
-                    i = ok[np.lexsort((p[ok], change[ok]))[0]]
-                    new = {v: float(params[v][i]) for v in names if params[v][i] != getattr(trial, v)}
-                    return Proposal.change(
-                        trial,
-                        reason=f"{'+'.join(new)} changed together (P(S) {p[i]:.3f} < {threshold})",
-                        predicted_spill=float(p[i]),
-                        **new,
-                    )
-        return self.fallback.propose(trial, rng)
+        return {v: np.linspace(*PARAM_RANGES[v], self.per_variable) for v in PARAM_NAMES}
 
 
-__all__ = ["AutoCausal", "BreadthFirstSearch", "JointCausal", "PredictiveGreedy", "RandomRetry", "SafeCorner"]
+__all__ = ["BreadthFirstSearch", "JointGreedy", "PredictiveGreedy", "RandomRetry", "SafeCorner"]

@@ -11,8 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from causal_agent.agent import VariableExplanation
-from causal_agent.model import CausalModel
+from causal_agent.agents import VariableExplanation
+from causal_agent.core.model import CausalModel
 
 
 def _save(fig: plt.Figure, path: str | Path) -> Path:

@@ -6,9 +6,9 @@ Importing this package registers ``PouringSpill-v0``; it is also reachable witho
 
 from gymnasium.envs.registration import register, registry
 
-from pouring_env.envs.pouring_spill_v0 import DEFAULT_MAX_RETRIES
 from pouring_env.params import PourParams, sample_params
 from pouring_env.sim import PourOutcome, PourResult, SimConfig, SimulationError, simulate_pour
+from pouring_env.task import DEFAULT_MAX_RETRIES, FailedTrial, Proposal, RetryPolicy
 
 __version__ = "0.1.0"
 
@@ -20,9 +20,12 @@ if "PouringSpill-v0" not in registry:
     )
 
 __all__ = [
+    "FailedTrial",
     "PourOutcome",
     "PourParams",
     "PourResult",
+    "Proposal",
+    "RetryPolicy",
     "SimConfig",
     "SimulationError",
     "__version__",

@@ -7,8 +7,8 @@ Layout of a dataset directory::
     shard-00000.json           sha256 of the parquet file, row count, invalid trials
     ...
 
-Trial ``i`` depends only on ``(seed, i)``: its parameters come from ``default_rng([seed, i])``
-and its marble arrangement from a seed derived the same way, whatever the number of workers or
+Trial ``i`` depends only on ``(seed, i)``: its parameters and then its marble arrangement's seed
+come from ``pouring_env.seeding.stream(seed, i)``, whatever the number of workers or
 the order of completion. Shards are written by the parent process only, each atomically (write to
 a temporary file, fsync, rename), the parquet file before its sidecar; a shard without a sidecar
 or whose checksum disagrees is regenerated. Invalid (unstable) trials are listed in the sidecar
@@ -27,13 +27,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-import numpy as np
+import mujoco
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm.auto import tqdm
 
 from pouring_env.params import PourParams, sample_params
+from pouring_env.seeding import stream
 from pouring_env.sim import SimConfig, SimulationError, result_record, simulate_pour
 
 Backend = Literal["process", "ray"]
@@ -50,7 +51,7 @@ class DatasetError(RuntimeError):
 
 def trial_params(seed: int, index: int) -> tuple[PourParams, int]:
     """The parameters and the simulator seed of trial ``index`` of a dataset with ``seed``."""
-    rng = np.random.default_rng([seed, index])
+    rng = stream(seed, index)
     params = sample_params(rng)
     sim_seed = int(rng.integers(0, 2**31 - 1))
     return params, sim_seed
@@ -233,6 +234,7 @@ def generate(
         "config_hash": config.config_hash(),
         "config": dataclasses.asdict(config),
         "package_version": _package_version(),
+        "mujoco_version": mujoco.__version__,
         "outcome_schema": OUTCOME_SCHEMA,
     }
     existing = out / MANIFEST

@@ -5,6 +5,8 @@ The three action variables are ratios against the fixed source cup:
 * ``rc`` (RC): target capacity / source capacity,
 * ``fu`` (FU): source fullness, the fraction of ``N_FULL`` marbles loaded,
 * ``rd`` (RD): target inner rim diameter / source inner rim diameter.
+
+and the outcome-side ratio RV = poured volume / target capacity, in [0, ``RV_MAX``].
 """
 
 from __future__ import annotations
@@ -49,6 +51,11 @@ PAPER_DISTRIBUTIONS: Final[dict[ParamName, TruncatedGaussian]] = {
 PARAM_RANGES: Final[dict[ParamName, tuple[float, float]]] = {
     name: (dist.low, dist.high) for name, dist in PAPER_DISTRIBUTIONS.items()
 }
+"""The valid range of each parameter: the one definition every layer reads."""
+
+RV_MAX: Final = 2.0
+"""Largest relative poured volume: a full source (N_full marbles) into the smallest target (RC
+0.5). RV's range is [0, RV_MAX]; observations, the causal model's RV node and queries clip to it."""
 
 
 def normalized_changes(

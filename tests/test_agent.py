@@ -7,17 +7,17 @@ import math
 import numpy as np
 import pytest
 
-from causal_agent.agent import CausalRetryAgent
+from causal_agent.agents import AutoCausal, CausalRetryAgent, JointCausal
 from causal_agent.baselines import (
-    AutoCausal,
     BreadthFirstSearch,
-    JointCausal,
+    JointGreedy,
     PredictiveGreedy,
     RandomRetry,
     SafeCorner,
 )
-from causal_agent.policy import FailedTrial, PolicyPredictor, PredictorPolicy, Proposal, RetryPolicy
+from pouring_env.adapters import RetryPolicyPredictor, RLRetryPolicy
 from pouring_env.envs import PouringSpillEnv
+from pouring_env.task import FailedTrial, Proposal, RetryPolicy, is_stochastic
 
 EXAMPLE_1 = FailedTrial(rc=0.70, fu=0.51, rd=0.70, rv=0.72)  # the paper's example 1
 
@@ -109,7 +109,7 @@ def test_every_policy_implements_the_interface(agent: CausalRetryAgent) -> None:
 
 def test_agent_acts_in_the_env(agent: CausalRetryAgent) -> None:
     env = PouringSpillEnv(correct=("rd",))
-    predictor = PolicyPredictor(CausalRetryAgent(agent.model, variables=("rd",)), correct=("rd",))
+    predictor = RetryPolicyPredictor(CausalRetryAgent(agent.model, variables=("rd",)), correct=("rd",))
     obs, _ = env.reset(seed=0, options={"params": {"rc": 0.7, "fu": 0.51, "rd": 0.7}})
     action, _ = predictor.predict(obs)
     assert action.shape == (1,) and env.action_space.contains(action)
@@ -138,27 +138,43 @@ class _FixedAction:
 
 def test_predictor_policy_maps_scaled_actions_to_ranges() -> None:
     rl = _FixedAction([-1.0, 0.0, 1.0])
-    policy = PredictorPolicy(rl, max_retries=5, training_pours=123)
+    policy = RLRetryPolicy(rl, max_retries=5, training_pours=123)
     assert isinstance(policy, RetryPolicy)
-    retry = FailedTrial(0.9, 0.6, 0.8, 0.7, True, 0.2, original=(1.0, 0.7, 0.9), retries_left=3)
+    retry = FailedTrial(
+        rc=0.9,
+        fu=0.6,
+        rd=0.8,
+        rv=0.7,
+        spilled=True,
+        spilled_fraction=0.2,
+        original=(1.0, 0.7, 0.9),
+        retries_left=3,
+    )
     prop = policy.propose(retry, np.random.default_rng(0))
     assert prop.params == pytest.approx({"rc": 0.5, "fu": 0.65, "rd": 1.5})
     obs = rl.seen[-1]
     np.testing.assert_allclose(obs[:3], [1.0, 0.7, 0.9])  # the episode's original, as the env shows
     assert obs[7] == pytest.approx(0.2) and obs[9] == 3
     # an agent trained on RD only keeps RC and FU at the episode's original values
-    only_rd = PredictorPolicy(_FixedAction([0.0]), correct=("rd",))
+    only_rd = RLRetryPolicy(_FixedAction([0.0]), correct=("rd",))
     prop = only_rd.propose(retry, np.random.default_rng(0))
     assert prop.params == pytest.approx({"rc": 1.0, "fu": 0.7, "rd": 1.0})
     with pytest.raises(TypeError, match="predict"):
-        PredictorPolicy(object())
+        RLRetryPolicy(object())
+    # stochasticity is declared by the policy, not guessed from its name
+    assert not is_stochastic(policy) and is_stochastic(RLRetryPolicy(rl, deterministic=False))
+    assert is_stochastic(RandomRetry(("rd",), name="not-random-by-name"))
 
 
 def test_auto_threshold_chain_prefers_the_margin(agent: CausalRetryAgent) -> None:
     rng = np.random.default_rng(0)
     chain = AutoCausal(agent, thresholds=(0.03, 0.1))
     plain = AutoCausal(agent)
-    for trial in (EXAMPLE_1, FailedTrial(rc=0.9, fu=0.8, rd=0.8, rv=0.85), FailedTrial(1.2, 0.95, 0.6, 0.8)):
+    for trial in (
+        EXAMPLE_1,
+        FailedTrial(rc=0.9, fu=0.8, rd=0.8, rv=0.85),
+        FailedTrial(rc=1.2, fu=0.95, rd=0.6, rv=0.8),
+    ):
         margin = agent.propose(trial, threshold=0.03)
         got = chain.propose(trial, rng)
         assert got.params is not None and got.predicted_spill is not None
@@ -179,10 +195,10 @@ def test_joint_causal_changes_only_actual_causes_and_least(agent: CausalRetryAge
     got = joint.propose(trial, rng)
     assert got.params is not None and got.predicted_spill is not None and got.predicted_spill < 0.05
     explained = agent.explain(trial, variables=("rc", "fu", "rd"))
-    for v in got.changed:  # each changed value lies in that variable's raising region
+    for v in got.changed:  # each changed value lies in that variable's actual-cause region
         analysis = explained[v].analysis
         assert analysis.is_actual_cause
-        assert min(abs(analysis.grid[analysis.raising] - got.params[v])) < 1e-9
+        assert min(abs(analysis.grid[analysis.actual_cause_mask] - got.params[v])) < 1e-9
     # no candidate combination with a smaller change is predicted under the threshold
     cands = joint._candidates(trial)
     axes = [np.append(cands[v], getattr(trial, v)) for v in cands]
@@ -198,6 +214,6 @@ def test_joint_causal_changes_only_actual_causes_and_least(agent: CausalRetryAge
     better = (change < got.normalized_change(trial) - 1e-9) & (change > 0)
     assert not np.any(p[better] < 0.05)
     # the ablation searches every variable over its whole range
-    assert set(JointCausal(agent, causes_only=False, per_variable=3)._candidates(trial)) == {"rc", "fu", "rd"}
+    assert set(JointGreedy(agent, per_variable=3)._candidates(trial)) == {"rc", "fu", "rd"}
     with pytest.raises(ValueError, match="per_variable"):
         JointCausal(agent, per_variable=1)

@@ -13,16 +13,16 @@ import pandas as pd
 import pytest
 from scipy.stats import norm
 
-from causal_agent.actual_causation import (
+from causal_agent.core.actual_causation import (
     analyse_path,
     available_values_selector,
     directed_paths,
     select_alternative,
 )
-from causal_agent.discovery import DegenerateGaussianLRT, bootstrap_edges, dag_from_frequencies, run_pc
-from causal_agent.mechanisms import TrainConfig
-from causal_agent.model import CausalModel, ModelFileError
-from causal_agent.variables import Variable
+from causal_agent.core.discovery import DegenerateGaussianLRT, bootstrap_edges, dag_from_frequencies, run_pc
+from causal_agent.core.mechanisms import TrainConfig
+from causal_agent.core.model import CausalModel, ModelFileError
+from causal_agent.core.variables import Variable
 
 S_NOISE = 0.15
 VARS = {

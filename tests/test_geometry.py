@@ -6,7 +6,8 @@ import pytest
 
 from pouring_env import geometry as geo
 from pouring_env.params import PourParams
-from pouring_env.sim import SimConfig, build_spec
+from pouring_env.scene import build_spec
+from pouring_env.sim import SimConfig
 
 
 def _inner_apothem(model: mujoco.MjModel, prefix: str, center_xy: np.ndarray) -> np.ndarray:

@@ -4,16 +4,10 @@ import numpy as np
 import pytest
 
 from pouring_env import geometry as geo
+from pouring_env.outcome import classify, marble_positions
 from pouring_env.params import PourParams
-from pouring_env.sim import (
-    TARGET_RIM_Z_M,
-    Pour,
-    SimConfig,
-    SimulationError,
-    classify,
-    marble_positions,
-    simulate_pour,
-)
+from pouring_env.scene import TARGET_RIM_Z_M
+from pouring_env.sim import Pour, SimConfig, SimulationError, simulate_pour
 
 
 def test_classification_of_hand_placed_marbles() -> None:

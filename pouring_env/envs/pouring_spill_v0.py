@@ -10,18 +10,15 @@ import numpy as np
 from gymnasium import spaces
 
 from pouring_env.geometry import N_FULL
-from pouring_env.params import (
-    PARAM_NAMES,
-    PARAM_RANGES,
-    ParamName,
-    PourParams,
-    normalized_changes,
-    sample_params,
-)
+from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName, PourParams, sample_params
 from pouring_env.sim import Pour, PourResult, SimConfig, result_record, run_pour
+from pouring_env.task import (
+    DEFAULT_CHANGE_COST,
+    DEFAULT_MAX_RETRIES,
+    RetryEpisode,
+    observation_bounds,
+)
 
-DEFAULT_MAX_RETRIES = 5
-RV_MAX = 2.0  # all N_FULL marbles poured into the smallest target (RC = 0.5)
 MAX_SPILL_DRAWS = 100
 
 
@@ -47,6 +44,8 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
     spilled fraction, RV (poured volume / target capacity, in [0, 2]); retries left.
 
     ## Rewards
+    The rules of an episode (reward, termination, observation) are
+    ``pouring_env.task.RetryEpisode``, which the evaluation harness uses too.
     ``1 - change_cost * d`` for a pour without spill, ``-change_cost * d`` otherwise, where ``d`` is
     the mean over the corrected variables of ``|new - original| / (high - low)`` (in [0, 1]).
 
@@ -83,26 +82,27 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
         self,
         max_retries: int = DEFAULT_MAX_RETRIES,
         correct: Sequence[ParamName] = PARAM_NAMES,
-        change_cost: float = 0.1,
+        change_cost: float = DEFAULT_CHANGE_COST,
         only_spill: bool = False,
         sim_config: SimConfig | None = None,
         render_mode: str | None = None,
         width: int = 480,
         height: int = 360,
     ) -> None:
-        if max_retries < 1:
-            raise ValueError(f"max_retries must be >= 1, got {max_retries}")
-        unknown = [c for c in correct if c not in PARAM_NAMES]
-        if unknown or not correct or len(set(correct)) != len(correct):
-            raise ValueError(
-                f"correct must be a non-empty subset of {list(PARAM_NAMES)}, got {list(correct)}"
-            )
-        if change_cost < 0 or not np.isfinite(change_cost):
-            raise ValueError(f"change_cost must be finite and >= 0, got {change_cost}")
+        # the episode rules validate max_retries, correct and change_cost
+        probe = RetryEpisode(
+            PourParams(1.0, 0.7, 1.0),
+            rv=0.0,
+            spilled=True,
+            spilled_fraction=0.0,
+            max_retries=max_retries,
+            correct=tuple(correct),
+            change_cost=change_cost,
+        )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None")
         self.max_retries = max_retries
-        self.correct: tuple[ParamName, ...] = tuple(n for n in PARAM_NAMES if n in correct)
+        self.correct: tuple[ParamName, ...] = probe.correct
         self.change_cost = change_cost
         self.only_spill = only_spill
         self.sim_config = sim_config or SimConfig()
@@ -113,17 +113,13 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
         highs = np.array([PARAM_RANGES[n][1] for n in self.correct], dtype=np.float32)
         self._action_box = spaces.Box(lows, highs, dtype=np.float32)
         self.action_space = self._action_box
-        p_low = np.array([PARAM_RANGES[n][0] for n in PARAM_NAMES], dtype=np.float32)
-        p_high = np.array([PARAM_RANGES[n][1] for n in PARAM_NAMES], dtype=np.float32)
-        obs_low = np.concatenate([p_low, p_low, [0.0, 0.0, 0.0, 0.0]]).astype(np.float32)
-        obs_high = np.concatenate([p_high, p_high, [1.0, 1.0, RV_MAX, float(max_retries)]]).astype(np.float32)
+        obs_low, obs_high = observation_bounds(max_retries)
         self._obs_box = spaces.Box(obs_low, obs_high, dtype=np.float32)
         self.observation_space = self._obs_box
 
-        self._original: PourParams | None = None
+        self._episode: RetryEpisode | None = None
         self._last: PourResult | None = None
         self._last_pour: Pour | None = None
-        self._retries_left = 0
         self._viewer: Any = None
         self.pour_count = 0
         """simulations run by this env so far (resets included): the simulator budget"""
@@ -138,24 +134,12 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
             self.render()
         return result
 
-    def _obs(self) -> np.ndarray:
-        assert self._original is not None and self._last is not None
-        out = self._last.outcome
-        obs = np.concatenate(
-            [
-                self._original.as_array(),
-                self._last.params.as_array(),
-                [float(out.spilled), out.spilled_fraction, min(out.rv, RV_MAX), float(self._retries_left)],
-            ]
-        )
-        return np.clip(obs, self._obs_box.low, self._obs_box.high).astype(np.float32)
-
     def _info(self, **extra: Any) -> dict[str, Any]:
-        assert self._last is not None and self._original is not None
+        assert self._last is not None and self._episode is not None
         info: dict[str, Any] = result_record(self._last)
         info.pop("wall_time_s")  # not reproducible; infos are identical for one seed
-        info["original_params"] = self._original.as_dict()
-        info["retries_left"] = self._retries_left
+        info["original_params"] = self._episode.original.as_dict()
+        info["retries_left"] = self._episode.retries_left
         info.update(extra)
         return info
 
@@ -193,33 +177,37 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
             if not isinstance(given, dict):
                 raise ValueError(f"options['params'] must be a dict with keys rc, fu, rd in {PARAM_RANGES}")
             params = PourParams.from_mapping(given)
-        self._retries_left = self.max_retries
         for _ in range(MAX_SPILL_DRAWS):
-            self._original = params if given is not None else sample_params(self.np_random)
-            result = self._pour(self._original)
+            original = params if given is not None else sample_params(self.np_random)
+            result = self._pour(original)
             if not only_spill or result.outcome.spilled:
                 break
         else:
             raise RuntimeError(f"no spilling first pour in {MAX_SPILL_DRAWS} draws; params={given}")
-        return self._obs(), self._info(action_clipped=False, clipped_variables=[])
+        out = result.outcome
+        self._episode = RetryEpisode(
+            original,
+            rv=out.rv,
+            spilled=out.spilled,
+            spilled_fraction=out.spilled_fraction,
+            max_retries=self.max_retries,
+            correct=self.correct,
+            change_cost=self.change_cost,
+        )
+        return self._episode.observation(), self._info(action_clipped=False, clipped_variables=[])
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if self._original is None:
+        if self._episode is None:
             raise RuntimeError("call reset() before step()")
         values, clipped = self._parse_action(action)
-        new = self._original.as_dict()
-        for name, value in zip(self.correct, values, strict=True):
-            new[name] = float(value)
-        params = PourParams.from_mapping(new)
+        params = self._episode.retry_params([float(v) for v in values])
         result = self._pour(params)
-        self._retries_left -= 1
-        change = float(normalized_changes(new, self._original.as_dict(), self.correct).mean())
-        success = not result.outcome.spilled
-        reward = float(success) - self.change_cost * change
-        terminated = success
-        truncated = not terminated and self._retries_left <= 0
-        info = self._info(action_clipped=bool(clipped), clipped_variables=clipped, parameter_change=change)
-        return self._obs(), reward, terminated, truncated, info
+        out = result.outcome
+        t = self._episode.record(
+            params, spilled=out.spilled, spilled_fraction=out.spilled_fraction, rv=out.rv
+        )
+        info = self._info(action_clipped=bool(clipped), clipped_variables=clipped, parameter_change=t.change)
+        return self._episode.observation(), t.reward, t.terminated, t.truncated, info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None or self._last_pour is None:

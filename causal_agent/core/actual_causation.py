@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import networkx as nx
 import numpy as np
 
-from causal_agent.model import CausalModel
+from causal_agent.core.model import CausalModel
 
 Selector = Callable[[np.ndarray, np.ndarray, float], int | None]
 """(candidate values, their contrastive probabilities, current value) -> index or None."""
@@ -73,7 +73,7 @@ class PathAnalysis:
     references: dict[tuple[str, ...], float]  # Z' -> P(Y | do(W=w*, X=x, Z'=z*))
     grid: np.ndarray  # contrastive values x'
     contrast: np.ndarray  # P(Y | do(W=w*, X=x'))
-    raising: np.ndarray  # bool mask over grid
+    raising: np.ndarray  # bool mask over grid: probability raising holds at x'
     extrapolated: bool
 
     @property
@@ -82,17 +82,33 @@ class PathAnalysis:
         return min(self.references.values())
 
     @property
+    def distinct(self) -> np.ndarray:
+        """Grid values x' that are an alternative to x at all: at least one grid step away (x'
+        = x, or a point closer than one step, is the actual value, not a contrast)."""
+        step = float(np.min(np.diff(self.grid))) if self.grid.size > 1 else 0.0
+        return np.abs(self.grid - self.actual) >= step - 1e-12
+
+    @property
+    def actual_cause_mask(self) -> np.ndarray:
+        """The contrastive values x' for which X = x rather than x' is an actual cause of Y:
+        probability raising holds and x' is distinct from x. The one definition that
+        ``is_actual_cause``, the explanation's printout, ``select_alternative`` and the joint
+        agent all use."""
+        return self.raising & self.distinct
+
+    @property
     def is_actual_cause(self) -> bool:
         """Whether X = x rather than some x' on the grid is an actual cause of Y."""
-        return bool(self.raising.any())
+        return bool(self.actual_cause_mask.any())
 
     def raising_intervals(self) -> list[tuple[float, float]]:
-        """The raising region as intervals of grid values."""
+        """The actual-cause region (``actual_cause_mask``) as intervals of grid values."""
+        mask = self.actual_cause_mask
         out, start = [], None
-        for k, flag in enumerate(self.raising):
+        for k, flag in enumerate(mask):
             if flag and start is None:
                 start = k
-            if start is not None and (not flag or k == len(self.raising) - 1):
+            if start is not None and (not flag or k == len(mask) - 1):
                 end = k if flag else k - 1
                 out.append((float(self.grid[start]), float(self.grid[end])))
                 start = None
@@ -112,6 +128,15 @@ class Alternative:
 
 def directed_paths(dag: nx.DiGraph, cause: str, outcome: str) -> list[tuple[str, ...]]:
     return [tuple(p) for p in nx.all_simple_paths(dag, cause, outcome)]
+
+
+def default_path(dag: nx.DiGraph, cause: str, outcome: str) -> tuple[str, ...]:
+    """The path the paper analyses: the one through the most mediators (RD->S, FU->RV->S,
+    RC->RV->S). Ties go to the lexicographically first."""
+    paths = directed_paths(dag, cause, outcome)
+    if not paths:
+        raise ValueError(f"no directed path from {cause} to {outcome}")
+    return sorted(paths, key=lambda p: (-len(p), p))[0]
 
 
 def analyse_path(
@@ -196,14 +221,12 @@ def select_alternative(
             "repeating the action is likely to succeed",
             analysis,
         )
-    # x' = x itself (and grid points closer than one step) is no alternative
-    step = float(np.min(np.diff(analysis.grid))) if analysis.grid.size > 1 else 0.0
-    distinct = np.abs(analysis.grid - analysis.actual) >= step - 1e-12
-    if not (analysis.raising & distinct).any():
+    causes = analysis.actual_cause_mask
+    if not causes.any():
         return Alternative(analysis.cause, None, None, "no raising region: not an actual cause", analysis)
-    ok = analysis.raising & distinct & (analysis.contrast < threshold)
+    ok = causes & (analysis.contrast < threshold)
     if not ok.any():
-        best = float(analysis.contrast[analysis.raising & distinct].min())
+        best = float(analysis.contrast[causes].min())
         return Alternative(
             analysis.cause,
             None,

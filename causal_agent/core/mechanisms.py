@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from causal_agent.variables import Variable
+from causal_agent.core.variables import Variable
 
 Family = Literal["gaussian", "mixture", "bernoulli"]
 LOG_2PI = math.log(2 * math.pi)

@@ -13,6 +13,7 @@ import dataclasses
 import hashlib
 import io
 from collections.abc import Mapping
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
@@ -21,8 +22,8 @@ import numpy as np
 import pandas as pd
 import torch
 
-from causal_agent.mechanisms import Family, FitReport, Mechanism, TrainConfig, fit_mechanism
-from causal_agent.variables import Variable
+from causal_agent.core.mechanisms import Family, FitReport, Mechanism, TrainConfig, fit_mechanism
+from causal_agent.core.variables import Variable
 
 FORMAT = "pouring-spill-causal-model/1"
 
@@ -32,9 +33,11 @@ class ModelFileError(RuntimeError):
 
 
 def _package_version() -> str:
-    from pouring_env import __version__
-
-    return __version__
+    """The installed distribution's version (recorded in saved models, never checked)."""
+    try:
+        return version("pouring-spill")
+    except PackageNotFoundError:  # running from a source tree that was not installed
+        return "unknown"
 
 
 class CausalModel:

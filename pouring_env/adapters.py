@@ -1,0 +1,109 @@
+"""Adapters between retry policies and RL agents.
+
+``RetryPolicyPredictor`` gives any ``RetryPolicy`` stable-baselines3's ``predict(obs)``, so it
+acts in the Gymnasium env directly. ``RLRetryPolicy`` goes the other way: a trained RL agent
+(anything with SB3's ``predict``) becomes a ``RetryPolicy`` for the evaluation harness.
+Neither imports stable-baselines3: they only rely on its calling convention.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName
+from pouring_env.task import DEFAULT_MAX_RETRIES, FailedTrial, Proposal, RetryPolicy
+
+
+class RetryPolicyPredictor:
+    """A retry policy with stable-baselines3's ``predict(obs)``, so it acts in ``PouringSpill-v0``
+    (SB3's ``evaluate_policy`` accepts it).
+
+    Args:
+        policy: Any ``RetryPolicy``.
+        correct: The env's ``correct`` variables (its action covers these, in rc, fu, rd order).
+        seed: Seeds the policy's generator.
+
+    With no proposal the action repeats the last attempted parameters.
+    """
+
+    def __init__(self, policy: RetryPolicy, correct: tuple[ParamName, ...] = PARAM_NAMES, seed: int = 0):
+        self.policy = policy
+        self.correct = tuple(n for n in PARAM_NAMES if n in correct)
+        self.rng = np.random.default_rng(seed)
+        self.last_proposal: Proposal | None = None
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        obs = np.asarray(observation, dtype=float)
+        batched = obs.ndim == 2
+        rows = obs if batched else obs[None]
+        actions = []
+        for row in rows:
+            trial = FailedTrial.from_observation(row)
+            proposal = self.policy.propose(trial, self.rng)
+            self.last_proposal = proposal
+            params = proposal.params or trial.params()
+            actions.append([params[n] for n in self.correct])
+        act = np.asarray(actions, dtype=np.float32)
+        return (act if batched else act[0]), state
+
+
+class RLRetryPolicy:
+    """A trained RL agent as a ``RetryPolicy`` (e.g. a stable-baselines3 PPO or SAC model).
+
+    Args:
+        predictor: Anything with ``predict(obs, deterministic=...) -> (action, state)``.
+        correct: The variables its action sets (the training env's ``correct``), in rc, fu, rd order.
+        action_scaled: True if it was trained behind ``RescaleAction(env, -1, 1)``: actions in
+            [-1, 1] are mapped back to each variable's range.
+        max_retries: The training env's ``max_retries`` (fills unknown retries left).
+        name: Policy name in benchmarks.
+        training_pours: Simulator calls spent on training (reported by the retry benchmark).
+        training_wall_s: Wall time of that training, in seconds (reported too).
+        deterministic: Use the policy's mean action (False: sample, and the policy declares
+            itself ``stochastic``, so the harness runs it once per seed).
+    """
+
+    def __init__(
+        self,
+        predictor: object,
+        correct: tuple[ParamName, ...] = PARAM_NAMES,
+        action_scaled: bool = True,
+        max_retries: int = DEFAULT_MAX_RETRIES,
+        name: str = "rl",
+        training_pours: int | None = None,
+        training_wall_s: float | None = None,
+        deterministic: bool = True,
+    ) -> None:
+        if not callable(getattr(predictor, "predict", None)):
+            raise TypeError("predictor must have a predict(obs, deterministic=...) method")
+        self.predictor = predictor
+        self.correct = tuple(n for n in PARAM_NAMES if n in correct)
+        self.action_scaled = action_scaled
+        self.max_retries = max_retries
+        self.name = name
+        self.training_pours = training_pours
+        self.training_wall_s = training_wall_s
+        self.deterministic = deterministic
+        self.stochastic = not deterministic
+
+    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
+        action, _ = self.predictor.predict(  # type: ignore[attr-defined]
+            trial.to_observation(self.max_retries), deterministic=self.deterministic
+        )
+        action = np.asarray(action, dtype=float).reshape(-1)
+        new = {}
+        for name, a in zip(self.correct, action, strict=True):
+            lo, hi = PARAM_RANGES[name]
+            new[name] = lo + (np.clip(a, -1.0, 1.0) + 1.0) / 2.0 * (hi - lo) if self.action_scaled else a
+        # the env keeps uncorrected variables at their original values
+        if trial.original is not None:
+            for name, value in zip(PARAM_NAMES, trial.original, strict=True):
+                if name not in self.correct:
+                    new[name] = value
+        return Proposal.change(trial, reason=f"{self.name} action", **new)

@@ -1,0 +1,275 @@
+"""The retry task every policy shares: what a failed pour shows, what a policy proposes, the
+policy interface, and the rules of one corrective episode.
+
+A retry policy looks at a failed trial (its parameters and observed outcome) and proposes the
+parameters of the retry, or declines with a reason. The causal agents, random retry, search
+baselines and RL agents all implement ``RetryPolicy``, so one evaluation loop compares them.
+Users plug in their own by implementing it (a Protocol: no base class needed)::
+
+    class MyPolicy:
+        name = "mine"
+        def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
+            return Proposal.change(trial, rd=min(1.5, trial.rd + 0.2), reason="wider target")
+
+Optional attributes a policy may declare, read by the evaluation harness: ``stochastic``
+(bool, default False: run once per seed only when True), ``training_pours`` (simulator calls its
+training spent) and ``training_wall_s``.
+
+``RetryEpisode`` holds the episode rules (which variables a retry may change, the reward,
+termination and truncation, the observation): ``PouringSpill-v0`` and the evaluation harness
+(``pouring_env.evaluation``) both run their episodes through it, so what an RL agent trains on
+and what the benchmark judges cannot drift apart.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Final, NamedTuple, Protocol, runtime_checkable
+
+import numpy as np
+
+from pouring_env.params import PARAM_NAMES, PARAM_RANGES, RV_MAX, ParamName, PourParams, normalized_changes
+
+DEFAULT_MAX_RETRIES: Final = 5
+DEFAULT_CHANGE_COST: Final = 0.1
+
+OBSERVATION_FIELDS: Final = (
+    "original_rc",
+    "original_fu",
+    "original_rd",
+    "rc",
+    "fu",
+    "rd",
+    "spilled",
+    "spilled_fraction",
+    "rv",
+    "retries_left",
+)
+"""The layout of a ``PouringSpill-v0`` observation (float32, in this order)."""
+
+
+def observation_bounds(max_retries: int) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of each observation field (float32)."""
+    p_low = np.array([PARAM_RANGES[n][0] for n in PARAM_NAMES], dtype=np.float32)
+    p_high = np.array([PARAM_RANGES[n][1] for n in PARAM_NAMES], dtype=np.float32)
+    low = np.concatenate([p_low, p_low, [0.0, 0.0, 0.0, 0.0]]).astype(np.float32)
+    high = np.concatenate([p_high, p_high, [1.0, 1.0, RV_MAX, float(max_retries)]]).astype(np.float32)
+    return low, high
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FailedTrial:
+    """A pour to correct: its parameters and what was observed (build it by keyword)."""
+
+    rc: float
+    fu: float
+    rd: float
+    rv: float
+    spilled: bool = True
+    spilled_fraction: float = float("nan")
+    """share of the poured marbles outside the target (NaN: not recorded)"""
+    original: tuple[float, float, float] | None = None
+    """(rc, fu, rd) of the episode's first pour, when this is a retry (None: this is the first)"""
+    retries_left: int | None = None
+    """retries still allowed after this one failed (None: unknown)"""
+
+    def params(self) -> dict[str, float]:
+        return {"rc": self.rc, "fu": self.fu, "rd": self.rd}
+
+    @classmethod
+    def from_observation(cls, obs: np.ndarray) -> FailedTrial:
+        """From a ``PouringSpill-v0`` observation: the last attempted parameters and outcome."""
+        obs = np.asarray(obs, dtype=float)
+        return cls(
+            rc=obs[3],
+            fu=obs[4],
+            rd=obs[5],
+            rv=obs[8],
+            spilled=bool(obs[6] > 0.5),
+            spilled_fraction=float(obs[7]),
+            original=(float(obs[0]), float(obs[1]), float(obs[2])),
+            retries_left=round(float(obs[9])),
+        )
+
+    def to_observation(self, max_retries: int = DEFAULT_MAX_RETRIES) -> np.ndarray:
+        """The ``PouringSpill-v0`` observation an env would show after this pour (the inverse of
+        ``from_observation``): an unknown spilled fraction is 0 when nothing spilled, else 0.5;
+        unknown retries left are ``max_retries``."""
+        frac = self.spilled_fraction
+        if not np.isfinite(frac):
+            frac = 0.5 if self.spilled else 0.0
+        original = self.original or (self.rc, self.fu, self.rd)
+        left = max_retries if self.retries_left is None else self.retries_left
+        obs = [*original, self.rc, self.fu, self.rd, float(self.spilled), frac, min(self.rv, RV_MAX), left]
+        return np.asarray(obs, dtype=np.float32)
+
+    @classmethod
+    def from_record(cls, record: Mapping[str, Any]) -> FailedTrial:
+        """From a dataset row or an env ``info`` dict."""
+        return cls(
+            rc=float(record["rc"]),
+            fu=float(record["fu"]),
+            rd=float(record["rd"]),
+            rv=float(record["rv"]),
+            spilled=bool(record["spilled"]),
+            spilled_fraction=float(record.get("spilled_fraction", float("nan"))),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Proposal:
+    """Retry parameters (all of rc, fu, rd) or None with the reason."""
+
+    params: dict[str, float] | None
+    changed: tuple[str, ...] = ()
+    reason: str = ""
+    predicted_spill: float | None = None
+    details: dict = field(default_factory=dict, compare=False)
+
+    @classmethod
+    def change(
+        cls, trial: FailedTrial, reason: str = "", predicted_spill: float | None = None, **new: float
+    ) -> Proposal:
+        """The trial's parameters with ``new`` values (clipped to their ranges)."""
+        unknown = set(new) - set(PARAM_NAMES)
+        if unknown:
+            raise ValueError(f"unknown parameters {sorted(unknown)}; valid {list(PARAM_NAMES)}")
+        params = trial.params()
+        for k, v in new.items():
+            lo, hi = PARAM_RANGES[k]  # type: ignore[index]
+            params[k] = float(np.clip(v, lo, hi))
+        return cls(params, tuple(sorted(new, key=PARAM_NAMES.index)), reason, predicted_spill)
+
+    @classmethod
+    def none(cls, reason: str) -> Proposal:
+        return cls(None, (), reason)
+
+    def normalized_change(self, trial: FailedTrial) -> float:
+        """Sum over parameters of |new - old| / range (0 when there is no proposal)."""
+        if self.params is None:
+            return 0.0
+        return float(normalized_changes(self.params, trial.params()).sum())
+
+
+@runtime_checkable
+class RetryPolicy(Protocol):
+    """What every retry policy implements."""
+
+    name: str
+
+    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal: ...
+
+
+def is_stochastic(policy: object) -> bool:
+    """Whether a policy declares itself stochastic (``stochastic = True``); default False."""
+    return bool(getattr(policy, "stochastic", False))
+
+
+class Transition(NamedTuple):
+    """What one retry pour did to the episode."""
+
+    reward: float
+    terminated: bool
+    truncated: bool
+    change: float
+    """mean normalized change of the corrected variables against the original (the reward's)"""
+
+
+@dataclass
+class RetryEpisode:
+    """The rules of one corrective episode, after its first pour.
+
+    Args:
+        original: The first pour's parameters.
+        rv, spilled, spilled_fraction: Its observed outcome.
+        max_retries: Retries allowed; truncated after that many.
+        correct: The variables a retry may change; the others keep their original values.
+        change_cost: Weight of the change penalty in the reward.
+
+    Reward of a retry: ``1[no spill] - change_cost * d``, with ``d`` the mean over ``correct`` of
+    ``|new - original| / range``. Terminated when a retry does not spill; truncated when
+    ``max_retries`` retries have failed.
+    """
+
+    original: PourParams
+    rv: float
+    spilled: bool
+    spilled_fraction: float
+    max_retries: int = DEFAULT_MAX_RETRIES
+    correct: tuple[ParamName, ...] = PARAM_NAMES
+    change_cost: float = DEFAULT_CHANGE_COST
+    last: PourParams = field(init=False)
+    retries_left: int = field(init=False)
+    terminated: bool = field(init=False, default=False)
+    truncated: bool = field(init=False, default=False)
+
+    def __post_init__(self) -> None:
+        if self.max_retries < 1:
+            raise ValueError(f"max_retries must be >= 1, got {self.max_retries}")
+        unknown = [c for c in self.correct if c not in PARAM_NAMES]
+        if unknown or not self.correct or len(set(self.correct)) != len(self.correct):
+            raise ValueError(
+                f"correct must be a non-empty subset of {list(PARAM_NAMES)}, got {list(self.correct)}"
+            )
+        if self.change_cost < 0 or not np.isfinite(self.change_cost):
+            raise ValueError(f"change_cost must be finite and >= 0, got {self.change_cost}")
+        self.correct = tuple(n for n in PARAM_NAMES if n in self.correct)
+        self.last = self.original
+        self.retries_left = self.max_retries
+
+    @property
+    def done(self) -> bool:
+        return self.terminated or self.truncated
+
+    def retry_params(self, values: Mapping[str, float] | Sequence[float]) -> PourParams:
+        """The retry's parameters: ``values`` of the corrected variables (a mapping by name, or a
+        sequence in rc, fu, rd order of ``correct``), the original values of the others."""
+        if not isinstance(values, Mapping):
+            values = dict(zip(self.correct, values, strict=True))
+        new = self.original.as_dict()
+        for name in self.correct:
+            new[name] = float(values[name])
+        return PourParams.from_mapping(new)
+
+    def change(self, params: PourParams) -> float:
+        """Mean over ``correct`` of |new - original| / range."""
+        return float(normalized_changes(params.as_dict(), self.original.as_dict(), self.correct).mean())
+
+    def record(self, params: PourParams, *, spilled: bool, spilled_fraction: float, rv: float) -> Transition:
+        """Account one retry pour with ``params`` and its outcome."""
+        if self.done:
+            raise RuntimeError("the episode is over: start a new one")
+        self.last, self.rv = params, rv
+        self.spilled, self.spilled_fraction = spilled, spilled_fraction
+        self.retries_left -= 1
+        change = self.change(params)
+        reward = float(not spilled) - self.change_cost * change
+        self.terminated = not spilled
+        self.truncated = not self.terminated and self.retries_left <= 0
+        return Transition(reward, self.terminated, self.truncated, change)
+
+    def failed_trial(self) -> FailedTrial:
+        """The last pour as a policy sees it."""
+        return FailedTrial(
+            rc=self.last.rc,
+            fu=self.last.fu,
+            rd=self.last.rd,
+            rv=self.rv,
+            spilled=self.spilled,
+            spilled_fraction=self.spilled_fraction,
+            original=(self.original.rc, self.original.fu, self.original.rd),
+            retries_left=self.retries_left,
+        )
+
+    def observation(self) -> np.ndarray:
+        """The ``PouringSpill-v0`` observation (fields ``OBSERVATION_FIELDS``, clipped to bounds)."""
+        low, high = observation_bounds(self.max_retries)
+        obs = np.concatenate(
+            [
+                self.original.as_array(),
+                self.last.as_array(),
+                [float(self.spilled), self.spilled_fraction, min(self.rv, RV_MAX), float(self.retries_left)],
+            ]
+        )
+        return np.clip(obs, low, high).astype(np.float32)
