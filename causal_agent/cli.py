@@ -198,9 +198,12 @@ def explain(
     for name, exp in explanations.items():
         a, alt = exp.analysis, exp.alternative
         refs = ", ".join(f"Z'={{{','.join(k)}}}: {v:.3f}" for k, v in a.references.items())
-        regions = ", ".join(f"[{lo:.2f}, {hi:.2f}]" for lo, hi in a.raising_intervals()) or "none"
+        regions = ", ".join(f"[{lo:.2f}, {hi:.2f}]" for lo, hi in a.raising_intervals())
         print(f"{name.upper()}: path {' -> '.join(a.path)}; reference P(S) {refs}")
-        print(f"    actual cause (probability raising) for {a.cause}' in {regions}")
+        if a.is_actual_cause:
+            print(f"    actual cause (probability raising) for {a.cause}' in {regions}")
+        else:
+            print(f"    not an actual cause: no {a.cause}' other than {a.actual:.2f} raises the probability")
         if alt.value is not None:
             print(f"    alternative {a.cause} = {alt.value:.3f} with P(S) = {alt.probability:.3f}")
         else:

@@ -61,7 +61,9 @@ def actual_causation_figure(
         for subset, ref in a.references.items():
             label = "Z' = {" + ", ".join(subset) + "}"
             ax.axhline(ref, color="C1", ls="--" if subset else "-", lw=1, label=f"reference, {label}")
-        ax.fill_between(a.grid, 0, 1, where=a.raising, color="C2", alpha=0.15, label="probability raising")
+        ax.fill_between(
+            a.grid, 0, 1, where=a.actual_cause_mask, color="C2", alpha=0.15, label="actual cause (raising)"
+        )
         ax.axvline(a.actual, color="k", lw=1, label=f"actual {a.cause} = {a.actual:.2f}")
         alt = exp.alternative
         if alt.value is not None:

@@ -123,3 +123,16 @@ def test_ppo_trains_on_the_env_a_few_steps() -> None:
     model.learn(total_timesteps=8)
     action, _ = model.predict(env.observation_space.sample(), deterministic=True)
     assert env.action_space.contains(action)
+
+
+def test_actual_cause_counts_script(tmp_path: Path) -> None:
+    """The README's actual-cause counts come from this script (model only, no pour)."""
+    from benchmarks import actual_causes
+
+    out = actual_causes.main(actual_causes.Args(n_trials=3, out=tmp_path / "ac.json"))
+    assert out["spill_trials"] == 3 and json.loads((tmp_path / "ac.json").read_text())["spill_trials"] == 3
+    for v in ("rc", "fu", "rd"):
+        assert 0 <= out["actual_cause"][v]["trials"] <= 3
+        lo, hi = out["actual_cause"][v]["wilson_95"]
+        assert lo < hi  # never a zero-width interval
+        assert 0.0 <= out["mean_share_of_range_in_region"][v] <= 1.0

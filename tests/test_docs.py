@@ -1,0 +1,104 @@
+"""Every code block of README.md and docs/ runs (python, in small-n variants) or parses (shell
+commands of the CLI and the benchmark scripts), so the docs cannot drift from the code."""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import re
+import shlex
+from pathlib import Path
+from typing import Any
+
+import pytest
+import tyro
+
+from causal_agent import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+BLOCK = re.compile(r"^```(\w*)\n(.*?)^```", re.M | re.S)
+
+# Small-n variants: the same calls on one trial, one retry, a few steps.
+SMALL = [
+    (r"n_trials=\d+, max_retries=3\b", "n_trials=1, max_retries=1, seeds=1"),
+    (r"n_trials=\d+", "n_trials=1"),
+    (r"n_eval_episodes=\d+", "n_eval_episodes=1"),
+    (r"total_timesteps=\d+", "total_timesteps=8"),
+    (r"n_steps=64", "n_steps=8"),
+    (r"batch_size=32", "batch_size=8"),
+    (r'Path\("runs/mine"\)', "OUT"),
+    # no trained SAC file in a test: an untrained SAC on the same env stands in
+    (
+        r'SAC\.load\("my_sac\.zip"\)',
+        'SAC("MlpPolicy", gym.wrappers.RescaleAction(gym.make("PouringSpill-v0"), -1.0, 1.0))',
+    ),
+    (
+        r"evaluate\(\{policy\.name: policy\}, n_trials=1\)",
+        "evaluate({policy.name: policy}, n_trials=1, seeds=1)",
+    ),
+]
+
+
+def blocks(path: Path, lang: str) -> list[str]:
+    return [body for kind, body in BLOCK.findall(path.read_text()) if kind == lang]
+
+
+def small(code: str) -> str:
+    for pattern, repl in SMALL:
+        code = re.sub(pattern, repl, code)
+    return code
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", [p for p in DOCS if blocks(p, "python")], ids=lambda p: p.name)
+def test_python_blocks_run(path: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(ROOT)  # the docs use the repository's data/ paths
+    namespace: dict[str, Any] = {"OUT": tmp_path / "out", "__name__": "__docs__"}
+    for code in blocks(path, "python"):  # one namespace per file, as a reader runs them in order
+        exec(compile(small(code), f"{path.name} block", "exec"), namespace)
+
+
+def shell_commands(path: Path) -> list[list[str]]:
+    out = []
+    for body in blocks(path, "bash"):
+        for line in body.splitlines():
+            for part in line.split("&&"):
+                words = shlex.split(part, comments=True)
+                while words and "=" in words[0]:  # MUJOCO_GL=osmesa ...
+                    words = words[1:]
+                if words[:1] == ["pouring-spill"] or words[:3] in (["python", "-m", "benchmarks"],):
+                    out.append(words)
+                elif words[:2] == ["python", "-m"] and words[2].startswith("benchmarks."):
+                    out.append(words)
+    return out
+
+
+COMMANDS = [(p.name, c) for p in [*DOCS, ROOT / "data" / "README.md"] for c in shell_commands(p)]
+
+
+@pytest.mark.parametrize(("doc", "words"), COMMANDS, ids=[" ".join(c[:3]) for _, c in COMMANDS])
+def test_shell_commands_parse(doc: str, words: list[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each documented command's arguments parse with the CLI it names (nothing is run)."""
+    if words[0] == "pouring-spill":
+        called: list[str] = []
+
+        def stub(name: str, f: Any) -> Any:
+            @functools.wraps(f)
+            def record(*args: Any, **kwargs: Any) -> None:
+                called.append(name)
+
+            return record
+
+        monkeypatch.setattr(cli, "COMMANDS", {k: stub(k, f) for k, f in cli.COMMANDS.items()})
+        cli.main(words[1:])
+        assert called == [words[1]], f"{doc}: {' '.join(words)}"
+        return
+    module = importlib.import_module(words[2])
+    parsed = tyro.cli(module.Args, args=words[3:])
+    assert isinstance(parsed, module.Args), f"{doc}: {' '.join(words)}"
+
+
+def test_the_docs_have_commands_to_check() -> None:
+    names = {" ".join(c[:3]) for _, c in COMMANDS}
+    assert "pouring-spill explain --rc" in names and "python -m benchmarks.retry_policies" in names
