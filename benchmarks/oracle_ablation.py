@@ -41,6 +41,7 @@ from tqdm.auto import tqdm
 from benchmarks.common import bootstrap_mean_ci, command_line, machine, write_json
 from causal_agent.agents import AutoCausal, CausalRetryAgent
 from pouring_env.dataset import TrialTask, load_dataset, map_trials
+from pouring_env.evaluation import read_jsonl
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, PourParams, normalized_changes
 from pouring_env.seeding import derive_seed
 from pouring_env.sim import SimConfig
@@ -62,18 +63,6 @@ class Args:
     threshold: float = 0.1
     workers: int = 2
     out: Path = Path("benchmarks/results/oracle_ablation.json")
-
-
-def _read(path: Path) -> list[dict[str, Any]]:
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:  # a line cut by a kill: that pour is redone
-            continue
-    return out
 
 
 def _pour_all(
@@ -117,7 +106,7 @@ def main(args: Args) -> dict[str, Any]:
     agent = CausalRetryAgent.load(threshold=args.threshold)
     auto = AutoCausal(agent)
     records_path = args.out.with_suffix(".jsonl")
-    records = _read(records_path)
+    records = read_jsonl(records_path)
     spilled: dict[tuple, bool] = {tuple(r["key"]): r["spilled"] for r in records if not r["invalid"]}
     done = {tuple(r["key"]) for r in records}
     grids: dict[str, np.ndarray] = {v: np.linspace(*PARAM_RANGES[v], args.grid) for v in PARAM_NAMES}
@@ -133,7 +122,7 @@ def main(args: Args) -> dict[str, Any]:
                     params[v] = float(x)
                     jobs[("grid", t, v, gi, rep)] = (params, derive_seed(t, vi, gi, rep, 23))
     _pour_all(jobs, done, records_path, args.workers, "grid")
-    spilled |= {tuple(r["key"]): r["spilled"] for r in _read(records_path) if not r["invalid"]}
+    spilled |= {tuple(r["key"]): r["spilled"] for r in read_jsonl(records_path) if not r["invalid"]}
 
     # choices of every predictor x rule, plus the agent's own proposal
     per_trial: list[dict[str, Any]] = []
@@ -182,7 +171,7 @@ def main(args: Args) -> dict[str, Any]:
             for rep in range(args.eval_reps):
                 jobs[("eval", t, name, rep)] = (params, derive_seed(t, rep, 29))
     _pour_all(jobs, done, records_path, args.workers, "evaluate")
-    spilled |= {tuple(r["key"]): r["spilled"] for r in _read(records_path) if not r["invalid"]}
+    spilled |= {tuple(r["key"]): r["spilled"] for r in read_jsonl(records_path) if not r["invalid"]}
 
     rng = np.random.default_rng(0)
     names = [f"{p}-{r}" for p in PREDICTORS for r in RULES] + ["agent-auto"]
@@ -232,7 +221,7 @@ def main(args: Args) -> dict[str, Any]:
         "grid_reps": args.grid_reps,
         "eval_reps": args.eval_reps,
         "threshold": args.threshold,
-        "simulator_calls": len({tuple(r["key"]) for r in _read(records_path)}),
+        "simulator_calls": len({tuple(r["key"]) for r in read_jsonl(records_path)}),
         "model_vs_simulator": {
             "points": len(err),
             "mean_abs_error": float(np.abs(err[:, 0] - err[:, 1]).mean()),

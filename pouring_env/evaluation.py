@@ -133,22 +133,29 @@ def retry_seed(trial: int, seed: int, attempt: int) -> int:
     return derive_seed(trial, seed, attempt, RETRY_TAG)
 
 
-def _load_records(path: Path) -> list[dict[str, Any]]:
+def read_jsonl(path: Path) -> list[dict[str, Any]]:
+    """The records of a JSONL file appended to as work finishes (none if it does not exist); a
+    line cut by a kill is skipped, so its work is simply redone."""
     if not path.exists():
         return []
     out = []
     for line in path.read_text().splitlines():
         try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:  # a line cut by a kill: its pour is simply redone
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
             continue
+    return out
+
+
+def _load_records(path: Path) -> list[dict[str, Any]]:
+    out = read_jsonl(path)
+    for rec in out:
         if rec.get("seed_scheme", 1) != SEED_SCHEME:
             raise ValueError(
                 f"{path} holds records of seed scheme {rec.get('seed_scheme', 1)}, this version "
                 f"writes {SEED_SCHEME}: the marble arrangements differ, so they cannot be resumed; "
                 "use another records file (or out_dir)"
             )
-        out.append(rec)
     return out
 
 
