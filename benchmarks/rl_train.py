@@ -40,6 +40,7 @@ import pouring_env  # noqa: F401  (registers PouringSpill-v0)
 from pouring_env.adapters import RLRetryPolicy
 from pouring_env.dataset import load_dataset
 from pouring_env.params import PARAM_NAMES
+from pouring_env.task import DEFAULT_CHANGE_COST, DEFAULT_MAX_RETRIES, DEFAULT_POUR_COST
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 DEFAULT_DIR = Path("benchmarks/results/rl")
@@ -56,8 +57,9 @@ class Args:
     """parallel envs (one process each). Two envs in one run gave 1.2 pours/s on 2 cores (the
     envs wait for each other's pours); two runs side by side with one env each give ~1 each"""
     seed: int = 0
-    max_retries: int = 5
-    change_cost: float = 0.1
+    max_retries: int = DEFAULT_MAX_RETRIES
+    change_cost: float = DEFAULT_CHANGE_COST
+    pour_cost: float = DEFAULT_POUR_COST
     scenarios: Path = Path("data/train")
     out_dir: Path = DEFAULT_DIR
     """checkpoints go to out_dir/{algo}-s{seed}"""
@@ -81,15 +83,20 @@ class TrainingScenarios(gym.Wrapper):
         return self.env.reset(seed=seed, options={**(options or {}), "params": params})
 
 
-def make_env(scenarios: np.ndarray, seed: int, max_retries: int, change_cost: float) -> gym.Env:
-    env = gym.make("PouringSpill-v0", max_retries=max_retries, change_cost=change_cost)
+def make_env(
+    scenarios: np.ndarray, seed: int, max_retries: int, change_cost: float, pour_cost: float
+) -> gym.Env:
+    # the module form of the id: it works in SubprocVecEnv's fresh worker processes too
+    env = gym.make(
+        "pouring_env:PouringSpill-v0", max_retries=max_retries, change_cost=change_cost, pour_cost=pour_cost
+    )
     env = TrainingScenarios(env, scenarios, seed)
     env = RescaleAction(env, np.float32(-1.0), np.float32(1.0))
     return Monitor(env)
 
 
-def _env_factory(scenarios: np.ndarray, seed: int, max_retries: int, change_cost: float):
-    return lambda: make_env(scenarios, seed, max_retries, change_cost)
+def _env_factory(scenarios: np.ndarray, seed: int, max_retries: int, change_cost: float, pour_cost: float):
+    return lambda: make_env(scenarios, seed, max_retries, change_cost, pour_cost)
 
 
 def new_model(algo: str, env: VecEnv, seed: int) -> BaseAlgorithm:
@@ -191,7 +198,10 @@ def train(args: Args) -> dict[str, Any]:
     scenarios = df.loc[df["spilled"], list(PARAM_NAMES)].to_numpy()
     # each start of this command gets its own env seeds, so a resumed run does not replay pours
     base = args.seed * 1000 + state["chunks"]
-    fns = [_env_factory(scenarios, base + i, args.max_retries, args.change_cost) for i in range(args.n_envs)]
+    fns = [
+        _env_factory(scenarios, base + i, args.max_retries, args.change_cost, args.pour_cost)
+        for i in range(args.n_envs)
+    ]
     venv: VecEnv = SubprocVecEnv(fns) if args.n_envs > 1 else DummyVecEnv(fns)
     venv.seed(base)
     cls = ALGOS[args.algo]

@@ -13,7 +13,11 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, NoReturn
 
 import numpy as np
-import tyro
+
+try:
+    import tyro
+except ImportError:  # the light install (the environment alone): main() says what to install
+    tyro = None  # type: ignore[assignment]
 
 from pouring_env.params import PourParams, sample_params
 from pouring_env.sim import SimConfig, SimulationError, result_record
@@ -141,36 +145,132 @@ def measure_nfull(seeds: int = 6) -> None:
     print(f"counts {counts}; mean {np.mean(counts):.1f}; shipped N_FULL = {N_FULL}")
 
 
+AgentChoice = Literal["joint", "auto", "per-variable"]
+EXPLAIN_TAG = 41
+"""Seed tag of the replications ``explain`` runs (``pouring_env.seeding``)."""
+
+
+def _replicate(
+    params: PourParams, n: int, seed: int, which: int, workers: int | None, desc: str
+) -> tuple[list[bool], list[int]]:
+    """Spilled or not in ``n`` pours of ``params`` (marble arrangements seeded by
+    ``derive_seed(seed, which, k, EXPLAIN_TAG)``), and those seeds; unstable pours are dropped."""
+    from tqdm import tqdm
+
+    from pouring_env.dataset import TrialTask, map_trials
+    from pouring_env.seeding import derive_seed
+
+    seeds = [derive_seed(seed, which, k, EXPLAIN_TAG) for k in range(n)]
+    tasks = [TrialTask(k, params, s, SimConfig()) for k, s in enumerate(seeds)]
+    spilled: dict[int, bool] = {}
+    for rec in tqdm(map_trials(tasks, workers), total=n, desc=desc, unit="pour"):
+        if "invalid_reason" not in rec:
+            spilled[rec["trial"]] = bool(rec["spilled"])
+    keys = sorted(spilled)
+    return [spilled[k] for k in keys], [seeds[k] for k in keys]
+
+
+def _rate(spilled: list[bool]) -> str:
+    from pouring_env.evaluation import wilson_interval
+
+    k, n = sum(spilled), len(spilled)
+    if n == 0:
+        return "no valid pour"
+    lo, hi = wilson_interval(k, n)
+    return f"{k}/{n} spilled = {k / n:.2f} (95% Wilson {lo:.2f}-{hi:.2f})"
+
+
+def _animation(
+    original: PourParams,
+    retry: PourParams,
+    orig_runs: tuple[list[bool], list[int]],
+    retry_runs: tuple[list[bool], list[int]],
+    path: Path,
+) -> Path:
+    """The side-by-side GIF: a replication of the original that spilled next to one of the
+    retry that did not (the first of each, when there is one), each panel labelled with its
+    parameters, outcome and replication rate."""
+    from pouring_env.render import PourRenderer, label_frame, record_pour, save_video, side_by_side
+
+    def pick(runs: tuple[list[bool], list[int]], want_spill: bool) -> int:
+        spilled, seeds = runs
+        for s, sd in zip(spilled, seeds, strict=True):
+            if s == want_spill:
+                return sd
+        return seeds[0]
+
+    panels = []
+    with PourRenderer(400, 300) as renderer:
+        for title, params, runs, want in (
+            ("spilling pour", original, orig_runs, True),
+            ("corrected retry", retry, retry_runs, False),
+        ):
+            sd = pick(runs, want)
+            result, frames = record_pour(params, sd, fps=12, renderer=renderer)
+            o = result.outcome
+            k, n = sum(runs[0]), len(runs[0])
+            outcome = f"spilled {o.spilled_count} of {o.marble_count}" if o.spilled else "no spill"
+            lines = [
+                f"{title}: {outcome}",
+                f"RC={params.rc:.2f} FU={params.fu:.2f} RD={params.rd:.2f}",
+                f"spilled in {k} of {n} replications",
+            ]
+            colour = (190, 20, 20) if o.spilled else (20, 120, 40)
+            panels.append([label_frame(f, lines, colour) for f in frames])
+    frames = side_by_side(panels)
+    frames += [frames[-1]] * 18  # hold the outcome for 1.5 s before looping
+    save_video(frames, path, fps=12)
+    from PIL import Image
+
+    Image.fromarray(frames[-1]).save(path.with_suffix(".png"))
+    return path
+
+
 def explain(
     rc: float,
     fu: float,
     rd: float,
     rv: float | None = None,
     seed: int = 0,
+    agent: AgentChoice = "joint",
     threshold: float = 0.1,
     variables: tuple[Variable, ...] = ("rd", "fu", "rc"),
     weights: Path | None = None,
     figures: Path = Path("figures"),
-    retry: bool = True,
+    replications: int = 50,
+    workers: int | None = None,
+    animation: bool = True,
 ) -> None:
-    """Explain a pour by actual causation, propose the retry, run it, and write the figures.
+    """Explain a spill by actual causation, propose the retry, check it in the simulator.
+
+    Prints the paper's per-variable analysis (actual cause or not, the alternative), the
+    proposal of the chosen agent, and the original's and the retry's spill rates over
+    ``replications`` fresh pours each (95% Wilson intervals) next to the model's predictions;
+    writes the figures and a side-by-side animation of the spilling pour and the retry.
 
     Args:
         rc: Target/source capacity, in [0.5, 2.0].
         fu: Source fullness, in [0.3, 1.0].
         rd: Target/source rim diameter, in [0.5, 1.5].
         rv: Observed RV; if unset the pour is simulated (seeds seed, seed+1, ... until one spills).
-        seed: Seed of the simulated pour.
-        threshold: Spill probability an alternative must stay below.
-        variables: Variables to analyse, in order of preference.
+        seed: Seed of the simulated pour and of the replications.
+        agent: Who proposes the retry: "joint" (JointCausal at 0.05 then 0.1, the variant the
+            retry benchmark chose), "auto" (AutoCausal, same thresholds) or "per-variable" (the
+            paper's rule: the first of ``variables`` with an alternative under ``threshold``).
+        threshold: Spill probability a per-variable alternative must stay below.
+        variables: Variables of the per-variable analysis, in order of preference.
         weights: Model file (default: the shipped weights).
-        figures: Directory for the figures.
-        retry: Run the proposed retry in the simulator.
+        figures: Directory for the figures and the animation.
+        replications: Pours of the original and of the retry each (0: none, no animation).
+        workers: Processes for the replications (default: all cores).
+        animation: Write figures/pour_retry.gif (and its last frame, .png).
     """
-    from causal_agent.agents import CausalRetryAgent
+    from causal_agent.agents import AutoCausal, CausalRetryAgent, JointCausal
     from causal_agent.plots import actual_causation_figure, causal_probability_figure
     from pouring_env.task import FailedTrial
 
+    if replications < 0:
+        _fail(f"replications must be >= 0, got {replications}")
     params = _params(rc, fu, rd, seed)
     spilled: bool | None = None
     if rv is None:
@@ -187,14 +287,15 @@ def explain(
             if spilled:
                 break
     try:
-        agent = CausalRetryAgent.load(weights, variables=variables, threshold=threshold)
+        per_variable = CausalRetryAgent.load(weights, variables=variables, threshold=threshold)
     except ValueError as err:
         _fail(str(err))
     assert rv is not None
     trial = FailedTrial(
         rc=params.rc, fu=params.fu, rd=params.rd, rv=rv, spilled=True if spilled is None else spilled
     )
-    explanations = agent.explain(trial)
+    print("\nthe paper's per-variable analysis (probabilistic actual causation):")
+    explanations = per_variable.explain(trial)
     for name, exp in explanations.items():
         a, alt = exp.analysis, exp.alternative
         refs = ", ".join(f"Z'={{{','.join(k)}}}: {v:.3f}" for k, v in a.references.items())
@@ -210,26 +311,40 @@ def explain(
             print(f"    no alternative: {alt.reason}")
         if a.extrapolated:
             print("    warning: the trial lies outside the training data's range (extrapolation)")
-    proposal = agent.propose(trial)
+    rng = np.random.default_rng(seed)
+    if agent == "joint":
+        policy: Any = JointCausal(per_variable, thresholds=(0.05, 0.1))
+    elif agent == "auto":
+        policy = AutoCausal(per_variable, thresholds=(0.05, 0.1))
+    else:
+        policy = per_variable
+    proposal = policy.propose(trial, rng)
+    predicted = float(per_variable.predict_spill({k: np.array([v]) for k, v in params.as_dict().items()})[0])
+    print(f"\nproposal ({agent} agent):", end=" ")
     if proposal.params is None:
-        print(f"proposal: none ({proposal.reason})")
+        print(f"none ({proposal.reason})")
     else:
         p = proposal.params
-        print(f"proposal: retry with RC={p['rc']:.3f} FU={p['fu']:.3f} RD={p['rd']:.3f} ({proposal.reason})")
-        if retry:
-            from pouring_env.sim import simulate_pour
-
-            again = simulate_pour(PourParams.from_mapping(p), seed + 1000).outcome
-            print(
-                f"retry in the simulator (seed {seed + 1000}): spilled={again.spilled} "
-                f"({again.spilled_count}/{again.marble_count}), RV={again.rv:.3f}"
-            )
+        print(f"retry with RC={p['rc']:.3f} FU={p['fu']:.3f} RD={p['rd']:.3f} ({proposal.reason})")
+    if replications:
+        orig_runs = _replicate(params, replications, seed, 0, workers, "original")
+        print(f"\nchecked in the simulator, {replications} fresh marble arrangements each:")
+        print(f"original: {_rate(orig_runs[0])}; model P(S | do) = {predicted:.3f}")
+        if proposal.params is not None:
+            retry = PourParams.from_mapping(proposal.params)
+            retry_runs = _replicate(retry, replications, seed, 1, workers, "retry")
+            pred = proposal.predicted_spill
+            pred_s = f"{pred:.3f}" if pred is not None else "n/a"
+            print(f"retry:    {_rate(retry_runs[0])}; model P(S | do) = {pred_s}")
+            if animation and orig_runs[0] and retry_runs[0]:
+                gif = _animation(params, retry, orig_runs, retry_runs, figures / "pour_retry.gif")
+                print(f"animation: {gif} (last frame {gif.with_suffix('.png')})")
     ac = actual_causation_figure(
         explanations,
         figures / "actual_causation.png",
         title=f"RC={params.rc:.2f} FU={params.fu:.2f} RD={params.rd:.2f} RV={rv:.2f}",
     )
-    cp = causal_probability_figure(agent.model, figures / "causal_probabilities.png")
+    cp = causal_probability_figure(per_variable.model, figures / "causal_probabilities.png")
     print(f"figures: {ac}, {cp}")
 
 
@@ -315,6 +430,8 @@ COMMANDS: dict[str, Callable[..., Any]] = {
 
 def main(args: list[str] | None = None) -> None:
     """The ``pouring-spill`` entry point."""
+    if tyro is None:
+        _fail("pouring-spill needs the agent extra: pip install 'pouring-spill[agent]'")
     tyro.extras.subcommand_cli_from_dict(COMMANDS, prog="pouring-spill", description=__doc__, args=args)
 
 

@@ -1,23 +1,23 @@
 """PouringSpill: a MuJoCo robot-pouring simulator and the ``PouringSpill-v0`` Gymnasium env.
 
 Importing this package registers ``PouringSpill-v0``; it is also reachable without an import as
-``gymnasium.make("pouring_env:PouringSpill-v0")``.
+``gymnasium.make("pouring_env:PouringSpill-v0")``, the form that works in fresh worker processes
+(SB3's ``SubprocVecEnv``, ``gymnasium.make_vec(..., vectorization_mode="async")`` where workers
+are spawned), which import nothing of this package.
 """
 
 from gymnasium.envs.registration import register, registry
 
 from pouring_env.params import PourParams, sample_params
 from pouring_env.sim import PourOutcome, PourResult, SimConfig, SimulationError, simulate_pour
-from pouring_env.task import DEFAULT_MAX_RETRIES, FailedTrial, Proposal, RetryPolicy
+from pouring_env.task import FailedTrial, Proposal, RetryPolicy
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 if "PouringSpill-v0" not in registry:
-    register(
-        id="PouringSpill-v0",
-        entry_point="pouring_env.envs.pouring_spill_v0:PouringSpillEnv",
-        max_episode_steps=DEFAULT_MAX_RETRIES,
-    )
+    # No max_episode_steps: the env truncates after exactly max_retries retries itself, so a
+    # TimeLimit here would cut any other max_retries short.
+    register(id="PouringSpill-v0", entry_point="pouring_env.envs.pouring_spill_v0:PouringSpillEnv")
 
 __all__ = [
     "FailedTrial",

@@ -122,10 +122,13 @@ class Episode:
             self.declined = True
             return
         params = PourParams(rec["rc"], rec["fu"], rec["rd"])
-        t = self.rules.record(
-            params, spilled=not rec["success"], spilled_fraction=rec["spilled_fraction"], rv=rec["rv"]
-        )
-        rec.setdefault("reward", t.reward)
+        if rec.get("invalid", False):  # a SimulationError ends the episode, as in the env
+            t = self.rules.abort(params)
+        else:
+            t = self.rules.record(
+                params, spilled=not rec["success"], spilled_fraction=rec["spilled_fraction"], rv=rec["rv"]
+            )
+        rec["reward"] = t.reward  # always from the rules of this version, never from the file
 
 
 def retry_seed(trial: int, seed: int, attempt: int) -> int:

@@ -62,8 +62,8 @@ def normalized_changes(
     new: Mapping[str, ArrayLike], old: Mapping[str, float], names: Sequence[ParamName] = PARAM_NAMES
 ) -> np.ndarray:
     """|new - old| / range of each of ``names``, one row per name; ``new``'s values may be arrays
-    (one candidate per column). Its sum over rows is the benchmarks' normalized change, its mean
-    the env's change cost."""
+    (one candidate per column). Its sum over rows is D, the normalized change of the reward
+    (``pouring_env.task.RetryEpisode``) and of the benchmarks."""
     rows = []
     for n in names:
         lo, hi = PARAM_RANGES[n]

@@ -32,7 +32,10 @@ import numpy as np
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, RV_MAX, ParamName, PourParams, normalized_changes
 
 DEFAULT_MAX_RETRIES: Final = 5
-DEFAULT_CHANGE_COST: Final = 0.1
+DEFAULT_CHANGE_COST: Final = 0.5
+"""Reward per unit of summed normalized change: changing a container or the fill costs something."""
+DEFAULT_POUR_COST: Final = 0.1
+"""Reward lost by every retry pour, successful or not: pours take time."""
 
 OBSERVATION_FIELDS: Final = (
     "original_rc",
@@ -173,7 +176,7 @@ class Transition(NamedTuple):
     terminated: bool
     truncated: bool
     change: float
-    """mean normalized change of the corrected variables against the original (the reward's)"""
+    """D: summed normalized change of RC, FU, RD against the original pour (the reward's)"""
 
 
 @dataclass
@@ -186,10 +189,16 @@ class RetryEpisode:
         max_retries: Retries allowed; truncated after that many.
         correct: The variables a retry may change; the others keep their original values.
         change_cost: Weight of the change penalty in the reward.
+        pour_cost: What every retry pour costs.
 
-    Reward of a retry: ``1[no spill] - change_cost * d``, with ``d`` the mean over ``correct`` of
-    ``|new - original| / range``. Terminated when a retry does not spill; truncated when
-    ``max_retries`` retries have failed.
+    Reward of every retry pour (the task: the least change that prevents the spill, in few pours)::
+
+        r = 1[no spill] - change_cost * D - pour_cost,   D = sum over RC, FU, RD of |new - original| / range
+
+    D is taken against the episode's first pour, so it lies in [0, 3] (variables outside
+    ``correct`` keep their original values and add nothing). Terminated when a retry does not
+    spill; truncated when ``max_retries`` retries have failed. The episode return is the
+    retry benchmark's primary metric.
     """
 
     original: PourParams
@@ -199,6 +208,7 @@ class RetryEpisode:
     max_retries: int = DEFAULT_MAX_RETRIES
     correct: tuple[ParamName, ...] = PARAM_NAMES
     change_cost: float = DEFAULT_CHANGE_COST
+    pour_cost: float = DEFAULT_POUR_COST
     last: PourParams = field(init=False)
     retries_left: int = field(init=False)
     terminated: bool = field(init=False, default=False)
@@ -212,8 +222,10 @@ class RetryEpisode:
             raise ValueError(
                 f"correct must be a non-empty subset of {list(PARAM_NAMES)}, got {list(self.correct)}"
             )
-        if self.change_cost < 0 or not np.isfinite(self.change_cost):
-            raise ValueError(f"change_cost must be finite and >= 0, got {self.change_cost}")
+        for name in ("change_cost", "pour_cost"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be finite and >= 0, got {value}")
         self.correct = tuple(n for n in PARAM_NAMES if n in self.correct)
         self.last = self.original
         self.retries_left = self.max_retries
@@ -233,8 +245,8 @@ class RetryEpisode:
         return PourParams.from_mapping(new)
 
     def change(self, params: PourParams) -> float:
-        """Mean over ``correct`` of |new - original| / range."""
-        return float(normalized_changes(params.as_dict(), self.original.as_dict(), self.correct).mean())
+        """D: the sum over RC, FU, RD of |new - original| / range."""
+        return float(normalized_changes(params.as_dict(), self.original.as_dict()).sum())
 
     def record(self, params: PourParams, *, spilled: bool, spilled_fraction: float, rv: float) -> Transition:
         """Account one retry pour with ``params`` and its outcome."""
@@ -244,10 +256,20 @@ class RetryEpisode:
         self.spilled, self.spilled_fraction = spilled, spilled_fraction
         self.retries_left -= 1
         change = self.change(params)
-        reward = float(not spilled) - self.change_cost * change
+        reward = float(not spilled) - self.change_cost * change - self.pour_cost
         self.terminated = not spilled
         self.truncated = not self.terminated and self.retries_left <= 0
         return Transition(reward, self.terminated, self.truncated, change)
+
+    def abort(self, params: PourParams) -> Transition:
+        """End the episode after a retry pour with ``params`` that could not be simulated
+        (``SimulationError``): truncated, reward 0 (no outcome to reward or blame), the last
+        observed outcome kept. The env and the evaluation harness both end an episode this way."""
+        if self.done:
+            raise RuntimeError("the episode is over: start a new one")
+        self.retries_left -= 1
+        self.truncated = True
+        return Transition(0.0, False, True, self.change(params))
 
     def failed_trial(self) -> FailedTrial:
         """The last pour as a policy sees it."""

@@ -117,7 +117,7 @@ def test_ppo_trains_on_the_env_a_few_steps() -> None:
 
     import pouring_env  # noqa: F401
 
-    env = gym.make("PouringSpill-v0", correct=("rd",), max_retries=2, max_episode_steps=2)
+    env = gym.make("PouringSpill-v0", correct=("rd",), max_retries=2)
     env = gym.wrappers.RescaleAction(env, np.float32(-1), np.float32(1))
     model = PPO("MlpPolicy", env, n_steps=8, batch_size=4, n_epochs=1, seed=0)
     model.learn(total_timesteps=8)

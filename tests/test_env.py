@@ -14,7 +14,8 @@ CHEAP = {"rc": 1.5, "fu": 0.3, "rd": 1.2}  # few marbles: fast pours
 def test_registered_and_reachable_by_module_path() -> None:
     env = gym.make("pouring_env:PouringSpill-v0")
     assert isinstance(env.unwrapped, PouringSpillEnv)
-    assert env.spec is not None and env.spec.max_episode_steps == 5
+    # the env owns its episode length: no TimeLimit from the registration
+    assert env.spec is not None and env.spec.max_episode_steps is None
     env.close()
 
 
@@ -24,7 +25,7 @@ NORMALIZED_BOX_ADVICE = r".*(symmetric and normalized|normalized action space).*
 
 
 def test_gymnasium_check_env_without_warnings() -> None:
-    env = PouringSpillEnv(correct=("rd",))
+    env = PouringSpillEnv(correct=("rd",), only_spill=False)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         warnings.filterwarnings("ignore", message=NORMALIZED_BOX_ADVICE)
@@ -34,7 +35,7 @@ def test_gymnasium_check_env_without_warnings() -> None:
 def test_stable_baselines3_check_env() -> None:
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-    env = PouringSpillEnv()
+    env = PouringSpillEnv(only_spill=False)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         warnings.filterwarnings("ignore", message=NORMALIZED_BOX_ADVICE)
@@ -42,7 +43,7 @@ def test_stable_baselines3_check_env() -> None:
 
 
 def _rollout(seed: int) -> list[tuple[np.ndarray, dict]]:
-    env = PouringSpillEnv()
+    env = PouringSpillEnv(only_spill=False)
     obs, info = env.reset(seed=seed, options={"params": CHEAP})
     out = [(obs, info)]
     for _ in range(2):
@@ -61,21 +62,22 @@ def test_same_seed_identical_observations_and_infos() -> None:
 
 
 def test_observations_do_not_share_memory() -> None:
-    env = PouringSpillEnv()
+    env = PouringSpillEnv(only_spill=False)
     o1, _ = env.reset(seed=0, options={"params": CHEAP})
     o2, *_ = env.step(np.array([1.5, 0.3, 1.2], dtype=np.float32))
     assert not np.shares_memory(o1, o2)
 
 
 def test_restricted_correction_keeps_other_parameters() -> None:
-    env = PouringSpillEnv(correct=("rd",))
+    env = PouringSpillEnv(correct=("rd",), only_spill=False)
     assert env.action_space.shape == (1,)
     obs, _ = env.reset(seed=1, options={"params": CHEAP})
     obs, reward, terminated, _, info = env.step(np.array([1.5], dtype=np.float32))
     np.testing.assert_allclose(obs[3:6], [CHEAP["rc"], CHEAP["fu"], 1.5], rtol=1e-6)
     assert info["parameter_change"] == pytest.approx(0.3)
-    expected = float(not info["spilled"]) - 0.1 * 0.3
+    expected = float(not info["spilled"]) - 0.5 * 0.3 - 0.1
     assert reward == pytest.approx(expected)
+    assert info["is_success"] == (not info["spilled"])
     assert terminated == (not info["spilled"])
 
 
@@ -87,10 +89,10 @@ def test_truncated_after_max_retries() -> None:
     assert not terminated and truncated
 
 
-def test_only_spill_option_draws_spilling_scenarios() -> None:
+def test_default_episodes_start_from_a_spill() -> None:
     env = PouringSpillEnv()
-    obs, info = env.reset(seed=3, options={"only_spill": True})
-    assert info["spilled"] and obs[6] == 1.0
+    obs, info = env.reset(seed=3)
+    assert info["spilled"] and obs[6] == 1.0 and not info["is_success"]
 
 
 @pytest.mark.parametrize(
@@ -103,14 +105,14 @@ def test_only_spill_option_draws_spilling_scenarios() -> None:
     ],
 )
 def test_bad_actions_raise(action: np.ndarray, match: str) -> None:
-    env = PouringSpillEnv()
+    env = PouringSpillEnv(only_spill=False)
     env.reset(seed=0, options={"params": CHEAP})
     with pytest.raises(ValueError, match=match):
         env.step(action)
 
 
 def test_out_of_range_action_is_clipped_and_reported() -> None:
-    env = PouringSpillEnv()
+    env = PouringSpillEnv(only_spill=False)
     env.reset(seed=0, options={"params": CHEAP})
     obs, *_, info = env.step(np.array([5.0, 0.3, 1.2], dtype=np.float32))
     assert info["action_clipped"] and info["clipped_variables"] == ["rc"]
@@ -127,7 +129,7 @@ def test_out_of_range_action_is_clipped_and_reported() -> None:
     ],
 )
 def test_invalid_options_raise(options: dict, match: str) -> None:
-    env = PouringSpillEnv()
+    env = PouringSpillEnv(only_spill=False)
     with pytest.raises(ValueError, match=match):
         env.reset(seed=0, options=options)
 
@@ -140,7 +142,9 @@ def test_bad_constructor_arguments() -> None:
 
 
 def test_async_vector_env() -> None:
-    envs = gym.make_vec("pouring_env:PouringSpill-v0", num_envs=2, vectorization_mode="async")
+    envs = gym.make_vec(
+        "pouring_env:PouringSpill-v0", num_envs=2, vectorization_mode="async", only_spill=False
+    )
     try:
         obs, _ = envs.reset(seed=[0, 1], options={"params": CHEAP})
         assert obs.shape == (2, 10)
@@ -151,7 +155,7 @@ def test_async_vector_env() -> None:
 
 
 def test_rgb_array_render_is_not_blank() -> None:
-    env = PouringSpillEnv(render_mode="rgb_array", width=160, height=120)
+    env = PouringSpillEnv(render_mode="rgb_array", width=160, height=120, only_spill=False)
     env.reset(seed=0, options={"params": CHEAP})
     frame = env.render()
     assert frame is not None and frame.shape == (120, 160, 3) and frame.dtype == np.uint8

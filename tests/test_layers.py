@@ -93,3 +93,92 @@ def test_causal_core_runs_without_the_pouring_task() -> None:
     result = _run([sys.executable, "-c", code], ROOT)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "ok False"
+
+
+# ----------------------------------------------------------------------------- the light install
+# import name -> distribution, for what pouring_env may use
+_DIST_OF = {"PIL": "pillow", "glfw": "glfw", "imageio": "imageio", "ray": "ray", "yaml": "pyyaml"}
+# imported inside functions only, with an error that names the extra (or the display check)
+_OPTIONAL_IN_FUNCTIONS = {"ray", "PIL", "imageio", "glfw"}
+
+
+def _project() -> dict:
+    import tomllib
+
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+
+
+def _dist(requirement: str) -> str:
+    import re
+
+    return re.split(r"[<>=!~\[; ]", requirement, maxsplit=1)[0].lower()
+
+
+def _imports(path: Path) -> tuple[set[str], set[str]]:
+    """Top-level names of third-party imports of a module: at module level, inside functions."""
+    import ast
+
+    tree = ast.parse(path.read_text())
+    module_level: set[str] = set()
+    nested: set[str] = set()
+    top_ids = {id(n) for n in tree.body}
+
+    def names(node: ast.AST) -> set[str]:
+        if isinstance(node, ast.Import):
+            return {a.name.split(".")[0] for a in node.names}
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            return {node.module.split(".")[0]}
+        return set()
+
+    for node in ast.walk(tree):
+        found = names(node)
+        if not found:
+            continue
+        in_try_at_top = any(
+            id(t) in top_ids and node in ast.walk(t) for t in tree.body if isinstance(t, ast.Try)
+        )
+        (module_level if id(node) in top_ids or in_try_at_top else nested).update(found)
+    stdlib = set(sys.stdlib_module_names) | {"pouring_env"}
+    return module_level - stdlib, nested - stdlib
+
+
+def test_the_environment_alone_installs_light() -> None:
+    """`pip install -e .` gives the env without the agent, RL or plotting stacks: every import of
+    pouring_env at module level is a core dependency, and nothing heavy is one."""
+    core = {_dist(r) for r in _project()["dependencies"]}
+    assert not core & {
+        "torch",
+        "causal-learn",
+        "networkx",
+        "scipy",
+        "stable-baselines3",
+        "matplotlib",
+        "tyro",
+    }
+    for path in sorted((ROOT / "pouring_env").rglob("*.py")):
+        module_level, nested = _imports(path)
+        missing = {_DIST_OF.get(n, n).lower() for n in module_level} - core
+        assert not missing, (
+            f"{path.relative_to(ROOT)} imports {missing} at module level, not core dependencies"
+        )
+        assert nested <= core | _OPTIONAL_IN_FUNCTIONS, f"{path.relative_to(ROOT)}: {nested - core}"
+
+
+def test_extras_hold_the_stacks() -> None:
+    extras = {k: {_dist(r) for r in v} for k, v in _project()["optional-dependencies"].items()}
+    assert {"torch", "causal-learn", "networkx", "scipy"} <= extras["agent"]
+    assert "pouring-spill" in extras["agent"]  # with the bench extra: the CLI and its figures
+    assert {"matplotlib", "tyro"} <= extras["bench"]
+    assert "stable-baselines3" in extras["rl"]
+    assert "pouring-spill" in extras["dev"]
+
+
+def test_cli_without_its_extra_says_what_to_install() -> None:
+    code = (
+        "import sys; sys.modules['tyro'] = None\n"  # makes `import tyro` fail, as when not installed
+        "from causal_agent.cli import main\n"
+        "main(['pour'])\n"
+    )
+    result = _run([sys.executable, "-c", code], ROOT)
+    assert result.returncode == 2
+    assert "pip install 'pouring-spill[agent]'" in result.stderr

@@ -20,8 +20,8 @@ def test_retry_episode_rules() -> None:
     ep = RetryEpisode(PourParams(1.0, 0.7, 1.0), rv=0.9, spilled=True, spilled_fraction=0.1, max_retries=2)
     params = ep.retry_params({"rc": 1.3, "fu": 0.7, "rd": 1.0})
     t = ep.record(params, spilled=True, spilled_fraction=0.05, rv=0.7)
-    # mean normalized change over rc, fu, rd: (0.3 / 1.5) / 3
-    assert t.change == pytest.approx(0.2 / 3) and t.reward == pytest.approx(-0.1 * 0.2 / 3)
+    # D summed over rc, fu, rd: 0.3 / 1.5; a spilling pour: -0.5 D - 0.1
+    assert t.change == pytest.approx(0.2) and t.reward == pytest.approx(-0.5 * 0.2 - 0.1)
     assert not t.terminated and not t.truncated and ep.retries_left == 1
     trial = ep.failed_trial()
     assert (trial.rc, trial.rv, trial.original, trial.retries_left) == (1.3, 0.7, (1.0, 0.7, 1.0), 1)
@@ -35,9 +35,33 @@ def test_retry_episode_rules() -> None:
         PourParams(1.0, 0.7, 1.0), rv=0.9, spilled=True, spilled_fraction=0.1, correct=("rd",)
     )
     assert rd_only.retry_params({"rc": 2.0, "fu": 0.3, "rd": 1.4}) == PourParams(1.0, 0.7, 1.4)
-    assert rd_only.record(PourParams(1.0, 0.7, 1.4), spilled=False, spilled_fraction=0, rv=0.5).terminated
+    t = rd_only.record(PourParams(1.0, 0.7, 1.4), spilled=False, spilled_fraction=0, rv=0.5)
+    assert t.terminated and t.reward == pytest.approx(1 - 0.5 * 0.4 - 0.1)
     with pytest.raises(ValueError, match="correct"):
         RetryEpisode(PourParams(1.0, 0.7, 1.0), rv=0.9, spilled=True, spilled_fraction=0.1, correct=("xx",))
+
+
+def test_reward_is_the_task_and_costs_are_validated() -> None:
+    """The safe corner (D about 2) earns about -0.1 even when it works; a clean repeat 0.9."""
+    original = PourParams(0.7, 0.9, 0.6)
+    corner = RetryEpisode(original, rv=1.2, spilled=True, spilled_fraction=0.1)
+    t = corner.record(PourParams(2.0, 0.3, 1.5), spilled=False, spilled_fraction=0.0, rv=0.1)
+    assert t.change == pytest.approx(1.3 / 1.5 + 0.6 / 0.7 + 0.9 / 1.0)
+    assert t.reward == pytest.approx(1 - 0.5 * t.change - 0.1) and t.reward < 0
+    repeat = RetryEpisode(original, rv=1.2, spilled=True, spilled_fraction=0.1)
+    assert repeat.record(original, spilled=False, spilled_fraction=0.0, rv=1.2).reward == pytest.approx(0.9)
+    free = RetryEpisode(original, rv=1.2, spilled=True, spilled_fraction=0.1, change_cost=0.0, pour_cost=0.0)
+    assert free.record(PourParams(2.0, 0.3, 1.5), spilled=True, spilled_fraction=0.0, rv=0.1).reward == 0.0
+    for bad in ({"change_cost": -1.0}, {"pour_cost": float("nan")}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            RetryEpisode(original, rv=1.2, spilled=True, spilled_fraction=0.1, **bad)
+
+
+def test_abort_truncates_with_zero_reward() -> None:
+    ep = RetryEpisode(PourParams(1.0, 0.7, 1.0), rv=0.9, spilled=True, spilled_fraction=0.1)
+    t = ep.abort(PourParams(1.0, 0.7, 1.3))
+    assert (t.reward, t.terminated, t.truncated) == (0.0, False, True) and ep.done
+    assert ep.failed_trial().rd == 1.0  # the last observed pour is kept
 
 
 def test_failed_trial_is_built_by_keyword() -> None:
