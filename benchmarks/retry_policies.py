@@ -30,9 +30,11 @@ from benchmarks.common import command_line, machine, write_json
 from causal_agent.agents import AutoCausal, CausalRetryAgent, JointCausal
 from causal_agent.baselines import (
     BreadthFirstSearch,
+    GiveUp,
     JointGreedy,
     PredictiveGreedy,
     RandomRetry,
+    RepeatUnchanged,
     SafeCorner,
 )
 from pouring_env.dataset import load_dataset
@@ -91,9 +93,14 @@ def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
     ``causal-joint@0.05,0.1`` (actual causes changed together: ``JointCausal``; ``greedy-joint``
     is the same search without the actual-causation test),
     ``causal-auto~3000`` (any model-based policy, with the model fitted on 3000 training pours),
-    ``random-fu``, ``greedy-rd``, ``bfs-rc+fu+rd``, ``corner-rc+fu+rd``; ``rl-ppo`` / ``rl-sac``
+    ``random-fu``, ``greedy-rd``, ``bfs-rc+fu+rd``, ``corner-rc+fu+rd``, ``repeat`` (unchanged),
+    ``give-up`` (declines); ``rl-ppo`` / ``rl-sac``
     (``rl-ppo-s1``: training seed 1) load the latest checkpoint of ``benchmarks.rl_train``
     (named with its seed and training pours, e.g. rl-ppo-s0-3000p)."""
+    if name == "repeat":
+        return RepeatUnchanged()
+    if name == "give-up":
+        return GiveUp()
     base, _, rows = name.partition("~")
     if rows:  # causal-auto~3000: the model fitted on the first 3000 training pours
         agent = budget_agent(int(rows))

@@ -1,7 +1,8 @@
-"""Baseline retry policies, all implementing ``pouring_env.task.RetryPolicy``: random retry and the
-safe corner (no model), and the model-based ones without actual causation: greedy prediction,
-breadth-first search after Diehl et al., and ``JointGreedy`` (the joint agent's search over every
-variable's whole range, the ablation of ``causal_agent.agents.JointCausal``)."""
+"""Baseline retry policies, all implementing ``pouring_env.task.RetryPolicy``: random retry, the
+safe corner, repeating unchanged and giving up (no model), and the model-based ones without
+actual causation: greedy prediction, breadth-first search after Diehl et al., and
+``JointGreedy`` (the joint agent's search over every variable's whole range, the ablation of
+``causal_agent.agents.JointCausal``)."""
 
 from __future__ import annotations
 
@@ -58,6 +59,30 @@ class SafeCorner:
 
     def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
         return Proposal.change(trial, reason="safest corner", **{v: self.SAFEST[v] for v in self.variables})
+
+
+class RepeatUnchanged:
+    """No change at all: pour again with the same parameters. Marbles are chaotic, so a repeat
+    of a pour that spilled often succeeds; it is the zero-change end of the reward's trade-off."""
+
+    def __init__(self, name: str = "repeat") -> None:
+        self.name = name
+        self.training_pours = 0
+
+    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
+        return Proposal(trial.params(), (), "repeat unchanged")
+
+
+class GiveUp:
+    """Declines every retry: the episode ends after the first pour with return 0. A constant
+    policy any headline metric must rank below a policy that fixes spills."""
+
+    def __init__(self, name: str = "give-up") -> None:
+        self.name = name
+        self.training_pours = 0
+
+    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
+        return Proposal.none("gives up")
 
 
 class PredictiveGreedy:
@@ -187,4 +212,12 @@ class JointGreedy(JointCausal):
         return {v: np.linspace(*PARAM_RANGES[v], self.per_variable) for v in PARAM_NAMES}
 
 
-__all__ = ["BreadthFirstSearch", "JointGreedy", "PredictiveGreedy", "RandomRetry", "SafeCorner"]
+__all__ = [
+    "BreadthFirstSearch",
+    "GiveUp",
+    "JointGreedy",
+    "PredictiveGreedy",
+    "RandomRetry",
+    "RepeatUnchanged",
+    "SafeCorner",
+]

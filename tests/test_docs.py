@@ -26,6 +26,7 @@ SMALL = [
     (r"n_eval_episodes=\d+", "n_eval_episodes=1"),
     (r"total_timesteps=\d+", "total_timesteps=8"),
     (r"n_steps=64", "n_steps=8"),
+    (r"n_steps=32", "n_steps=4"),
     (r"batch_size=32", "batch_size=8"),
     (r'Path\("runs/mine"\)', "OUT"),
     # no trained SAC file in a test: an untrained SAC on the same env stands in
@@ -102,3 +103,11 @@ def test_shell_commands_parse(doc: str, words: list[str], monkeypatch: pytest.Mo
 def test_the_docs_have_commands_to_check() -> None:
     names = {" ".join(c[:3]) for _, c in COMMANDS}
     assert "pouring-spill explain --rc" in names and "python -m benchmarks.retry_policies" in names
+
+
+def test_parallel_examples_use_the_id_that_works_in_fresh_workers() -> None:
+    """Spawned and forkserver workers import only what the id names (tests/test_env_conventions)."""
+    for path in DOCS:
+        for line in path.read_text().splitlines():
+            if re.search(r"make_vec(_env)?\(", line) and "PouringSpill-v0" in line:
+                assert "pouring_env:PouringSpill-v0" in line, f"{path.name}: {line.strip()}"

@@ -1,0 +1,39 @@
+"""The main job, `pouring-spill explain`, end to end in small: analysis, the joint agent's
+proposal, replications with intervals next to the predictions, the figures and the animation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from causal_agent import cli
+
+
+@pytest.mark.slow
+def test_explain_replicates_and_animates(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cli.main(
+        [
+            "explain",
+            "--rc", "0.70", "--fu", "0.51", "--rd", "0.70", "--rv", "0.728",
+            "--replications", "3", "--workers", "1", "--figures", str(tmp_path),
+        ]
+    )  # fmt: skip
+    out = capsys.readouterr().out
+    assert "per-variable analysis" in out and "RD: path RD -> S" in out
+    assert "proposal (joint agent): retry with" in out
+    assert out.count("95% Wilson") == 2 and "model P(S | do)" in out
+    for name in ("actual_causation.png", "causal_probabilities.png", "pour_retry.gif", "pour_retry.png"):
+        assert (tmp_path / name).stat().st_size > 1000, name
+    from PIL import Image
+
+    with Image.open(tmp_path / "pour_retry.gif") as gif:
+        assert gif.n_frames > 10 and gif.width > gif.height  # two panels side by side
+
+
+def test_explain_rejects_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as err:
+        cli.main(["explain", "--rc", "3.0", "--fu", "0.5", "--rd", "1.0", "--rv", "0.5"])
+    assert err.value.code == 2 and "rc" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main(["explain", "--rc", "1.0", "--fu", "0.5", "--rd", "1.0", "--replications", "-1"])
