@@ -128,9 +128,8 @@ def run(args: Args) -> dict[str, Any]:
                 "paired_diff_vs_reference": float((r - ref).mean()),
                 "paired_diff_ci": bootstrap_mean_ci(r - ref, rng),
             }
-        out["rankings"][key] = sorted(
-            policies, key=lambda n, k=key: -out["policies"][n]["returns"][k]["mean"]
-        )
+        means = {n: out["policies"][n]["returns"][key]["mean"] for n in policies}
+        out["rankings"][key] = sorted(policies, key=lambda n: -means[n])
     payload = {
         "command": command_line(),
         "machine": machine(),
