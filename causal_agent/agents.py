@@ -326,7 +326,8 @@ class JointCausal:
                     new = {v: float(params[v][i]) for v in names if params[v][i] != getattr(trial, v)}
                     return Proposal.change(
                         trial,
-                        reason=f"{'+'.join(new)} changed together (P(S) {p[i]:.3f} < {threshold})",
+                        reason=f"{'+'.join(new)} changed{' together' if len(new) > 1 else ''} "
+                        f"(P(S) {p[i]:.3f} < {threshold})",
                         predicted_spill=float(p[i]),
                         **new,
                     )
