@@ -337,8 +337,13 @@ def explain(
             pred_s = f"{pred:.3f}" if pred is not None else "n/a"
             print(f"retry:    {_rate(retry_runs[0])}; model P(S | do) = {pred_s}")
             if animation and orig_runs[0] and retry_runs[0]:
-                gif = _animation(params, retry, orig_runs, retry_runs, figures / "pour_retry.gif")
-                print(f"animation: {gif} (last frame {gif.with_suffix('.png')})")
+                from pouring_env.render import RenderError
+
+                try:
+                    gif = _animation(params, retry, orig_runs, retry_runs, figures / "pour_retry.gif")
+                    print(f"animation: {gif} (last frame {gif.with_suffix('.png')})")
+                except RenderError as err:  # no OpenGL here: the analysis and figures still stand
+                    print(f"animation skipped: {err}", file=sys.stderr)
     ac = actual_causation_figure(
         explanations,
         figures / "actual_causation.png",

@@ -6,6 +6,21 @@ Importing this package registers ``PouringSpill-v0``; it is also reachable witho
 are spawned), which import nothing of this package.
 """
 
+import os
+import sys
+
+# Headless Linux (no display) and no MUJOCO_GL chosen: render offscreen with OSMesa, as the README
+# says, instead of GLFW, which cannot open a context there. MuJoCo reads MUJOCO_GL when it is
+# first imported, so this only helps when pouring_env comes first; an explicit MUJOCO_GL wins.
+if (
+    "MUJOCO_GL" not in os.environ
+    and "mujoco" not in sys.modules
+    and sys.platform.startswith("linux")
+    and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+):
+    os.environ["MUJOCO_GL"] = "osmesa"
+    os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+
 from gymnasium.envs.registration import register, registry
 
 from pouring_env.params import PourParams, sample_params

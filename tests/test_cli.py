@@ -37,3 +37,25 @@ def test_explain_rejects_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
     assert err.value.code == 2 and "rc" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         cli.main(["explain", "--rc", "1.0", "--fu", "0.5", "--rd", "1.0", "--replications", "-1"])
+
+
+@pytest.mark.slow
+def test_explain_without_opengl_skips_only_the_animation(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from pouring_env import render
+
+    def no_gl(self: object, model: object) -> None:
+        raise render.RenderError("no OpenGL context (test)")
+
+    monkeypatch.setattr(render.PourRenderer, "_context", no_gl)
+    cli.main(
+        [
+            "explain",
+            "--rc", "0.70", "--fu", "0.51", "--rd", "0.70", "--rv", "0.728",
+            "--replications", "1", "--workers", "1", "--figures", str(tmp_path),
+        ]
+    )  # fmt: skip
+    captured = capsys.readouterr()
+    assert "animation skipped: no OpenGL context (test)" in captured.err
+    assert (tmp_path / "actual_causation.png").exists() and not (tmp_path / "pour_retry.gif").exists()

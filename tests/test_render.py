@@ -37,3 +37,26 @@ def test_labelled_side_by_side_gif(tmp_path: Path) -> None:
 
     with Image.open(path) as gif:
         assert gif.n_frames == 3
+
+
+def test_headless_default_renders_without_any_environment_variable() -> None:
+    """The README's main job sets nothing: on headless Linux pouring_env picks OSMesa itself."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY")}
+    env.pop("WAYLAND_DISPLAY", None)
+    code = (
+        "import os, pouring_env\n"
+        "from pouring_env.params import PourParams\n"
+        "from pouring_env.sim import Pour, SimConfig\n"
+        "from pouring_env.render import render_frame\n"
+        "frame = render_frame(Pour(PourParams(1.5, 0.3, 1.2), 0, SimConfig()), 80, 60)\n"
+        "print(os.environ['MUJOCO_GL'], frame.shape, frame.std() > 5)\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["osmesa", "(60,", "80,", "3)", "True"]
