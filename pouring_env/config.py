@@ -45,6 +45,11 @@ class SimConfig:
         rolling_damping: Angular damping of each marble (N m s / rad); a cheap stand-in for
             rolling resistance, so marbles come to rest.
         fallback_timestep_s: Timestep of the one re-run after an unstable pour.
+        sleep: MuJoCo's body sleeping (``mjENBL_SLEEP``): islands at rest stop being stepped.
+        trapped_exit: Also end the pour (once fully tilted) when every marble still simulated
+            is at rest or trapped in the target: inside it, below its rim, with less kinetic
+            energy than half of what climbing to the rim takes (v^2 < g * depth below the rim).
+        ls_iterations, ls_tolerance: The solver's line search (MuJoCo's defaults 50, 0.01).
     """
 
     timestep_s: float = 0.004
@@ -65,6 +70,10 @@ class SimConfig:
     solimp: tuple[float, float, float, float, float] = (0.9, 0.95, 0.001, 0.5, 2.0)
     rolling_damping: float = 2e-6
     fallback_timestep_s: float | None = 0.002
+    sleep: bool = False
+    trapped_exit: bool = False
+    ls_iterations: int = 50
+    ls_tolerance: float = 0.01
 
     def __post_init__(self) -> None:
         if not 0.0 < self.timestep_s <= self.solref[0] / 2.0:
@@ -76,8 +85,12 @@ class SimConfig:
 
     def config_hash(self) -> str:
         """A short hash of every setting, the geometry constants and the MuJoCo version."""
+        settings = dataclasses.asdict(self)
+        for name, default in ADDED_FIELDS.items():  # later fields enter only when set
+            if settings[name] == default:
+                del settings[name]
         payload = {
-            "config": dataclasses.asdict(self),
+            "config": settings,
             "geometry": {
                 "marble_radius": geo.MARBLE_RADIUS_M,
                 "marble_density": geo.MARBLE_DENSITY_KG_M3,
@@ -92,6 +105,10 @@ class SimConfig:
         }
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
 
+
+ADDED_FIELDS: Final = {"sleep": False, "trapped_exit": False, "ls_iterations": 50, "ls_tolerance": 0.01}
+"""Settings added after the shipped datasets were made: at these values they leave the hash as it
+was, so configurations that do not use them keep their hashes (datasets, stores)."""
 
 NAIVE_CONFIG: Final = SimConfig(
     timestep_s=0.002,

@@ -127,6 +127,10 @@ def build_spec(params: PourParams, config: SimConfig, n_marbles: int) -> mujoco.
     )
     opt.iterations = config.iterations
     opt.tolerance = config.tolerance
+    opt.ls_iterations = config.ls_iterations
+    opt.ls_tolerance = config.ls_tolerance
+    if config.sleep:
+        opt.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
     spec.visual.global_.offwidth = 640
     spec.visual.global_.offheight = 480
     spec.stat.center = [0.0, 0.0, TARGET_RIM_Z_M]

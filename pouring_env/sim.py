@@ -28,6 +28,7 @@ from pouring_env.outcome import (
     classify,
     decided_spilled,
     in_source,
+    in_target,
     marble_positions,
     marble_speeds,
 )
@@ -35,6 +36,7 @@ from pouring_env.params import PourParams
 from pouring_env.scene import (
     FINAL_ANGLE_RAD,
     ROTATION_SPEED_RAD_S,
+    TARGET_RIM_Z_M,
     SceneIndex,
     build_spec,
     random_deposition,
@@ -55,6 +57,9 @@ __all__ = [
     "run_pour",
     "simulate_pour",
 ]
+
+
+GRAVITY_M_S2 = 9.81
 
 
 class SimulationError(RuntimeError):
@@ -181,8 +186,15 @@ class Pour:
             return False
         # Marbles at rest inside the fully tilted source are jammed (e.g. against an overflowing
         # heap): they count as remaining in the source, so rest alone ends the pour.
-        moving = ~self.frozen
-        return not moving.any() or marble_speeds(self.data, self.index)[moving].max() < cfg.rest_speed_m_s
+        live = ~self.frozen
+        speeds = marble_speeds(self.data, self.index)
+        unsettled = live & (speeds >= cfg.rest_speed_m_s)
+        if cfg.trapped_exit and unsettled.any():
+            # trapped: in the target, below its rim, without the energy to climb out
+            depth = TARGET_RIM_Z_M - pos[:, 2] - geo.MARBLE_RADIUS_M
+            trapped = in_target(pos, self.layout.target) & (depth > 0) & (speeds**2 < GRAVITY_M_S2 * depth)
+            unsettled &= ~trapped
+        return not unsettled.any()
 
     def run(self, on_check: Callable[[Pour], None] | None = None) -> tuple[PourOutcome, PourDiagnostics]:
         """Settle, pour and classify. ``on_check`` is called after every check interval (video)."""

@@ -87,3 +87,36 @@ def test_bad_params_name_the_parameter_and_range(field: str, value: float) -> No
     values = {"rc": 1.0, "fu": 0.5, "rd": 1.0, field: value}
     with pytest.raises(ValueError, match=rf"{field}.*\["):
         PourParams(**values)
+
+
+def test_settings_added_later_keep_the_shipped_hash_until_set() -> None:
+    from pouring_env.config import ADDED_FIELDS
+
+    shipped = SimConfig()
+    assert shipped.config_hash() == "4fa8789008b4d727"  # the shipped datasets' (MuJoCo 4.0.1)
+    for name, default in ADDED_FIELDS.items():
+        changed = dataclasses.replace(
+            shipped, **{name: type(default)(not default) if isinstance(default, bool) else default * 2}
+        )
+        assert changed.config_hash() != shipped.config_hash(), name
+
+
+def test_sleep_flag_reaches_the_model() -> None:
+    import mujoco
+
+    params = PourParams(rc=1.5, fu=0.3, rd=1.2)
+    on = Pour(params, 0, SimConfig(sleep=True)).model.opt.enableflags
+    off = Pour(params, 0, SimConfig()).model.opt.enableflags
+    assert on & mujoco.mjtEnableBit.mjENBL_SLEEP and not off & mujoco.mjtEnableBit.mjENBL_SLEEP
+
+
+@pytest.mark.parametrize("params", [PourParams(1.2, 0.6, 1.0), PourParams(0.6, 0.9, 0.7)])
+def test_trapped_exit_only_ends_the_pour_earlier(params: PourParams) -> None:
+    """Same trajectory until it stops: marbles trapped in the target stay there."""
+    full = simulate_pour(params, 3)
+    early = simulate_pour(params, 3, SimConfig(trapped_exit=True))
+    assert early.diagnostics.sim_time_s <= full.diagnostics.sim_time_s
+    assert (early.outcome.spilled_count, early.outcome.in_target_count) == (
+        full.outcome.spilled_count,
+        full.outcome.in_target_count,
+    )

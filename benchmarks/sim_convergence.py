@@ -1,0 +1,208 @@
+"""Does a faster simulator configuration keep the physics? Paired trials against a reference.
+
+The trials are paper-distribution trials (``trial_params(seed, i)``, i = 0 .. n-1). Each
+configuration's outcomes are stored once per configuration hash in
+``out_dir/<name>-<hash>.jsonl`` and appended to as pours finish, in chunks: a killed run resumes
+with the same command, a longer ``--n`` extends, and the reference (half the shipped timestep,
+3x the iterations, a 100x tighter tolerance) is simulated once and reused by every candidate.
+
+Reported per candidate, on the trials both have: the paired spill-rate difference (95% bootstrap
+interval over trials), binned P(S | do(RC)), P(S | do(FU)), P(S | do(RD)) (RC, FU, RD are
+independent roots, so bins of them are interventional) and P(S | RV) with Wilson intervals, and
+whether each bin of one lies inside the other's interval; the mean spilled fraction difference;
+the per-trial agreement; and the median wall time per pour as recorded (pours ran side by side on
+all cores, so this is a guide; speed targets are measured by ``benchmarks.sim_speed``).
+
+Run: ``python -m benchmarks.sim_convergence --configs reference shipped fast`` (see CONFIGS).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tyro
+from tqdm import tqdm
+
+from benchmarks.common import bootstrap_mean_ci, command_line, machine, wilson_interval, write_json
+from benchmarks.sim_levers import LEVERS
+from pouring_env.dataset import TrialTask, map_trials, trial_params
+from pouring_env.evaluation import read_jsonl
+from pouring_env.sim import SimConfig, reference_config
+
+CONFIGS: dict[str, SimConfig] = {"reference": reference_config(SimConfig()), **LEVERS}
+"""The reference (of the shipped configuration) and every lever of ``benchmarks.sim_levers``."""
+
+BINS: dict[str, list[float]] = {
+    "rc": [0.5, 0.8, 1.0, 1.2, 1.5, 2.0],
+    "fu": [0.3, 0.5, 0.6, 0.7, 0.8, 1.0],
+    "rd": [0.5, 0.8, 0.9, 1.0, 1.1, 1.5],
+    "rv": [0.0, 0.5, 0.75, 1.0, 1.25, 2.0],
+}
+
+
+@dataclass
+class Args:
+    configs: tuple[str, ...] = ("reference", "shipped")
+    """configurations to simulate (names in CONFIGS); the first is the reference of the report"""
+    n: int = 1500
+    """trials 0 .. n-1"""
+    seed: int = 1000
+    """trial seed (the speed benchmark's, disjoint from the datasets' 1, 2, 3)"""
+    chunk: int = 50
+    """pours per chunk between flushes of the store"""
+    workers: int = 2
+    out_dir: Path = Path("benchmarks/results/convergence")
+    report_only: bool = False
+    """only report on what is stored"""
+
+
+def store_path(out_dir: Path, name: str, config: SimConfig) -> Path:
+    return out_dir / f"{name}-{config.config_hash()}.jsonl"
+
+
+KEEP = ("spilled", "spilled_fraction", "rv", "marble_count", "wall_time_s", "sim_time_s", "steps")
+
+
+def simulate(name: str, config: SimConfig, args: Args) -> dict[int, dict[str, Any]]:
+    """Outcomes of trials 0 .. n-1 under ``config``: stored ones are reused, the rest simulated."""
+    path = store_path(args.out_dir, name, config)
+    done = {int(r["trial"]): r for r in read_jsonl(path)}
+    todo = [i for i in range(args.n) if i not in done]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    bar = tqdm(total=len(todo), desc=name, unit="pour")
+    with path.open("a") as sink:
+        for start in range(0, len(todo), args.chunk):
+            tasks = [
+                TrialTask(i, *trial_params(args.seed, i), config) for i in todo[start : start + args.chunk]
+            ]
+            for rec in map_trials(tasks, args.workers):
+                keep = {"trial": rec["trial"]}
+                if "invalid_reason" in rec:
+                    keep["invalid_reason"] = rec["invalid_reason"]
+                else:
+                    keep.update({k: rec[k] for k in KEEP})
+                done[rec["trial"]] = keep
+                sink.write(json.dumps(keep) + "\n")
+                bar.update(1)
+            sink.flush()
+    bar.close()
+    return done
+
+
+def _bins(values: np.ndarray, edges: list[float]) -> Iterator[tuple[str, np.ndarray]]:
+    for lo, hi in itertools.pairwise(edges):
+        last = hi == edges[-1]
+        yield (
+            f"[{lo}, {hi}{']' if last else ')'}",
+            (values >= lo) & ((values <= hi) if last else (values < hi)),
+        )
+
+
+def compare(ref: dict[int, dict[str, Any]], cand: dict[int, dict[str, Any]], seed: int) -> dict[str, Any]:
+    """The candidate against the reference on the trials both simulated validly."""
+    trials = sorted(t for t in ref.keys() & cand.keys() if "spilled" in ref[t] and "spilled" in cand[t])
+    if not trials:
+        return {"trials": 0}
+    params = np.array([trial_params(seed, t)[0].as_array() for t in trials])
+    s_ref = np.array([ref[t]["spilled"] for t in trials], dtype=float)
+    s_can = np.array([cand[t]["spilled"] for t in trials], dtype=float)
+    f_ref = np.array([ref[t]["spilled_fraction"] for t in trials])
+    f_can = np.array([cand[t]["spilled_fraction"] for t in trials])
+    rng = np.random.default_rng(0)
+    diff = s_can - s_ref
+    binned: dict[str, list[dict[str, Any]]] = {}
+    all_inside = True
+    for k, var in enumerate(("rc", "fu", "rd", "rv")):
+        rows = []
+        for label, in_ref_bin in _bins(
+            params[:, k] if var != "rv" else np.array([ref[t]["rv"] for t in trials]), BINS[var]
+        ):
+            in_can_bin = (
+                in_ref_bin
+                if var != "rv"
+                else next(
+                    m for lb, m in _bins(np.array([cand[t]["rv"] for t in trials]), BINS[var]) if lb == label
+                )
+            )
+            kr, nr = int(s_ref[in_ref_bin].sum()), int(in_ref_bin.sum())
+            kc, nc = int(s_can[in_can_bin].sum()), int(in_can_bin.sum())
+            if nr == 0 or nc == 0:
+                continue
+            ci_r, ci_c = wilson_interval(kr, nr), wilson_interval(kc, nc)
+            inside = ci_r[0] <= kc / nc <= ci_r[1] and ci_c[0] <= kr / nr <= ci_c[1]
+            all_inside &= inside
+            rows.append(
+                {
+                    "bin": label,
+                    "reference": [kr, nr, kr / nr, ci_r],
+                    "candidate": [kc, nc, kc / nc, ci_c],
+                    "inside_each_other": inside,
+                }
+            )
+        binned[var] = rows
+    ci = bootstrap_mean_ci(diff, rng)
+    wall = [cand[t]["wall_time_s"] for t in trials]
+    wall_ref = [ref[t]["wall_time_s"] for t in trials]
+    return {
+        "trials": len(trials),
+        "spill_rate_reference": float(s_ref.mean()),
+        "spill_rate_candidate": float(s_can.mean()),
+        "spill_rate_diff_pp": 100 * float(diff.mean()),
+        "spill_rate_diff_ci_pp": [100 * x for x in ci],
+        "diff_ci_inside_2pp": bool(-0.02 <= ci[0] and ci[1] <= 0.02),
+        "mean_spilled_fraction_diff_pp": 100 * float((f_can - f_ref).mean()),
+        "fraction_within_half_pp": bool(abs(100 * (f_can - f_ref).mean()) <= 0.5),
+        "per_trial_agreement": float((diff == 0).mean()),
+        "binned": binned,
+        "all_bins_inside_each_other": bool(all_inside),
+        "median_wall_s_recorded": float(np.median(wall)),
+        "median_wall_s_reference_recorded": float(np.median(wall_ref)),
+    }
+
+
+def main(args: Args) -> dict[str, Any]:
+    unknown = [c for c in args.configs if c not in CONFIGS]
+    if unknown or not args.configs:
+        raise SystemExit(f"configs must be names in {sorted(CONFIGS)}, got {unknown or args.configs}")
+    outcomes = {}
+    for name in args.configs:
+        cfg = CONFIGS[name]
+        outcomes[name] = (
+            {int(r["trial"]): r for r in read_jsonl(store_path(args.out_dir, name, cfg))}
+            if args.report_only
+            else simulate(name, cfg, args)
+        )
+    ref_name = args.configs[0]
+    report = {
+        "command": command_line(),
+        "machine": machine(),
+        "reference": ref_name,
+        "configs": {
+            n: {"hash": CONFIGS[n].config_hash(), **dataclasses.asdict(CONFIGS[n])} for n in args.configs
+        },
+        "stored": {n: len(o) for n, o in outcomes.items()},
+        "invalid": {n: sum("invalid_reason" in r for r in o.values()) for n, o in outcomes.items()},
+        "candidates": {n: compare(outcomes[ref_name], outcomes[n], args.seed) for n in args.configs[1:]},
+    }
+    write_json(args.out_dir / "report.json", report)
+    for name, c in report["candidates"].items():
+        if c["trials"]:
+            print(
+                f"{name}: {c['trials']} trials, spill rate {c['spill_rate_candidate']:.3f} vs "
+                f"{c['spill_rate_reference']:.3f}, diff {c['spill_rate_diff_pp']:+.2f} pp "
+                f"[{c['spill_rate_diff_ci_pp'][0]:+.2f}, {c['spill_rate_diff_ci_pp'][1]:+.2f}], "
+                f"fraction {c['mean_spilled_fraction_diff_pp']:+.3f} pp, bins inside "
+                f"{c['all_bins_inside_each_other']}, median wall {c['median_wall_s_recorded']:.2f} s"
+            )
+    return report
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
