@@ -180,7 +180,7 @@ def main(args: Args) -> dict[str, Any]:
             else simulate(name, cfg, args)
         )
     ref_name = args.configs[0]
-    report = {
+    report: dict[str, Any] = {
         "command": command_line(),
         "machine": machine(),
         "reference": ref_name,

@@ -98,7 +98,7 @@ def main(args: Args) -> dict[str, Any]:
             spills[name] += int(res.outcome.spilled)
         print(f"trial {i}: " + ", ".join(f"{n} {walls[n][-1]:.2f}s" for n in args.levers), flush=True)
     base = walls["shipped"]
-    out = {
+    out: dict[str, Any] = {
         "command": command_line(),
         "machine": machine(),
         "trials": list(range(args.first, args.first + args.n)),
