@@ -70,6 +70,32 @@ def test_calibration_on_fresh_trials(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+def test_sim_convergence_pairs_resumes_and_compares(tmp_path: Path) -> None:
+    from benchmarks import sim_convergence
+
+    args = sim_convergence.Args(configs=("shipped", "trapped"), n=3, chunk=2, workers=1, out_dir=tmp_path)
+    first = sim_convergence.main(args)
+    stores = sorted(tmp_path.glob("*.jsonl"))
+    lines = [p.read_text() for p in stores]
+    assert len(stores) == 2 and all(len(text.splitlines()) == 3 for text in lines)
+    again = sim_convergence.main(args)  # resumed from the stores: nothing simulated again
+    assert [p.read_text() for p in stores] == lines
+    c = again["candidates"]["trapped"]
+    assert c == first["candidates"]["trapped"] and c["trials"] == 3
+    # the trapped exit only stops earlier: the same outcomes as the reference here
+    assert c["spill_rate_diff_pp"] == 0 and c["per_trial_agreement"] == 1.0
+
+
+@pytest.mark.slow
+def test_sim_levers_pairs_on_one_core(tmp_path: Path) -> None:
+    from benchmarks import sim_levers
+
+    out = sim_levers.main(sim_levers.Args(levers=("shipped", "trapped"), n=1, out=tmp_path / "l.json"))
+    assert out["levers"]["shipped"]["median_ratio_to_shipped"] == 1.0
+    assert out["levers"]["trapped"]["median_ratio_to_shipped"] > 0
+
+
+@pytest.mark.slow
 def test_sim_speed_quick(tmp_path: Path) -> None:
     res = sim_speed.main(sim_speed.Args(quick=True, out=tmp_path / "speed.json"))
     assert res["speed_one_core"]["trials"] == 3 and res["speed_one_core"]["pours_per_s"] > 0
