@@ -61,6 +61,11 @@ class Args:
     out_dir: Path = Path("benchmarks/results/convergence")
     report_only: bool = False
     """only report on what is stored"""
+    levers: Path = Path("benchmarks/results/sim_levers.json")
+    """same-process wall-time ratios (benchmarks.sim_levers) for the speed axis of the curve"""
+    target_wall_s: float = 0.5
+    shipped_median_wall_s: float = 0.91
+    """the shipped configuration's median wall per pour on one core (benchmarks.sim_speed)"""
 
 
 def store_path(out_dir: Path, name: str, config: SimConfig) -> Path:
@@ -192,6 +197,8 @@ def main(args: Args) -> dict[str, Any]:
         "candidates": {n: compare(outcomes[ref_name], outcomes[n], args.seed) for n in args.configs[1:]},
     }
     write_json(args.out_dir / "report.json", report)
+    if not args.report_only or report["candidates"]:
+        curve(report, args)
     for name, c in report["candidates"].items():
         if c["trials"]:
             print(
@@ -202,6 +209,54 @@ def main(args: Args) -> dict[str, Any]:
                 f"{c['all_bins_inside_each_other']}, median wall {c['median_wall_s_recorded']:.2f} s"
             )
     return report
+
+
+def curve(report: dict[str, Any], args: Args) -> Path | None:
+    """Speed against accuracy: each candidate's paired spill-rate difference (95% CI) against
+    its same-process wall-time ratio to the shipped configuration."""
+    if not args.levers.exists():
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ratios = {
+        k: v["median_ratio_to_shipped"] for k, v in json.loads(args.levers.read_text())["levers"].items()
+    }
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ax.axhspan(-2, 2, color="C2", alpha=0.12, label="target: 95% CI inside +-2 pp")
+    ax.axvline(
+        args.target_wall_s / args.shipped_median_wall_s,
+        color="C3",
+        ls="--",
+        lw=1,
+        label="target: 0.5 s per pour",
+    )
+    for name, c in report["candidates"].items():
+        if not c.get("trials") or name not in ratios:
+            continue
+        lo, hi = c["spill_rate_diff_ci_pp"]
+        y = c["spill_rate_diff_pp"]
+        ax.errorbar([ratios[name]], [y], yerr=[[y - lo], [hi - y]], fmt="o", capsize=4)
+        ax.annotate(
+            f"{name} (n={c['trials']})",
+            (ratios[name], y),
+            textcoords="offset points",
+            xytext=(6, 4),
+            fontsize=8,
+        )
+    ax.axhline(0, color="k", lw=0.6)
+    ax.set_xlabel("median wall time per pour / shipped, same trials, one core")
+    ax.set_ylabel("spill rate - reference's (pp)")
+    ax.set_title("Simulator speed against accuracy (paired trials)")
+    ax.legend(fontsize=8, loc="best")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = args.out_dir / "curve.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 if __name__ == "__main__":

@@ -54,6 +54,8 @@ LEVERS: dict[str, SimConfig] = {
         iterations=10,
         fallback_timestep_s=0.003,
     ),
+    "stiff-fast": dataclasses.replace(S, trapped_exit=True, tolerance=1e-3),
+    "stiff-fast-i15": dataclasses.replace(S, trapped_exit=True, tolerance=1e-3, iterations=15),
     "dt8": dataclasses.replace(S, timestep_s=0.008, solref=(0.016, 1.0), fallback_timestep_s=0.004),
     "fast8": dataclasses.replace(
         S, timestep_s=0.008, solref=(0.016, 1.0), trapped_exit=True, tolerance=1e-3, fallback_timestep_s=0.004
