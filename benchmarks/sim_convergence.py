@@ -141,7 +141,8 @@ def compare(ref: dict[int, dict[str, Any]], cand: dict[int, dict[str, Any]], see
             if nr == 0 or nc == 0:
                 continue
             ci_r, ci_c = wilson_interval(kr, nr), wilson_interval(kc, nc)
-            inside = ci_r[0] <= kc / nc <= ci_r[1] and ci_c[0] <= kr / nr <= ci_c[1]
+            eps = 1e-9  # Wilson's bounds at k = 0 or k = n are 0 or 1 only up to rounding
+            inside = ci_r[0] - eps <= kc / nc <= ci_r[1] + eps and ci_c[0] - eps <= kr / nr <= ci_c[1] + eps
             all_inside &= inside
             rows.append(
                 {

@@ -84,6 +84,8 @@ def test_sim_convergence_pairs_resumes_and_compares(tmp_path: Path) -> None:
     assert c == first["candidates"]["trapped"] and c["trials"] == 3
     # the trapped exit only stops earlier: the same outcomes as the reference here
     assert c["spill_rate_diff_pp"] == 0 and c["per_trial_agreement"] == 1.0
+    assert all(b["inside_each_other"] for rows in c["binned"].values() for b in rows)
+    assert (tmp_path / "curve.png").exists()  # speed axis from benchmarks/results/sim_levers.json
 
 
 @pytest.mark.slow

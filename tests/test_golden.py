@@ -19,7 +19,7 @@ DATA = Path(__file__).resolve().parents[1] / "data"
 EXACT = ("spilled", "spilled_count", "poured_count", "in_target_count", "remaining_in_source", "steps")
 
 
-@pytest.mark.parametrize(("name", "trials"), [("test", (0, 1, 7)), ("train", (0, 5))])
+@pytest.mark.parametrize(("name", "trials"), [("test", (0, 1, 7)), ("train", (0, 5)), ("val", (0, 2))])
 def test_stored_rows_resimulate_bit_for_bit(name: str, trials: tuple[int, ...]) -> None:
     manifest = json.loads((DATA / name / "manifest.json").read_text())
     if manifest["mujoco_version"] != mujoco.__version__:
