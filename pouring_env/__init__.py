@@ -9,15 +9,12 @@ are spawned), which import nothing of this package.
 import os
 import sys
 
+from pouring_env.display import headless_linux
+
 # Headless Linux (no display) and no MUJOCO_GL chosen: render offscreen with OSMesa, as the README
 # says, instead of GLFW, which cannot open a context there. MuJoCo reads MUJOCO_GL when it is
 # first imported, so this only helps when pouring_env comes first; an explicit MUJOCO_GL wins.
-if (
-    "MUJOCO_GL" not in os.environ
-    and "mujoco" not in sys.modules
-    and sys.platform.startswith("linux")
-    and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-):
+if "MUJOCO_GL" not in os.environ and "mujoco" not in sys.modules and headless_linux():
     os.environ["MUJOCO_GL"] = "osmesa"
     os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import sys
 from collections.abc import Sequence
 from typing import Any, Final
 
@@ -12,6 +11,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.error import DependencyNotInstalled
 
+from pouring_env.display import headless_linux
 from pouring_env.geometry import N_FULL
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName, PourParams, sample_params
 from pouring_env.sim import Pour, PourResult, SimConfig, SimulationError, result_record, run_pour
@@ -35,9 +35,7 @@ def human_render_problem() -> str | None:
     gl = os.environ.get("MUJOCO_GL", "").lower()
     if gl in ("osmesa", "egl"):
         return f"MUJOCO_GL={gl} renders offscreen only"
-    if sys.platform.startswith("linux") and not (
-        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
-    ):
+    if headless_linux():
         return "there is no display (DISPLAY and WAYLAND_DISPLAY are unset)"
     try:
         import glfw  # noqa: F401  (what mujoco.viewer opens windows with)
