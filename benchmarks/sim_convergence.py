@@ -124,18 +124,15 @@ def compare(ref: dict[int, dict[str, Any]], cand: dict[int, dict[str, Any]], see
     diff = s_can - s_ref
     binned: dict[str, list[dict[str, Any]]] = {}
     all_inside = True
+    # RC, FU, RD are the trial's own (the same for both); RV is each configuration's outcome
+    rv_ref = np.array([ref[t]["rv"] for t in trials])
+    rv_can = np.array([cand[t]["rv"] for t in trials])
     for k, var in enumerate(("rc", "fu", "rd", "rv")):
         rows = []
-        for label, in_ref_bin in _bins(
-            params[:, k] if var != "rv" else np.array([ref[t]["rv"] for t in trials]), BINS[var]
+        x_ref, x_can = (rv_ref, rv_can) if var == "rv" else (params[:, k], params[:, k])
+        for (label, in_ref_bin), (_, in_can_bin) in zip(
+            _bins(x_ref, BINS[var]), _bins(x_can, BINS[var]), strict=True
         ):
-            in_can_bin = (
-                in_ref_bin
-                if var != "rv"
-                else next(
-                    m for lb, m in _bins(np.array([cand[t]["rv"] for t in trials]), BINS[var]) if lb == label
-                )
-            )
             kr, nr = int(s_ref[in_ref_bin].sum()), int(in_ref_bin.sum())
             kc, nc = int(s_can[in_can_bin].sum()), int(in_can_bin.sum())
             if nr == 0 or nc == 0:
