@@ -63,16 +63,6 @@ class Args:
     out_dir: Path = Path("benchmarks/results/reward_check")
 
 
-def episode_return(ep: Episode, change_cost: float, pour_cost: float) -> float:
-    """The return under other costs, from the recorded pours (what RetryEpisode.record adds up)."""
-    total = 0.0
-    for a in ep.attempts:
-        if a["declined"] or a.get("invalid", False):
-            continue
-        total += float(a["success"]) - change_cost * a["change"] - pour_cost
-    return total
-
-
 def per_trial(episodes: list[Episode], name: str, fn: Any) -> dict[int, float]:
     """``fn(episode)`` averaged over a policy's seeds, per trial."""
     by_trial: dict[int, list[float]] = {}
@@ -116,7 +106,7 @@ def run(args: Args) -> dict[str, Any]:
     for change_cost, pour_cost in args.costs:
         key = f"change_cost={change_cost},pour_cost={pour_cost}"
         returns = {
-            name: per_trial(episodes, name, lambda ep, c=change_cost, p=pour_cost: episode_return(ep, c, p))
+            name: per_trial(episodes, name, lambda ep, c=change_cost, p=pour_cost: ep.return_under(c, p))
             for name in policies
         }
         ref = np.array([returns[args.reference][t] for t in trials])

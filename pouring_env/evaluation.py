@@ -33,7 +33,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from pouring_env.dataset import Backend, TrialTask, load_dataset, map_trials
-from pouring_env.params import PourParams, normalized_changes
+from pouring_env.params import PourParams
 from pouring_env.seeding import RETRY_TAG, derive_seed, stream
 from pouring_env.sim import SimConfig
 from pouring_env.task import (
@@ -42,6 +42,7 @@ from pouring_env.task import (
     Proposal,
     RetryEpisode,
     RetryPolicy,
+    Transition,
     is_stochastic,
 )
 
@@ -121,14 +122,33 @@ class Episode:
         if rec["declined"]:
             self.declined = True
             return
-        params = PourParams(rec["rc"], rec["fu"], rec["rd"])
-        if rec.get("invalid", False):  # a SimulationError ends the episode, as in the env
-            t = self.rules.abort(params)
-        else:
-            t = self.rules.record(
-                params, spilled=not rec["success"], spilled_fraction=rec["spilled_fraction"], rv=rec["rv"]
-            )
-        rec["reward"] = t.reward  # always from the rules of this version, never from the file
+        rec["reward"] = _account(self.rules, rec).reward  # from this version's rules, not the file
+
+    def return_under(self, change_cost: float, pour_cost: float) -> float:
+        """The episode's return had the reward used other costs: its recorded pours replayed
+        through the same rules (exact for policies that do not read the reward)."""
+        first = self.first_trial
+        rules = RetryEpisode(
+            self.rules.original,
+            rv=first.rv,
+            spilled=first.spilled,
+            spilled_fraction=first.spilled_fraction,
+            max_retries=self.rules.max_retries,
+            correct=self.rules.correct,
+            change_cost=change_cost,
+            pour_cost=pour_cost,
+        )
+        return sum(_account(rules, rec).reward for rec in self.attempts if not rec["declined"])
+
+
+def _account(rules: RetryEpisode, rec: dict[str, Any]) -> Transition:
+    """One retry pour's record through the episode rules."""
+    params = PourParams(rec["rc"], rec["fu"], rec["rd"])
+    if rec.get("invalid", False):  # a SimulationError ends the episode, as in the env
+        return rules.abort(params)
+    return rules.record(
+        params, spilled=not rec["success"], spilled_fraction=rec["spilled_fraction"], rv=rec["rv"]
+    )
 
 
 def retry_seed(trial: int, seed: int, attempt: int) -> int:
@@ -253,8 +273,8 @@ def run_episodes(
                     "spilled_fraction": float(out.get("spilled_fraction", float("nan"))),
                     "wall_s": float(out.get("wall_time_s", float("nan"))),
                     "changed": list(prop.changed),
-                    # the reported change: summed over RC, FU, RD, against the episode's first pour
-                    "change": float(normalized_changes(prop.params, ep.rules.original.as_dict()).sum()),
+                    # D, the reward's change: summed over RC, FU, RD, against the episode's first pour
+                    "change": ep.rules.change(PourParams.from_mapping(prop.params)),
                     "predicted_spill": prop.predicted_spill,
                     "reason": prop.reason,
                 }
