@@ -121,7 +121,8 @@ def _imports(path: Path) -> tuple[set[str], set[str]]:
     tree = ast.parse(path.read_text())
     module_level: set[str] = set()
     nested: set[str] = set()
-    top_ids = {id(n) for n in tree.body}
+    functions = (ast.FunctionDef, ast.AsyncFunctionDef)
+    in_functions = {id(n) for f in ast.walk(tree) if isinstance(f, functions) for n in ast.walk(f)}
 
     def names(node: ast.AST) -> set[str]:
         if isinstance(node, ast.Import):
@@ -130,14 +131,9 @@ def _imports(path: Path) -> tuple[set[str], set[str]]:
             return {node.module.split(".")[0]}
         return set()
 
+    # run at import time unless inside a function (top level, or under a top-level if/try)
     for node in ast.walk(tree):
-        found = names(node)
-        if not found:
-            continue
-        in_try_at_top = any(
-            id(t) in top_ids and node in ast.walk(t) for t in tree.body if isinstance(t, ast.Try)
-        )
-        (module_level if id(node) in top_ids or in_try_at_top else nested).update(found)
+        (nested if id(node) in in_functions else module_level).update(names(node))
     stdlib = set(sys.stdlib_module_names) | {"pouring_env"}
     return module_level - stdlib, nested - stdlib
 
