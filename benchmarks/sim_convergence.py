@@ -2,7 +2,7 @@
 
 The trials are paper-distribution trials (``trial_params(seed, i)``, i = 0 .. n-1). Each
 configuration's outcomes are stored once per configuration hash in
-``out_dir/<name>-<hash>.jsonl`` and appended to as pours finish, in chunks: a killed run resumes
+``out_dir/<name>-<hash>.jsonl`` and appended to as each pour finishes: a killed run resumes
 with the same command, a longer ``--n`` extends, and the reference (half the shipped timestep,
 3x the iterations, a 100x tighter tolerance) is simulated once and reused by every candidate.
 
@@ -55,8 +55,6 @@ class Args:
     """trials 0 .. n-1"""
     seed: int = 1000
     """trial seed (the speed benchmark's, disjoint from the datasets' 1, 2, 3)"""
-    chunk: int = 50
-    """pours per chunk between flushes of the store"""
     workers: int = 2
     out_dir: Path = Path("benchmarks/results/convergence")
     report_only: bool = False
@@ -82,21 +80,18 @@ def simulate(name: str, config: SimConfig, args: Args) -> dict[int, dict[str, An
     todo = [i for i in range(args.n) if i not in done]
     path.parent.mkdir(parents=True, exist_ok=True)
     bar = tqdm(total=len(todo), desc=name, unit="pour")
+    tasks = [TrialTask(i, *trial_params(args.seed, i), config) for i in todo]
     with path.open("a") as sink:
-        for start in range(0, len(todo), args.chunk):
-            tasks = [
-                TrialTask(i, *trial_params(args.seed, i), config) for i in todo[start : start + args.chunk]
-            ]
-            for rec in map_trials(tasks, args.workers):
-                keep = {"trial": rec["trial"]}
-                if "invalid_reason" in rec:
-                    keep["invalid_reason"] = rec["invalid_reason"]
-                else:
-                    keep.update({k: rec[k] for k in KEEP})
-                done[rec["trial"]] = keep
-                sink.write(json.dumps(keep) + "\n")
-                bar.update(1)
-            sink.flush()
+        for rec in map_trials(tasks, args.workers):  # streams, a bounded number in flight
+            keep = {"trial": rec["trial"]}
+            if "invalid_reason" in rec:
+                keep["invalid_reason"] = rec["invalid_reason"]
+            else:
+                keep.update({k: rec[k] for k in KEEP})
+            done[rec["trial"]] = keep
+            sink.write(json.dumps(keep) + "\n")
+            sink.flush()  # a kill loses at most the pours in flight
+            bar.update(1)
     bar.close()
     return done
 

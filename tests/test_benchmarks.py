@@ -73,7 +73,7 @@ def test_calibration_on_fresh_trials(tmp_path: Path) -> None:
 def test_sim_convergence_pairs_resumes_and_compares(tmp_path: Path) -> None:
     from benchmarks import sim_convergence
 
-    args = sim_convergence.Args(configs=("shipped", "trapped"), n=3, chunk=2, workers=1, out_dir=tmp_path)
+    args = sim_convergence.Args(configs=("shipped", "trapped"), n=3, workers=1, out_dir=tmp_path)
     first = sim_convergence.main(args)
     stores = sorted(tmp_path.glob("*.jsonl"))
     lines = [p.read_text() for p in stores]
