@@ -37,6 +37,9 @@ from causal_agent.baselines import (
     RepeatUnchanged,
     SafeCorner,
 )
+from causal_agent.core.ensemble import ModelEnsemble
+from causal_agent.expected_return import SHIPPED_ENSEMBLE_PATH, ExpectedReturnAgent, SpillTable
+from causal_agent.pouring import POURING_VARIABLES, paper_dag, to_model_frame
 from pouring_env.dataset import load_dataset
 from pouring_env.evaluation import run_episodes, spill_scenarios, summarize
 from pouring_env.task import FailedTrial, RetryPolicy
@@ -87,6 +90,48 @@ def budget_agent(rows: int, data: Path = Path("data/train")) -> CausalRetryAgent
     return CausalRetryAgent.load(path)
 
 
+def budget_ensemble(rows: int, data: Path = Path("data/train"), members: int = 8) -> ModelEnsemble:
+    """The agent v2's ensemble fitted on the first ``rows`` pours of the training set (seed 0,
+    the paper's DAG, with its spill table), cached in ``benchmarks/results/models``."""
+    path = MODELS_DIR / f"pouring_ensemble_{rows}rows.pt"
+    if not path.exists():
+        df = load_dataset(data).sort_values("trial")
+        if not 2 <= rows <= len(df):
+            raise ValueError(f"rows must be in [2, {len(df)}] (the pours of {data}), got {rows}")
+        ensemble = ModelEnsemble.fit(
+            paper_dag(), POURING_VARIABLES, to_model_frame(df.head(rows)), members=members, seed=0
+        )
+        SpillTable.compute(ensemble).store(ensemble)
+        ensemble.save(path, extra={"data": str(data), "dag": "paper"})
+    return ModelEnsemble.load(path, POURING_VARIABLES)
+
+
+_V2 = {
+    "causal-v2": (True, True),
+    "greedy-v2": (False, True),
+    "causal-v2-static": (True, False),
+    "greedy-v2-static": (False, False),
+}
+"""agent v2 names -> (actual_causation, learn)"""
+
+
+def make_v2(name: str) -> ExpectedReturnAgent:
+    """``causal-v2`` (the agent v2), ``greedy-v2`` (without the actual-causation restriction),
+    ``...-static`` (without learning from the episode's pours); ``@k``: pessimism k (P(S) used is
+    mean + k sd over the members); ``~n``: the ensemble fitted on the first n training pours."""
+    base, _, rows = name.partition("~")
+    spec, _, risk = base.partition("@")
+    if spec not in _V2:
+        raise ValueError(f"unknown agent v2 variant {spec!r}; known {sorted(_V2)}")
+    ac, learn = _V2[spec]
+    ensemble = (
+        budget_ensemble(int(rows)) if rows else ModelEnsemble.load(SHIPPED_ENSEMBLE_PATH, POURING_VARIABLES)
+    )
+    return ExpectedReturnAgent(
+        ensemble, actual_causation=ac, learn=learn, pessimism=float(risk) if risk else 0.0, name=name
+    )
+
+
 def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
     """Policies by name: ``kind-variables[@threshold]``, e.g. ``causal-rd``, ``causal-auto@0.05``,
     ``causal-auto@0.05,0.1`` (a margin first, then the plain threshold: ``AutoCausal.thresholds``),
@@ -94,9 +139,12 @@ def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
     is the same search without the actual-causation test),
     ``causal-auto~3000`` (any model-based policy, with the model fitted on 3000 training pours),
     ``random-fu``, ``greedy-rd``, ``bfs-rc+fu+rd``, ``corner-rc+fu+rd``, ``repeat`` (unchanged),
-    ``give-up`` (declines); ``rl-ppo`` / ``rl-sac``
-    (``rl-ppo-s1``: training seed 1) load the latest checkpoint of ``benchmarks.rl_train``
-    (named with its seed and training pours, e.g. rl-ppo-s0-3000p)."""
+    ``give-up`` (declines); ``causal-v2``, ``greedy-v2``, ``causal-v2-static`` (the agent v2 and
+    its ablations: ``make_v2``); ``rl-ppo`` / ``rl-sac`` (``rl-ppo-s1``: training seed 1) load
+    the latest checkpoint of ``benchmarks.rl_train`` (named with its seed and training pours,
+    e.g. rl-ppo-s0-3000p)."""
+    if name.partition("~")[0].partition("@")[0] in _V2:
+        return make_v2(name)
     if name == "repeat":
         return RepeatUnchanged()
     if name == "give-up":

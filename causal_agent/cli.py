@@ -423,7 +423,54 @@ def fit(
     print(f"model written to {out}")
 
 
+def fit_ensemble(
+    data: Path = Path("data/train"),
+    out: Path = Path("causal_agent/weights/pouring_ensemble.pt"),
+    members: int = 8,
+    rows: int | None = None,
+    seed: int = 0,
+    points: int = 25,
+) -> None:
+    """Fit the agent v2's bootstrap ensemble (paper DAG) and its spill table, in one file.
+
+    Args:
+        data: Training dataset directory.
+        out: Ensemble file to write.
+        members: Bootstrap members.
+        rows: Fit on the first ``rows`` pours by trial index (default: all).
+        seed: Resampling and training seed.
+        points: Grid points per parameter of the stored spill table.
+    """
+    from tqdm.auto import tqdm
+
+    from causal_agent.core.ensemble import ModelEnsemble
+    from causal_agent.expected_return import SpillTable
+    from causal_agent.pouring import POURING_VARIABLES, paper_dag, to_model_frame
+    from pouring_env.dataset import load_dataset
+
+    frame = load_dataset(data).sort_values("trial")
+    if rows is not None:
+        if not 2 <= rows <= len(frame):
+            _fail(f"--rows must be in [2, {len(frame)}] (the pours of {data}), got {rows}")
+        frame = frame.head(rows)
+    bar = tqdm(total=members, desc="fitting members", unit="model")
+    ensemble = ModelEnsemble.fit(
+        paper_dag(),
+        POURING_VARIABLES,
+        to_model_frame(frame),
+        members=members,
+        seed=seed,
+        progress=lambda k, n: bar.update(1),
+    )
+    bar.close()
+    SpillTable.compute(ensemble, points).store(ensemble)
+    ensemble.save(out, extra={"data": str(data), "dag": "paper"})
+    seconds = ensemble.extra["fit_seconds"]
+    print(f"{members} members fitted on {len(frame)} pours in {seconds:.1f} s; wrote {out}")
+
+
 COMMANDS: dict[str, Callable[..., Any]] = {
+    "fit-ensemble": fit_ensemble,
     "pour": pour,
     "generate": generate,
     "migrate": migrate,

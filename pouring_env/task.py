@@ -61,6 +61,16 @@ def observation_bounds(max_retries: int) -> tuple[np.ndarray, np.ndarray]:
     return low, high
 
 
+class PastPour(NamedTuple):
+    """An earlier pour of the episode and what it showed."""
+
+    rc: float
+    fu: float
+    rd: float
+    rv: float
+    spilled: bool
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class FailedTrial:
     """A pour to correct: its parameters and what was observed (build it by keyword)."""
@@ -76,9 +86,17 @@ class FailedTrial:
     """(rc, fu, rd) of the episode's first pour, when this is a retry (None: this is the first)"""
     retries_left: int | None = None
     """retries still allowed after this one failed (None: unknown)"""
+    history: tuple[PastPour, ...] = ()
+    """the episode's earlier pours, oldest first (the first pour, then failed retries; this one
+    excluded): evidence a policy may learn from. Empty when unknown (e.g. built from an env
+    observation, which shows only the original and the last pour)"""
 
     def params(self) -> dict[str, float]:
         return {"rc": self.rc, "fu": self.fu, "rd": self.rd}
+
+    def pours(self) -> tuple[PastPour, ...]:
+        """Every pour of the episode so far, this one last."""
+        return (*self.history, PastPour(self.rc, self.fu, self.rd, self.rv, self.spilled))
 
     @classmethod
     def from_observation(cls, obs: np.ndarray) -> FailedTrial:
@@ -210,6 +228,8 @@ class RetryEpisode:
     change_cost: float = DEFAULT_CHANGE_COST
     pour_cost: float = DEFAULT_POUR_COST
     last: PourParams = field(init=False)
+    history: list[PastPour] = field(init=False, default_factory=list)
+    """pours before ``last``, oldest first"""
     retries_left: int = field(init=False)
     terminated: bool = field(init=False, default=False)
     truncated: bool = field(init=False, default=False)
@@ -252,6 +272,7 @@ class RetryEpisode:
         """Account one retry pour with ``params`` and its outcome."""
         if self.done:
             raise RuntimeError("the episode is over: start a new one")
+        self.history.append(PastPour(self.last.rc, self.last.fu, self.last.rd, self.rv, self.spilled))
         self.last, self.rv = params, rv
         self.spilled, self.spilled_fraction = spilled, spilled_fraction
         self.retries_left -= 1
@@ -282,6 +303,7 @@ class RetryEpisode:
             spilled_fraction=self.spilled_fraction,
             original=(self.original.rc, self.original.fu, self.original.rd),
             retries_left=self.retries_left,
+            history=tuple(self.history),
         )
 
     def observation(self) -> np.ndarray:

@@ -12,6 +12,7 @@ from causal_agent.core.actual_causation import (
     directed_paths,
     select_alternative,
 )
+from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.core.mechanisms import Family, TrainConfig
 from causal_agent.core.model import CausalModel, ModelFileError
 from causal_agent.core.variables import Variable
@@ -20,6 +21,7 @@ __all__ = [
     "Alternative",
     "CausalModel",
     "Family",
+    "ModelEnsemble",
     "ModelFileError",
     "PathAnalysis",
     "TrainConfig",

@@ -200,13 +200,35 @@ class CausalModel:
             out[n] = float(self.mechanisms[n].log_prob(y, x).mean())
         return out
 
+    @torch.inference_mode()
+    def log_prob_rows(self, values: Mapping[str, Any], nodes: list[str] | None = None) -> np.ndarray:
+        """Per row, the summed log-likelihood of ``nodes`` (default: all) given their parents,
+        with every node and parent value in ``values`` (arrays of one length). Leaving the
+        intervened nodes out of ``nodes`` gives the likelihood of an observation under ``do``."""
+        nodes = list(self.order) if nodes is None else list(nodes)
+        needed = set(nodes).union(*(self.parents[n] for n in nodes))
+        missing = needed - set(values)
+        if missing:
+            raise ValueError(f"values missing for {sorted(missing)}")
+        cols = {n: torch.as_tensor(np.asarray(values[n], dtype=np.float32)).reshape(-1) for n in needed}
+        total = torch.zeros(len(next(iter(cols.values()))) if cols else 0)
+        for n in nodes:
+            x = (
+                torch.stack([cols[p] for p in self.parents[n]], -1)
+                if self.parents[n]
+                else torch.zeros(len(cols[n]), 0)
+            )
+            total = total + self.mechanisms[n].log_prob(cols[n], x)
+        return total.numpy().astype(float)
+
     # ------------------------------------------------------------------ files
-    def save(self, path: str | Path, extra: Mapping[str, Any] | None = None) -> Path:
-        """Save weights and metadata (variables, ranges, DAG, families, version) to one file."""
+    def to_payload(self, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """Weights and metadata (variables, ranges, DAG, families, version) as one dict of plain
+        values, the content of a saved file."""
         state = {n: {k: v.clone() for k, v in m.state_dict().items()} for n, m in self.mechanisms.items()}
         buf = io.BytesIO()
         torch.save(state, buf)
-        payload = {
+        return {
             "format": FORMAT,
             "package_version": _package_version(),
             "variables": [dataclasses.asdict(v) for v in self.variables.values()],
@@ -216,40 +238,34 @@ class CausalModel:
             "support": {k: list(v) for k, v in self.support.items()},
             "state": buf.getvalue(),
             "state_sha256": hashlib.sha256(buf.getvalue()).hexdigest(),
-            "extra": dict(extra or {}),
+            "extra": dict(extra if extra is not None else self.extra),
         }
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        torch.save(payload, tmp)
-        tmp.replace(path)
-        return path
+
+    def save(self, path: str | Path, extra: Mapping[str, Any] | None = None) -> Path:
+        """Save weights and metadata (variables, ranges, DAG, families, version) to one file."""
+        return save_payload(self.to_payload(extra), path)
 
     @classmethod
-    def load(cls, path: str | Path, expect_variables: Mapping[str, Variable] | None = None) -> CausalModel:
-        """Load a saved model.
+    def from_payload(
+        cls,
+        payload: Any,
+        expect_variables: Mapping[str, Variable] | None = None,
+        source: str = "the payload",
+    ) -> CausalModel:
+        """The model saved in ``payload`` (``to_payload``).
 
         Raises:
-            ModelFileError: missing, corrupt or of another format, or its variables differ from
+            ModelFileError: of another format, corrupt, or its variables differ from
                 ``expect_variables``.
         """
-        path = Path(path)
-        try:
-            payload = torch.load(path, weights_only=True)
-        except FileNotFoundError as err:
-            raise ModelFileError(f"no model file at {path}") from err
-        except Exception as err:
-            raise ModelFileError(
-                f"{path} is not a readable model file ({type(err).__name__}: {err})"
-            ) from err
         if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-            raise ModelFileError(f"{path} is not a {FORMAT} file")
+            raise ModelFileError(f"{source} is not a {FORMAT} file")
         if hashlib.sha256(payload["state"]).hexdigest() != payload["state_sha256"]:
-            raise ModelFileError(f"{path} is corrupt: weights checksum mismatch")
+            raise ModelFileError(f"{source} is corrupt: weights checksum mismatch")
         variables = {v["name"]: Variable(**v) for v in payload["variables"]}
         if expect_variables is not None and variables != dict(expect_variables):
             raise ModelFileError(
-                f"{path} was fitted for variables {variables}, expected {dict(expect_variables)}"
+                f"{source} was fitted for variables {variables}, expected {dict(expect_variables)}"
             )
         dag = nx.DiGraph()
         dag.add_nodes_from(variables)
@@ -264,3 +280,34 @@ class CausalModel:
         model.support = {k: (float(a), float(b)) for k, (a, b) in payload["support"].items()}
         model.extra = payload.get("extra", {})
         return model
+
+    @classmethod
+    def load(cls, path: str | Path, expect_variables: Mapping[str, Variable] | None = None) -> CausalModel:
+        """Load a saved model.
+
+        Raises:
+            ModelFileError: missing, corrupt or of another format, or its variables differ from
+                ``expect_variables``.
+        """
+        return cls.from_payload(load_payload(path), expect_variables, source=str(path))
+
+
+def save_payload(payload: Mapping[str, Any], path: str | Path) -> Path:
+    """Write a payload atomically (a temporary file renamed into place: a kill leaves the old file)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(dict(payload), tmp)
+    tmp.replace(path)
+    return path
+
+
+def load_payload(path: str | Path) -> Any:
+    """A saved payload (plain values only: ``weights_only``), or ModelFileError naming the file."""
+    path = Path(path)
+    try:
+        return torch.load(path, weights_only=True)
+    except FileNotFoundError as err:
+        raise ModelFileError(f"no model file at {path}") from err
+    except Exception as err:
+        raise ModelFileError(f"{path} is not a readable model file ({type(err).__name__}: {err})") from err

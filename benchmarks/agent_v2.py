@@ -1,0 +1,509 @@
+"""The causal agent v2 on the validation set: retry episodes, calibration, data efficiency, speed.
+
+Every design choice of the agent v2 (``causal_agent.expected_return``) is made here, on
+``data/val`` only; ``data/test`` stays sealed. The validation spills are split once, by trial
+order, before any run: the first 200 spill trials are the *design* split (variants are compared
+there and the shipped one is picked), the remaining ones the *confirm* split (run once, with the
+picked variant and the baselines, for the target).
+
+Subcommands (each resumable and writing under ``benchmarks/results/agent_v2/``):
+
+* ``episodes --split design|confirm``: retry episodes judged by the simulator (the harness of
+  ``pouring_env.evaluation``, up to 5 retries, the task's reward), with the mean return, its
+  paired difference to BFS and to the other policies (bootstrap over trials, common random
+  numbers), first-retry success and success within 5 (Wilson), the first retry's change D, and
+  later-retry success (episodes whose first retry spilled).
+* ``calibration``: P(S | do(RC, FU, RD)) of the single shipped model and of ensembles of 1-16
+  members against the outcomes of every ``data/val`` pour: Brier score, ECE, log loss and a
+  reliability plot.
+* ``data-efficiency``: the agent v2 with and without the actual-causation restriction, its
+  ensemble fitted on the first 100 / 300 / 1,000 / 3,000 / 6,000 training pours, on the design
+  split.
+* ``speed``: proposal latency (one core, one torch thread) and the ensemble's fit time on 6,000
+  pours.
+
+Run: ``python -m benchmarks.agent_v2 episodes --split design`` (and the other subcommands).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Literal
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+import tyro
+
+from benchmarks.common import bootstrap_mean_ci, command_line, machine, wilson_interval, write_json
+from benchmarks.retry_policies import budget_ensemble, make_policy, proposal_latency_ms
+from causal_agent.agents import CausalRetryAgent
+from causal_agent.core.ensemble import ModelEnsemble
+from causal_agent.expected_return import SHIPPED_ENSEMBLE_PATH, ExpectedReturnAgent
+from causal_agent.pouring import NODE, POURING_VARIABLES, paper_dag, to_model_frame
+from pouring_env.dataset import load_dataset
+from pouring_env.evaluation import Episode, run_episodes, spill_scenarios
+from pouring_env.params import PARAM_NAMES
+
+OUT = Path("benchmarks/results/agent_v2")
+VAL = Path("data/val")
+DESIGN_SPILLS = 200
+"""the first 200 spill trials of data/val: the design split; the rest: the confirm split"""
+MAX_RETRIES = 5
+BUDGETS = (100, 300, 1000, 3000, 6000)
+
+
+def _split(split: Literal["design", "confirm"], n_trials: int | None) -> tuple[int, int]:
+    n_spills = int(load_dataset(VAL)["spilled"].sum())
+    if split == "design":
+        return 0, min(n_trials or DESIGN_SPILLS, DESIGN_SPILLS)
+    available = n_spills - DESIGN_SPILLS
+    return DESIGN_SPILLS, min(n_trials or available, available)
+
+
+def per_trial(episodes: list[Episode], name: str, fn: Callable[[Episode], float]) -> dict[int, float]:
+    """``fn(episode)`` averaged over a policy's seeds, per trial (seeds nested in a trial)."""
+    by_trial: dict[int, list[float]] = {}
+    for ep in episodes:
+        if ep.policy == name:
+            by_trial.setdefault(ep.trial, []).append(fn(ep))
+    return {t: float(np.mean(v)) for t, v in by_trial.items()}
+
+
+def _ret(ep: Episode) -> float:
+    return float(sum(a.get("reward", 0.0) for a in ep.attempts))
+
+
+def _first_ok(ep: Episode) -> float:
+    return float(bool(ep.attempts) and ep.attempts[0]["success"])
+
+
+def _within(ep: Episode) -> float:
+    return float(any(a["success"] for a in ep.attempts))
+
+
+def _first_change(ep: Episode) -> float:
+    a = ep.attempts[0] if ep.attempts else None
+    return float(a["change"]) if a is not None and not a["declined"] else 0.0
+
+
+def _proportion(x: np.ndarray) -> dict[str, Any]:
+    k, n = round(float(x.sum())), len(x)
+    return {
+        "rate": float(x.mean()) if n else float("nan"),
+        "successes": k,
+        "n": n,
+        "ci": wilson_interval(k, n),
+    }
+
+
+def analyse(
+    episodes: list[Episode], names: list[str], reference: str, trials: list[int], seed: int = 0
+) -> dict[str, Any]:
+    """Per policy: return (bootstrap CI), paired differences to every other policy, success
+    rates (Wilson), first-retry D, pours, later-retry success and proposals that differ."""
+    rng = np.random.default_rng(seed)
+    ret = {n: per_trial(episodes, n, _ret) for n in names}
+    out: dict[str, Any] = {}
+    for n in names:
+        r = np.array([ret[n][t] for t in trials])
+        eps = [ep for ep in episodes if ep.policy == n]
+        first = np.array([_first_ok(ep) for ep in eps])
+        within = np.array([_within(ep) for ep in eps])
+        later = np.array([_within(ep) for ep in eps if ep.attempts and not ep.attempts[0]["success"]])
+        out[n] = {
+            "mean_return": float(r.mean()),
+            "return_ci": bootstrap_mean_ci(r, rng),
+            "first_retry_success": _proportion(first),
+            f"success_within_{MAX_RETRIES}": _proportion(within),
+            "later_retry_success": _proportion(later),
+            "mean_first_retry_change_D": float(np.mean([_first_change(ep) for ep in eps])),
+            "mean_pours": float(np.mean([sum(not a["declined"] for a in ep.attempts) for ep in eps])),
+            "predicted_vs_observed_at_retries": _decision_calibration(eps),
+            "declined_first": int(sum(bool(ep.attempts) and ep.attempts[0]["declined"] for ep in eps)),
+            "paired": {},
+        }
+        for other in names:
+            if other == n:
+                continue
+            d = r - np.array([ret[other][t] for t in trials])
+            out[n]["paired"][other] = {"mean": float(d.mean()), "ci": bootstrap_mean_ci(d, rng)}
+    out["_reference"] = reference
+    return out
+
+
+def _decision_calibration(eps: list[Episode]) -> dict[str, Any] | None:
+    """The policy's own predicted spill probability at the retries it chose against the spills
+    observed there: a model is optimistic where its decisions put it (the optimizer's curse)."""
+    pours = [
+        a for ep in eps for a in ep.attempts if not a["declined"] and a.get("predicted_spill") is not None
+    ]
+    if not pours:
+        return None
+    spilled = np.array([not a["success"] for a in pours], dtype=float)
+    return {
+        "pours": len(pours),
+        "mean_predicted": float(np.mean([a["predicted_spill"] for a in pours])),
+        "observed": _proportion(spilled),
+    }
+
+
+def _first_params(episodes: list[Episode], name: str) -> dict[int, tuple[float, ...]]:
+    return {
+        ep.trial: tuple(ep.attempts[0][v] for v in PARAM_NAMES)
+        for ep in episodes
+        if ep.policy == name and ep.seed == 0 and ep.attempts and not ep.attempts[0]["declined"]
+    }
+
+
+def markdown(result: dict[str, Any], title: str) -> str:
+    stats = result["policies"]
+    ref = stats["_reference"]
+    names = [n for n in stats if not n.startswith("_")]
+    lines = [
+        title,
+        "",
+        f"| policy | mean return (95% CI) | paired vs {ref} (95% CI) | first-retry success (Wilson) "
+        f"| within {MAX_RETRIES} | later-retry success | D of first retry | pours |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for n in sorted(names, key=lambda n: -stats[n]["mean_return"]):
+        s = stats[n]
+        pr = s["paired"].get(ref)
+        fr, wk, lr = s["first_retry_success"], s[f"success_within_{MAX_RETRIES}"], s["later_retry_success"]
+        lines.append(
+            f"| {n} | {s['mean_return']:+.3f} ({s['return_ci'][0]:+.3f} to {s['return_ci'][1]:+.3f}) | "
+            + (f"{pr['mean']:+.3f} ({pr['ci'][0]:+.3f} to {pr['ci'][1]:+.3f})" if pr else "0")
+            + f" | {fr['successes']}/{fr['n']} ({100 * fr['ci'][0]:.1f}-{100 * fr['ci'][1]:.1f}%) | "
+            f"{wk['successes']}/{wk['n']} | {lr['successes']}/{lr['n']} | "
+            f"{s['mean_first_retry_change_D']:.3f} | {s['mean_pours']:.2f} |"
+        )
+    for a, b, why in result.get("pairs", []):
+        if a in stats and b in stats:
+            p = stats[a]["paired"][b]
+            lines.append(f"\n{a} - {b} ({why}): {p['mean']:+.3f} ({p['ci'][0]:+.3f} to {p['ci'][1]:+.3f})")
+    for k, v in result.get("differing_first_proposals", {}).items():
+        lines.append(f"\nfirst proposals that differ, {k}: {v['differ']} of {v['trials']}")
+    return "\n".join(lines) + "\n"
+
+
+def episodes(
+    split: Literal["design", "confirm"] = "design",
+    policies: tuple[str, ...] = (
+        "causal-v2",
+        "greedy-v2",
+        "causal-v2-static",
+        "bfs-rc+fu+rd",
+        "causal-joint@0.05,0.1",
+    ),
+    reference: str = "bfs-rc+fu+rd",
+    n_trials: int | None = None,
+    workers: int = 2,
+    out_dir: Path = OUT,
+) -> dict[str, Any]:
+    """Retry episodes on a split of the validation spills (module docstring).
+
+    Args:
+        split: design (spills 1-200 of data/val) or confirm (the rest).
+        policies: Policy names (``benchmarks.retry_policies.make_policy``).
+        reference: Paired differences are reported against this one in the table.
+        n_trials: At most this many spill trials of the split (default: all of it).
+        workers: Simulation processes.
+        out_dir: Results folder; records in ``<out_dir>/<split>/records.jsonl`` (resumable).
+    """
+    skip, n = _split(split, n_trials)
+    scenarios = spill_scenarios(VAL, n, skip)
+    agent = CausalRetryAgent.load()
+    pols = {name: make_policy(name, agent) for name in policies}
+    folder = out_dir / split
+    folder.mkdir(parents=True, exist_ok=True)
+    eps = run_episodes(
+        pols, scenarios, max_retries=MAX_RETRIES, seeds=3, records=folder / "records.jsonl", workers=workers
+    )
+    trials = [sc.trial for sc in scenarios]
+    names = list(pols)
+    pairs = [
+        (a, b, why)
+        for a, b, why in [
+            ("causal-v2", "greedy-v2", "what the actual-causation restriction adds"),
+            ("causal-v2", "causal-v2-static", "what learning from the episode adds"),
+            ("causal-v2", "causal-joint@0.05,0.1", "v2 against v1"),
+        ]
+        if a in pols and b in pols
+    ]
+    differ = {}
+    if "causal-v2" in pols and "greedy-v2" in pols:
+        fa, fb = _first_params(eps, "causal-v2"), _first_params(eps, "greedy-v2")
+        common = set(fa) & set(fb)
+        differ["causal-v2 vs greedy-v2"] = {
+            "differ": sum(not np.allclose(fa[t], fb[t]) for t in common),
+            "trials": len(common),
+        }
+    firsts = [ep.first_trial for ep in eps if ep.seed == 0][:20]
+    latency = {name: proposal_latency_ms(p, firsts) for name, p in pols.items()}
+    result = {
+        "command": command_line(),
+        "machine": machine(),
+        "dataset": str(VAL),
+        "split": split,
+        "spill_trials": {"skip": skip, "n": n},
+        "max_retries": MAX_RETRIES,
+        "policies": analyse(eps, names, reference, trials),
+        "pairs": pairs,
+        "differing_first_proposals": differ,
+        "proposal_ms": latency,
+    }
+    write_json(folder / "results.json", result)
+    title = (
+        f"Agent v2, {split} split: spill trials {skip + 1}-{skip + n} of `{VAL}`, up to {MAX_RETRIES} "
+        f"retries; command: `{result['command']}`"
+    )
+    (folder / "results.md").write_text(markdown(result, title))
+    print(markdown(result, title))
+    return result
+
+
+# ---------------------------------------------------------------------- calibration
+def _calibration_scores(p: np.ndarray, y: np.ndarray, bins: int = 10) -> dict[str, Any]:
+    p = np.clip(p, 1e-6, 1 - 1e-6)
+    edges = np.linspace(0, 1, bins + 1)
+    idx = np.clip(np.digitize(p, edges) - 1, 0, bins - 1)
+    ece, curve = 0.0, []
+    for b in range(bins):
+        m = idx == b
+        if m.any():
+            ece += m.mean() * abs(p[m].mean() - y[m].mean())
+            k = int(y[m].sum())
+            curve.append(
+                {
+                    "bin": [float(edges[b]), float(edges[b + 1])],
+                    "n": int(m.sum()),
+                    "predicted": float(p[m].mean()),
+                    "observed": float(y[m].mean()),
+                    "ci": wilson_interval(k, int(m.sum())),
+                }
+            )
+    return {
+        "brier": float(np.mean((p - y) ** 2)),
+        "ece": float(ece),
+        "log_loss": float(-np.mean(y * np.log(p) + (1 - y) * np.log(1 - p))),
+        "reliability": curve,
+    }
+
+
+def calibration(
+    sizes: tuple[int, ...] = (1, 2, 4, 8, 16), n_mc: int = 400, out_dir: Path = OUT
+) -> dict[str, Any]:
+    """P(S | do(RC, FU, RD)) on every data/val pour: the shipped single model, and bootstrap
+    ensembles of ``sizes`` members fitted on data/train (seed 0, member k the same in every
+    size), scored against the observed spills. The shipped ensemble is the 8-member one.
+
+    Args:
+        sizes: Ensemble sizes to score.
+        n_mc: Monte Carlo samples of RV per probability.
+        out_dir: Results folder.
+    """
+    val = load_dataset(VAL)
+    y = val["spilled"].to_numpy(dtype=float)
+    do = {NODE[v]: val[v].to_numpy(dtype=float) for v in PARAM_NAMES}
+    single = CausalRetryAgent.load().model.prob("S", do, n_mc)
+    train = to_model_frame(load_dataset(Path("data/train")).sort_values("trial"))
+    big = ModelEnsemble.fit(paper_dag(), POURING_VARIABLES, train, members=max(sizes), seed=0)
+    members = big.prob("S", do, n_mc)
+    scores = {"single model (shipped)": _calibration_scores(single, y)}
+    for m in sizes:
+        scores[f"ensemble of {m}"] = _calibration_scores(members[:m].mean(0), y)
+    # the same size without resampling: every member on all rows, differing by initialization
+    full = ModelEnsemble.fit(paper_dag(), POURING_VARIABLES, train, members=8, seed=0, bootstrap=False)
+    full_p = full.prob("S", do, n_mc)
+    scores["8 members, no bootstrap"] = _calibration_scores(full_p.mean(0), y)
+    # the shipped file's members are the first 8 of this fit (same seeds and resamples)
+    shipped = ModelEnsemble.load(SHIPPED_ENSEMBLE_PATH, POURING_VARIABLES)
+    same = len(shipped) <= len(big) and np.allclose(
+        shipped.prob("S", {k: v[:50] for k, v in do.items()}, n_mc), members[: len(shipped), :50]
+    )
+    result = {
+        "command": command_line(),
+        "machine": machine(),
+        "pours": len(val),
+        "spill_rate": float(y.mean()),
+        "shipped_ensemble_matches_first_members": bool(same),
+        "scores": scores,
+        "member_spread": {
+            "bootstrap, 8 members": {
+                "mean_sd_of_P": float(members[:8].std(0).mean()),
+                "p90_sd_of_P": float(np.quantile(members[:8].std(0), 0.9)),
+            },
+            "no bootstrap, 8 members": {
+                "mean_sd_of_P": float(full_p.std(0).mean()),
+                "p90_sd_of_P": float(np.quantile(full_p.std(0), 0.9)),
+            },
+        },
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json(out_dir / "calibration.json", result)
+    _reliability_plot(scores, out_dir / "reliability.png")
+    for k, s in scores.items():
+        print(f"{k:>24}: Brier {s['brier']:.4f}  ECE {s['ece']:.4f}  log loss {s['log_loss']:.4f}")
+    return result
+
+
+def _reliability_plot(scores: dict[str, Any], path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    ax.plot([0, 1], [0, 1], color="0.6", lw=1, ls="--", label="perfect calibration")
+    for i, key in enumerate(k for k in scores if k in ("single model (shipped)", "ensemble of 8")):
+        curve = scores[key]["reliability"]
+        x = [c["predicted"] for c in curve]
+        yv = [c["observed"] for c in curve]
+        err = [[c["observed"] - c["ci"][0] for c in curve], [c["ci"][1] - c["observed"] for c in curve]]
+        ax.errorbar(
+            x,
+            yv,
+            yerr=err,
+            marker="os"[i],
+            capsize=2,
+            label=f"{key}: Brier {scores[key]['brier']:.3f}, ECE {scores[key]['ece']:.3f}",
+        )
+    ax.set_xlabel("predicted P(S | do(RC, FU, RD))")
+    ax.set_ylabel("observed spill rate (95% Wilson)")
+    ax.set_title("Calibration on the 3000 data/val pours", fontsize=10)
+    ax.legend(fontsize=7, loc="upper left")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------- data efficiency
+def data_efficiency(
+    budgets: tuple[int, ...] = BUDGETS,
+    n_trials: int = DESIGN_SPILLS,
+    workers: int = 2,
+    out_dir: Path = OUT,
+) -> dict[str, Any]:
+    """The agent v2 with (``causal-v2~n``) and without (``greedy-v2~n``) the actual-causation
+    restriction, its ensemble fitted on the first n training pours, plus BFS on the shipped
+    model, on the first ``n_trials`` design spills.
+
+    Args:
+        budgets: Training pours.
+        n_trials: Design spill trials (at most 200).
+        workers: Simulation processes.
+        out_dir: Results folder (records in ``data_efficiency/records.jsonl``, resumable).
+    """
+    skip, n = _split("design", n_trials)
+    scenarios = spill_scenarios(VAL, n, skip)
+    agent = CausalRetryAgent.load()
+    names = [f"{kind}~{b}" for b in budgets for kind in ("causal-v2", "greedy-v2")] + ["bfs-rc+fu+rd"]
+    pols = {name: make_policy(name, agent) for name in names}
+    folder = out_dir / "data_efficiency"
+    folder.mkdir(parents=True, exist_ok=True)
+    eps = run_episodes(
+        pols, scenarios, max_retries=MAX_RETRIES, seeds=1, records=folder / "records.jsonl", workers=workers
+    )
+    trials = [sc.trial for sc in scenarios]
+    stats = analyse(eps, names, "bfs-rc+fu+rd", trials)
+    result = {
+        "command": command_line(),
+        "machine": machine(),
+        "spill_trials": {"skip": skip, "n": n},
+        "budgets": list(budgets),
+        "policies": stats,
+        "actual_causation_effect": {
+            str(b): stats[f"causal-v2~{b}"]["paired"][f"greedy-v2~{b}"] for b in budgets
+        },
+    }
+    write_json(folder / "results.json", result)
+    _efficiency_plot(result, folder / "data_efficiency.png")
+    title = f"Agent v2 by training pours, design spills 1-{n} of data/val; command: `{result['command']}`"
+    (folder / "results.md").write_text(markdown({"policies": stats}, title))
+    print(markdown({"policies": stats}, title))
+    return result
+
+
+def _efficiency_plot(result: dict[str, Any], path: Path) -> None:
+    stats, budgets = result["policies"], result["budgets"]
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for i, (kind, label) in enumerate(
+        [("causal-v2", "agent v2 (actual-causation restriction)"), ("greedy-v2", "agent v2 without it")]
+    ):
+        m = [stats[f"{kind}~{b}"]["mean_return"] for b in budgets]
+        lo = [stats[f"{kind}~{b}"]["return_ci"][0] for b in budgets]
+        hi = [stats[f"{kind}~{b}"]["return_ci"][1] for b in budgets]
+        x = np.array(budgets) * (1.04 if i else 0.96)
+        ax.errorbar(
+            x, m, yerr=[np.subtract(m, lo), np.subtract(hi, m)], marker="os"[i], capsize=3, label=label
+        )
+    bfs = stats["bfs-rc+fu+rd"]
+    ax.axhline(bfs["mean_return"], color="0.4", ls="--", lw=1, label="BFS, shipped model (6000 pours)")
+    ax.set_xscale("log")
+    ax.set_xlabel("training pours (first n of data/train)")
+    ax.set_ylabel("mean episode return (95% CI)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------- speed
+def speed(trials: int = 50, members: int = 8, out_dir: Path = OUT) -> dict[str, Any]:
+    """Median proposal latency (one core, one torch thread) of the shipped agent v2 and its
+    ablations on the first design spills, side by side with the v1 agents; fit time of the
+    ensemble on all 6,000 training pours.
+
+    Args:
+        trials: Distinct spill trials timed.
+        members: Ensemble size of the fit timing.
+        out_dir: Results folder.
+    """
+    torch.set_num_threads(1)
+    scenarios = spill_scenarios(VAL, trials)
+    firsts = [ep.first_trial for ep in (Episode("x", 0, sc.trial, _rules(sc)) for sc in scenarios)]
+    agent = CausalRetryAgent.load()
+    names = ("causal-v2", "greedy-v2", "causal-v2-static", "causal-joint@0.05,0.1", "bfs-rc+fu+rd")
+    latency = {n: proposal_latency_ms(make_policy(n, agent), firsts, n=trials) for n in names}
+    train = to_model_frame(load_dataset(Path("data/train")))
+    t0 = time.perf_counter()
+    ensemble = ModelEnsemble.fit(paper_dag(), POURING_VARIABLES, train, members=members, seed=0)
+    fit_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ExpectedReturnAgent(ensemble)
+    table_s = time.perf_counter() - t0
+    result = {
+        "command": command_line(),
+        "machine": machine(),
+        "torch_threads": 1,
+        "proposal_ms_median": latency,
+        "target_ms": 20.0,
+        "fit": {"rows": len(train), "members": members, "seconds": fit_s, "spill_table_seconds": table_s},
+        "target_fit_s": 60.0,
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json(out_dir / "speed.json", result)
+    print(result)
+    return result
+
+
+def _rules(sc: Any) -> Any:
+    from pouring_env.task import RetryEpisode
+
+    return RetryEpisode(sc.params, rv=sc.rv, spilled=True, spilled_fraction=sc.spilled_fraction)
+
+
+_ = budget_ensemble  # re-exported for users building budget ensembles by hand
+
+if __name__ == "__main__":
+    tyro.extras.subcommand_cli_from_dict(
+        {
+            "episodes": episodes,
+            "calibration": calibration,
+            "data-efficiency": data_efficiency,
+            "speed": speed,
+        }
+    )
