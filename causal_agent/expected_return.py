@@ -119,9 +119,10 @@ class SpillTable:
         """Every member's P(S) on the product of ``values`` (one array per parameter), shape
         (M, len(rc values), len(fu values), len(rd values)), by separable linear interpolation."""
         w = [_interp_weights(self.axes[v], values[v]) for v in PARAM_NAMES]
-        out = np.einsum("mijk,ai->majk", self.probs, w[0])
-        out = np.einsum("majk,bj->mabk", out, w[1])
-        return np.clip(np.einsum("mabk,ck->mabc", out, w[2]), 0.0, 1.0)
+        out = np.tensordot(self.probs, w[2], axes=([3], [1]))  # (M, i, j, c)
+        out = np.tensordot(out, w[1], axes=([2], [1]))  # (M, i, c, b)
+        out = np.tensordot(out, w[0], axes=([1], [1]))  # (M, c, b, a)
+        return np.clip(out.transpose(0, 3, 2, 1), 0.0, 1.0)
 
 
 def stationary_values(p: np.ndarray, reward_if_ok: np.ndarray, k: int) -> np.ndarray:
@@ -146,6 +147,8 @@ class ExpectedReturnAgent:
         max_retries: Retries assumed left when a trial does not say.
         points: Grid points per parameter of the spill table.
         shortlist: Candidates whose continuation is computed with the updated belief.
+        continuation_top: The continuation searches the best this many candidates of the prior
+            and of each member (None: every candidate).
         pessimism: Spill probability used is mean + pessimism * member standard deviation.
         table: A precomputed ``SpillTable`` of this ensemble (default: computed here).
         name: Policy name.
@@ -162,6 +165,7 @@ class ExpectedReturnAgent:
         max_retries: int = DEFAULT_MAX_RETRIES,
         points: int = 25,
         shortlist: int = 32,
+        continuation_top: int | None = 64,
         pessimism: float = 0.0,
         table: SpillTable | None = None,
         name: str | None = None,
@@ -181,6 +185,7 @@ class ExpectedReturnAgent:
         self.change_cost, self.pour_cost = change_cost, pour_cost
         self.max_retries = max_retries
         self.shortlist = shortlist
+        self.continuation_top = continuation_top
         self.pessimism = pessimism
         self.table = table if table is not None else SpillTable.cached(ensemble, points)
         self.explainer = CausalRetryAgent(ensemble.members[0])
@@ -264,8 +269,12 @@ class ExpectedReturnAgent:
             # belief after a spill at each shortlisted candidate: w'_m proportional to w_m P_m(x)
             post = w[None, :] * probs[:, top].T
             post /= post.sum(1, keepdims=True).clip(1e-300)
-            p_next = np.stack([self._risk(wj, probs) for wj in post])  # (K, N)
-            v_next = stationary_values(p_next, ok_reward[None, :], k - 1)[-1]  # (K,)
+            # The best retry under a reweighted belief is, in practice, among the best retries of
+            # the prior and of single members, so the continuation searches only those (a
+            # speed-up: tests/test_agent_v2.py checks it against the full search).
+            keep = self._continuation_candidates(q, probs, ok_reward, k - 1)
+            p_next = self._risk_rows(post, probs[:, keep])  # (K, len(keep))
+            v_next = stationary_values(p_next, ok_reward[None, keep], k - 1)[-1]  # (K,)
             q_top = ok_reward[top] - p[top] * (1.0 - v_next)
             best = int(top[np.argmax(q_top)])
             q_best = float(q_top.max())
@@ -292,6 +301,29 @@ class ExpectedReturnAgent:
         }
         prop = Proposal.change(trial, reason=reason, predicted_spill=float(probs[:, best] @ w), **moved)
         return Proposal(prop.params, prop.changed, prop.reason, prop.predicted_spill, details)
+
+    def _continuation_candidates(
+        self, q: np.ndarray, probs: np.ndarray, ok_reward: np.ndarray, k: int
+    ) -> np.ndarray:
+        """Indices of the candidates the continuation searches: the ``continuation_top`` best by
+        the prior's value ``q`` and by each member's own stationary value (all of them when
+        ``continuation_top`` is None)."""
+        n = q.size
+        top = self.continuation_top
+        if top is None or (len(probs) + 1) * top >= n:
+            return np.arange(n)
+        v_members = stationary_values(probs, ok_reward[None, :], k)[-2]  # (M,): k - 1 pours after
+        own = ok_reward[None, :] - probs * (1.0 - v_members[:, None])
+        picks = [np.argpartition(-q, top)[:top], *np.argpartition(-own, top, axis=1)[:, :top]]
+        return np.unique(np.concatenate(picks))
+
+    def _risk_rows(self, w: np.ndarray, probs: np.ndarray) -> np.ndarray:
+        """``_risk`` for every row of weights ``w`` (K, M): shape (K, N)."""
+        mean = w @ probs
+        if self.pessimism == 0.0:
+            return mean
+        sd = np.sqrt(np.clip(w @ probs**2 - mean**2, 0.0, None))
+        return np.clip(mean + self.pessimism * sd, 0.0, 1.0)
 
     def _risk(self, w: np.ndarray, probs: np.ndarray) -> np.ndarray:
         """The spill probability the decision uses: posterior mean (+ pessimism * sd)."""
