@@ -394,17 +394,30 @@ def data_efficiency(
         budgets: Training pours.
         n_trials: Design spill trials (at most 200).
         workers: Simulation processes.
-        out_dir: Results folder (records in ``data_efficiency/records.jsonl``, resumable).
+        out_dir: Results folder (records in the design split's ``design/records.jsonl``,
+            resumable; the full budget is the shipped agent's design run).
     """
     skip, n = _split("design", n_trials)
     scenarios = spill_scenarios(VAL, n, skip)
     agent = CausalRetryAgent.load()
-    names = [f"{kind}~{b}" for b in budgets for kind in ("causal-v2", "greedy-v2")] + ["bfs-rc+fu+rd"]
-    pols = {name: make_policy(name, agent) for name in names}
+    all_rows = len(load_dataset(Path("data/train")))
+
+    def name(kind: str, rows: int) -> str:
+        # all of data/train is the shipped ensemble: the design run's own policy and records
+        return kind if rows == all_rows else f"{kind}~{rows}"
+
+    names = [name(kind, b) for b in budgets for kind in ("causal-v2", "greedy-v2")] + ["bfs-rc+fu+rd"]
+    pols = {nm: make_policy(nm, agent) for nm in names}
     folder = out_dir / "data_efficiency"
     folder.mkdir(parents=True, exist_ok=True)
+    # the design split's records file: the shipped agent's and BFS's episodes are run once
     eps = run_episodes(
-        pols, scenarios, max_retries=MAX_RETRIES, seeds=1, records=folder / "records.jsonl", workers=workers
+        pols,
+        scenarios,
+        max_retries=MAX_RETRIES,
+        seeds=1,
+        records=out_dir / "design" / "records.jsonl",
+        workers=workers,
     )
     trials = [sc.trial for sc in scenarios]
     stats = analyse(eps, names, "bfs-rc+fu+rd", trials)
@@ -414,8 +427,9 @@ def data_efficiency(
         "spill_trials": {"skip": skip, "n": n},
         "budgets": list(budgets),
         "policies": stats,
+        "names": {str(b): [name("causal-v2", b), name("greedy-v2", b)] for b in budgets},
         "actual_causation_effect": {
-            str(b): stats[f"causal-v2~{b}"]["paired"][f"greedy-v2~{b}"] for b in budgets
+            str(b): stats[name("causal-v2", b)]["paired"][name("greedy-v2", b)] for b in budgets
         },
     }
     write_json(folder / "results.json", result)
@@ -427,14 +441,13 @@ def data_efficiency(
 
 
 def _efficiency_plot(result: dict[str, Any], path: Path) -> None:
-    stats, budgets = result["policies"], result["budgets"]
+    stats, budgets, names = result["policies"], result["budgets"], result["names"]
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
-    for i, (kind, label) in enumerate(
-        [("causal-v2", "agent v2 (actual-causation restriction)"), ("greedy-v2", "agent v2 without it")]
-    ):
-        m = [stats[f"{kind}~{b}"]["mean_return"] for b in budgets]
-        lo = [stats[f"{kind}~{b}"]["return_ci"][0] for b in budgets]
-        hi = [stats[f"{kind}~{b}"]["return_ci"][1] for b in budgets]
+    for i, label in enumerate(["agent v2 (actual-causation restriction)", "agent v2 without it"]):
+        keys = [names[str(b)][i] for b in budgets]
+        m = [stats[k]["mean_return"] for k in keys]
+        lo = [stats[k]["return_ci"][0] for k in keys]
+        hi = [stats[k]["return_ci"][1] for k in keys]
         x = np.array(budgets) * (1.04 if i else 0.96)
         ax.errorbar(
             x, m, yerr=[np.subtract(m, lo), np.subtract(hi, m)], marker="os"[i], capsize=3, label=label

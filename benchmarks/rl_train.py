@@ -9,7 +9,9 @@ Actions are rescaled to [-1, 1] (``RescaleAction``); the agent sets all of RC, F
 Training runs in chunks of ``chunk`` env steps; after each one the model (and SAC's replay
 buffer) is saved atomically with ``state.json`` and a line of ``progress.jsonl`` (pours so far,
 episodes, success rate of the chunk's episodes). A killed run continues from the last chunk with
-the same command; a larger ``--budget`` continues a finished one. The trained agent is evaluated
+the same command; a larger ``--budget`` continues a finished one. Every chunk is seeded from
+(seed, chunk index) and starts from a reset (``start_chunk``), so the agent a command produces
+does not depend on how many times it was interrupted. The trained agent is evaluated
 by the retry benchmark: ``python -m benchmarks.retry_policies --policies rl-ppo rl-sac ...``.
 
 Run: ``python -m benchmarks.rl_train --algo ppo --budget 3000`` (see Args).
@@ -40,6 +42,7 @@ import pouring_env  # noqa: F401  (registers PouringSpill-v0)
 from pouring_env.adapters import RLRetryPolicy
 from pouring_env.dataset import load_dataset
 from pouring_env.params import PARAM_NAMES
+from pouring_env.seeding import derive_seed
 from pouring_env.task import DEFAULT_CHANGE_COST, DEFAULT_MAX_RETRIES, DEFAULT_POUR_COST
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
@@ -158,6 +161,21 @@ class EpisodeLog(BaseCallback):
         return True
 
 
+CHUNK_TAG = 53
+"""Seed tag of a training chunk (``pouring_env.seeding``)."""
+
+
+def start_chunk(model: BaseAlgorithm, seed: int, chunk: int) -> None:
+    """Make chunk ``chunk`` of a run a function of the checkpoint and (seed, chunk) alone, so a
+    run gives the same agent whether it ran in one go or was killed and resumed: torch, numpy
+    and the action space are seeded from ``derive_seed(seed, chunk, CHUNK_TAG)``, the envs too
+    (env i with that seed + i), and the chunk starts from a fresh reset (an episode running
+    at a chunk boundary is cut there, as it is by a restart)."""
+    chunk_seed = derive_seed(seed, chunk, CHUNK_TAG)
+    model.set_random_seed(chunk_seed)  # also seeds model.env (venv.seed)
+    model._last_obs = None  # type: ignore[assignment]  # SB3's _setup_learn then resets the envs
+
+
 def _save(model: BaseAlgorithm, algo_dir: Path, state: dict[str, Any]) -> None:
     """Model, replay buffer and state, each written to a temporary file and renamed."""
     tmp = algo_dir / "model.tmp.zip"
@@ -196,14 +214,12 @@ def train(args: Args) -> dict[str, Any]:
     torch.set_num_threads(1)  # the pours are the work; torch's own threads would only contend
     df = load_dataset(args.scenarios)
     scenarios = df.loc[df["spilled"], list(PARAM_NAMES)].to_numpy()
-    # each start of this command gets its own env seeds, so a resumed run does not replay pours
-    base = args.seed * 1000 + state["chunks"]
+    # the wrappers' own seeds only matter until the first chunk reseeds everything
     fns = [
-        _env_factory(scenarios, base + i, args.max_retries, args.change_cost, args.pour_cost)
+        _env_factory(scenarios, args.seed * 1000 + i, args.max_retries, args.change_cost, args.pour_cost)
         for i in range(args.n_envs)
     ]
     venv: VecEnv = SubprocVecEnv(fns) if args.n_envs > 1 else DummyVecEnv(fns)
-    venv.seed(base)
     cls = ALGOS[args.algo]
     if (algo_dir / "model.zip").exists():
         model = cls.load(algo_dir / "model.zip", env=venv, device="cpu")
@@ -215,6 +231,7 @@ def train(args: Args) -> dict[str, Any]:
     progress = algo_dir / "progress.jsonl"
     try:
         while state["pours"] < args.budget:
+            start_chunk(model, args.seed, state["chunks"])
             pours_before = sum(venv.get_attr("pour_count"))
             log = EpisodeLog(bar, state["pours"] - pours_before)
             t0 = time.perf_counter()

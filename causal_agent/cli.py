@@ -145,7 +145,7 @@ def measure_nfull(seeds: int = 6) -> None:
     print(f"counts {counts}; mean {np.mean(counts):.1f}; shipped N_FULL = {N_FULL}")
 
 
-AgentChoice = Literal["joint", "auto", "per-variable"]
+AgentChoice = Literal["v2", "joint", "auto", "per-variable"]
 EXPLAIN_TAG = 41
 """Seed tag of the replications ``explain`` runs (``pouring_env.seeding``)."""
 
@@ -254,8 +254,9 @@ def explain(
         rd: Target/source rim diameter, in [0.5, 1.5].
         rv: Observed RV; if unset the pour is simulated (seeds seed, seed+1, ... until one spills).
         seed: Seed of the simulated pour and of the replications.
-        agent: Who proposes the retry: "joint" (JointCausal at 0.05 then 0.1, the variant the
-            retry benchmark chose), "auto" (AutoCausal, same thresholds) or "per-variable" (the
+        agent: Who proposes the retry: "v2" (ExpectedReturnAgent, the agent v2: the expected
+            return of the rest of the episode under the shipped ensemble, within the actual
+            causes), "joint" (JointCausal at 0.05 then 0.1), "auto" (AutoCausal, same thresholds) or "per-variable" (the
             paper's rule: the first of ``variables`` with an alternative under ``threshold``).
         threshold: Spill probability a per-variable alternative must stay below.
         variables: Variables of the per-variable analysis, in order of preference.
@@ -312,8 +313,12 @@ def explain(
         if a.extrapolated:
             print("    warning: the trial lies outside the training data's range (extrapolation)")
     rng = np.random.default_rng(seed)
-    if agent == "joint":
-        policy: Any = JointCausal(per_variable, thresholds=(0.05, 0.1))
+    if agent == "v2":
+        from causal_agent.expected_return import ExpectedReturnAgent
+
+        policy: Any = ExpectedReturnAgent.load()
+    elif agent == "joint":
+        policy = JointCausal(per_variable, thresholds=(0.05, 0.1))
     elif agent == "auto":
         policy = AutoCausal(per_variable, thresholds=(0.05, 0.1))
     else:

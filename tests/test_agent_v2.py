@@ -191,3 +191,48 @@ def test_episode_history_accumulates() -> None:
     t = rules.failed_trial()
     assert [p.rd for p in t.history] == [0.6, 0.7] and t.rd == 0.8
     assert [p.rd for p in t.pours()] == [0.6, 0.7, 0.8]
+
+
+def test_pruned_continuation_matches_the_full_search() -> None:
+    shipped = ExpectedReturnAgent.load()
+    full = ExpectedReturnAgent(shipped.ensemble, table=shipped.table, continuation_top=None)
+    pruned = ExpectedReturnAgent(shipped.ensemble, table=shipped.table, continuation_top=8)
+    rng = np.random.default_rng(3)
+    for _ in range(6):
+        rc, fu, rd = (float(rng.uniform(*PARAM_RANGES[v])) for v in PARAM_NAMES)
+        rules = RetryEpisode(PourParams(rc, fu, min(rd, 0.8)), rv=fu / rc, spilled=True, spilled_fraction=0.1)
+        for _attempt in range(2):  # the first retry, then the second after the first spilled
+            trial = rules.failed_trial()
+            a, b = pruned.propose(trial), full.propose(trial)
+            assert a.params == b.params
+            rules.record(PourParams.from_mapping(a.params), spilled=True, spilled_fraction=0.1, rv=trial.rv)
+
+
+def test_fit_ensemble_cli_writes_a_loadable_agent(tmp_path: Path) -> None:
+    from causal_agent import cli
+
+    out = tmp_path / "ens.pt"
+    cli.main(["fit-ensemble", "--rows", "150", "--members", "2", "--points", "5", "--out", str(out)])
+    ensemble = ModelEnsemble.load(out, POURING_VARIABLES)
+    assert len(ensemble) == 2 and ensemble.extra["rows"] == 150
+    agent = ExpectedReturnAgent(ensemble, points=5)  # the stored table, not recomputed
+    assert agent.table.probs.shape == (2, 5, 5, 5)
+    assert agent.propose(FailedTrial(rc=1.0, fu=0.7, rd=0.6, rv=0.7)).params is not None
+    with pytest.raises(SystemExit):
+        cli.main(["fit-ensemble", "--rows", "1", "--out", str(out)])
+
+
+def test_policy_names_build_the_agent_v2_variants() -> None:
+    from benchmarks.retry_policies import make_policy
+    from causal_agent.agents import CausalRetryAgent
+
+    base = CausalRetryAgent.load()
+    made = {n: make_policy(n, base) for n in ("causal-v2", "greedy-v2@0.5", "causal-v2-static")}
+    assert isinstance(made["causal-v2"], ExpectedReturnAgent)
+    assert made["causal-v2"].actual_causation and made["causal-v2"].learn
+    assert not made["greedy-v2@0.5"].actual_causation and made["greedy-v2@0.5"].pessimism == 0.5
+    assert not made["causal-v2-static"].learn
+    with pytest.raises(ValueError, match="unknown agent v2 variant"):
+        from benchmarks.retry_policies import make_v2
+
+        make_v2("causal-v3")

@@ -139,6 +139,35 @@ def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> No
 
 
 @pytest.mark.slow
+def test_rl_run_is_the_same_whether_interrupted_or_not(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import torch
+    from stable_baselines3 import SAC
+
+    from benchmarks import rl_train
+
+    def small_sac(algo: str, env: object, seed: int) -> SAC:  # updates from the second step on
+        return SAC(
+            "MlpPolicy", env, learning_starts=1, batch_size=2, policy_kwargs={"net_arch": [8]}, seed=seed
+        )
+
+    monkeypatch.setattr(rl_train, "new_model", small_sac)
+    once = rl_train.train(rl_train.Args(algo="sac", budget=9, chunk=2, out_dir=tmp_path / "once"))
+    rl_train.train(rl_train.Args(algo="sac", budget=1, chunk=2, out_dir=tmp_path / "twice"))  # stops after a chunk
+    twice = rl_train.train(rl_train.Args(algo="sac", budget=9, chunk=2, out_dir=tmp_path / "twice"))
+    assert once["chunks"] == twice["chunks"] >= 2 and once["pours"] == twice["pours"]
+    a = SAC.load(tmp_path / "once" / "sac-s0" / "model.zip").policy.state_dict()
+    b = SAC.load(tmp_path / "twice" / "sac-s0" / "model.zip").policy.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    read = [(tmp_path / d / "sac-s0" / "progress.jsonl").read_text().splitlines() for d in ("once", "twice")]
+    strip = [
+        [{k: v for k, v in json.loads(x).items() if k != "wall_s"} for x in r] for r in read
+    ]
+    assert strip[0] == strip[1]  # the same episodes, chunk by chunk
+
+
+@pytest.mark.slow
 def test_ppo_trains_on_the_env_a_few_steps() -> None:
     import gymnasium as gym
     from stable_baselines3 import PPO
@@ -164,3 +193,36 @@ def test_actual_cause_counts_script(tmp_path: Path) -> None:
         lo, hi = out["actual_cause"][v]["wilson_95"]
         assert lo < hi  # never a zero-width interval
         assert 0.0 <= out["mean_share_of_range_in_region"][v] <= 1.0
+
+
+@pytest.mark.slow
+def test_agent_v2_episodes_quick_and_resumed(tmp_path: Path) -> None:
+    from benchmarks import agent_v2
+
+    kwargs = {"split": "design", "n_trials": 2, "policies": ("causal-v2", "bfs-rc+fu+rd"), "workers": 1}
+    res = agent_v2.episodes(**kwargs, out_dir=tmp_path)  # type: ignore[arg-type]
+    stats = res["policies"]
+    for name in ("causal-v2", "bfs-rc+fu+rd"):
+        assert stats[name]["first_retry_success"]["n"] == 2
+        lo, hi = stats[name]["first_retry_success"]["ci"]
+        assert 0 <= lo < hi <= 1  # Wilson: never zero width
+        assert -0.6 <= stats[name]["mean_return"] <= 1.0
+    assert stats["causal-v2"]["paired"]["bfs-rc+fu+rd"]["mean"] == pytest.approx(
+        stats["causal-v2"]["mean_return"] - stats["bfs-rc+fu+rd"]["mean_return"]
+    )
+    lines = (tmp_path / "design" / "records.jsonl").read_text().splitlines()
+    again = agent_v2.episodes(**kwargs, out_dir=tmp_path)  # type: ignore[arg-type]
+    assert (tmp_path / "design" / "records.jsonl").read_text().splitlines() == lines  # no new pour
+    assert again["policies"]["causal-v2"]["mean_return"] == stats["causal-v2"]["mean_return"]
+
+
+def test_calibration_scores_of_perfect_and_biased_predictions() -> None:
+    from benchmarks.agent_v2 import _calibration_scores
+
+    rng = np.random.default_rng(0)
+    p = rng.uniform(size=20000)
+    y = (rng.uniform(size=p.size) < p).astype(float)
+    good, biased = _calibration_scores(p, y), _calibration_scores(np.clip(p + 0.2, 0, 1), y)
+    assert good["ece"] < 0.02 < 0.1 < biased["ece"]
+    assert good["brier"] < biased["brier"] and good["log_loss"] < biased["log_loss"]
+    assert sum(b["n"] for b in good["reliability"]) == p.size
