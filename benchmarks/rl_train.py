@@ -173,7 +173,7 @@ def start_chunk(model: BaseAlgorithm, seed: int, chunk: int) -> None:
     at a chunk boundary is cut there, as it is by a restart)."""
     chunk_seed = derive_seed(seed, chunk, CHUNK_TAG)
     model.set_random_seed(chunk_seed)  # also seeds model.env (venv.seed)
-    model._last_obs = None  # type: ignore[assignment]  # SB3's _setup_learn then resets the envs
+    model._last_obs = None  # SB3's _setup_learn then resets the envs
 
 
 def _save(model: BaseAlgorithm, algo_dir: Path, state: dict[str, Any]) -> None:

@@ -256,8 +256,9 @@ def explain(
         seed: Seed of the simulated pour and of the replications.
         agent: Who proposes the retry: "v2" (ExpectedReturnAgent, the agent v2: the expected
             return of the rest of the episode under the shipped ensemble, within the actual
-            causes), "joint" (JointCausal at 0.05 then 0.1), "auto" (AutoCausal, same thresholds) or "per-variable" (the
-            paper's rule: the first of ``variables`` with an alternative under ``threshold``).
+            causes), "joint" (JointCausal at 0.05 then 0.1), "auto" (AutoCausal, same
+            thresholds) or "per-variable" (the paper's rule: the first of ``variables`` with an
+            alternative under ``threshold``).
         threshold: Spill probability a per-variable alternative must stay below.
         variables: Variables of the per-variable analysis, in order of preference.
         weights: Model file (default: the shipped weights).

@@ -154,16 +154,16 @@ def test_rl_run_is_the_same_whether_interrupted_or_not(
 
     monkeypatch.setattr(rl_train, "new_model", small_sac)
     once = rl_train.train(rl_train.Args(algo="sac", budget=9, chunk=2, out_dir=tmp_path / "once"))
-    rl_train.train(rl_train.Args(algo="sac", budget=1, chunk=2, out_dir=tmp_path / "twice"))  # stops after a chunk
+    rl_train.train(
+        rl_train.Args(algo="sac", budget=1, chunk=2, out_dir=tmp_path / "twice")
+    )  # stops after a chunk
     twice = rl_train.train(rl_train.Args(algo="sac", budget=9, chunk=2, out_dir=tmp_path / "twice"))
     assert once["chunks"] == twice["chunks"] >= 2 and once["pours"] == twice["pours"]
     a = SAC.load(tmp_path / "once" / "sac-s0" / "model.zip").policy.state_dict()
     b = SAC.load(tmp_path / "twice" / "sac-s0" / "model.zip").policy.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
     read = [(tmp_path / d / "sac-s0" / "progress.jsonl").read_text().splitlines() for d in ("once", "twice")]
-    strip = [
-        [{k: v for k, v in json.loads(x).items() if k != "wall_s"} for x in r] for r in read
-    ]
+    strip = [[{k: v for k, v in json.loads(x).items() if k != "wall_s"} for x in r] for r in read]
     assert strip[0] == strip[1]  # the same episodes, chunk by chunk
 
 
