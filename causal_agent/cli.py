@@ -232,7 +232,7 @@ def explain(
     rd: float,
     rv: float | None = None,
     seed: int = 0,
-    agent: AgentChoice = "joint",
+    agent: AgentChoice = "v2",
     threshold: float = 0.1,
     variables: tuple[Variable, ...] = ("rd", "fu", "rc"),
     weights: Path | None = None,
@@ -342,6 +342,15 @@ def explain(
             pred = proposal.predicted_spill
             pred_s = f"{pred:.3f}" if pred is not None else "n/a"
             print(f"retry:    {_rate(retry_runs[0])}; model P(S | do) = {pred_s}")
+            from pouring_env.task import DEFAULT_CHANGE_COST, DEFAULT_POUR_COST, RetryEpisode
+
+            change = RetryEpisode(params, rv=rv, spilled=True, spilled_fraction=float("nan")).change(retry)
+            clean = 1.0 - float(np.mean(retry_runs[0])) if retry_runs[0] else float("nan")
+            print(
+                f"reward of the retry pour (1[no spill] - {DEFAULT_CHANGE_COST} D - {DEFAULT_POUR_COST}, "
+                f"D = {change:.2f}): {clean - DEFAULT_CHANGE_COST * change - DEFAULT_POUR_COST:+.3f} "
+                "on average over the replications"
+            )
             if animation and orig_runs[0] and retry_runs[0]:
                 from pouring_env.render import RenderError
 

@@ -1,4 +1,4 @@
-"""The main job, `pouring-spill explain`, end to end in small: analysis, the joint agent's
+"""The main job, `pouring-spill explain`, end to end in small: analysis, the agent v2's
 proposal, replications with intervals next to the predictions, the figures and the animation."""
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ def test_explain_replicates_and_animates(tmp_path: Path, capsys: pytest.CaptureF
     )  # fmt: skip
     out = capsys.readouterr().out
     assert "per-variable analysis" in out and "RD: path RD -> S" in out
-    assert "proposal (joint agent): retry with" in out
-    assert out.count("95% Wilson") == 2 and "model P(S | do)" in out
+    assert "proposal (v2 agent): retry with" in out and "expected return" in out
+    assert out.count("95% Wilson") == 2 and "model P(S | do)" in out and "reward of the retry pour" in out
     for name in ("actual_causation.png", "causal_probabilities.png", "pour_retry.gif", "pour_retry.png"):
         assert (tmp_path / name).stat().st_size > 1000, name
     from PIL import Image
