@@ -93,6 +93,13 @@ class RLRetryPolicy:
         self.stochastic = not deterministic
 
     def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
+        if not self.deterministic:
+            # a sampled action from the harness's generator alone (one per seed, trial and
+            # attempt), so a stochastic evaluation is reproducible; SB3 models seed their own
+            # (global) torch and numpy generators through set_random_seed
+            reseed = getattr(self.predictor, "set_random_seed", None)
+            if callable(reseed):
+                reseed(int(rng.integers(2**31 - 1)))
         action, _ = self.predictor.predict(  # type: ignore[attr-defined]
             trial.to_observation(self.max_retries), deterministic=self.deterministic
         )

@@ -217,3 +217,27 @@ def test_joint_causal_changes_only_actual_causes_and_least(agent: CausalRetryAge
     assert set(JointGreedy(agent, per_variable=3)._candidates(trial)) == {"rc", "fu", "rd"}
     with pytest.raises(ValueError, match="per_variable"):
         JointCausal(agent, per_variable=1)
+
+
+def test_stochastic_rl_actions_depend_only_on_the_harness_generator() -> None:
+    class Sampler:
+        """Samples its action from its own generator, reseeded by set_random_seed (as SB3's)."""
+
+        def __init__(self) -> None:
+            self.gen = np.random.default_rng(12345)
+
+        def set_random_seed(self, seed: int) -> None:
+            self.gen = np.random.default_rng(seed)
+
+        def predict(self, obs: np.ndarray, deterministic: bool = True) -> tuple[np.ndarray, None]:
+            return (np.zeros(3) if deterministic else self.gen.uniform(-1, 1, 3)), None
+
+    trial = FailedTrial(rc=1.0, fu=0.6, rd=0.7, rv=0.6)
+    policy = RLRetryPolicy(Sampler(), deterministic=False)
+    a = policy.propose(trial, np.random.default_rng(7)).params
+    policy.propose(trial, np.random.default_rng(8))  # other draws in between change nothing
+    b = policy.propose(trial, np.random.default_rng(7)).params
+    c = policy.propose(trial, np.random.default_rng(9)).params
+    assert a == b and a != c
+    mean = RLRetryPolicy(Sampler()).propose(trial, np.random.default_rng(7)).params
+    assert mean == pytest.approx({"rc": 1.25, "fu": 0.65, "rd": 1.0})  # deterministic: range middles

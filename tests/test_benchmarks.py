@@ -112,11 +112,13 @@ def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> No
     from benchmarks import rl_train
 
     threads = torch.get_num_threads()
-    args = rl_train.Args(algo="sac", budget=4, chunk=2, n_envs=1, out_dir=tmp_path)
+    args = rl_train.Args(algo="sac", budget=6, chunk=2, n_envs=1, out_dir=tmp_path)
     state = rl_train.train(args)
     assert torch.get_num_threads() == threads  # training runs on one thread, then gives them back
-    # every step is a pour, and so is every reset (the first and one per finished episode)
-    assert state["pours"] >= state["steps"] + 1 >= 5
+    # every step is a pour, and so is every reset (one per chunk, one per finished episode); a
+    # chunk spends at most 2 steps + 3 resets = 5 pours, so 6 take two chunks
+    assert state["chunks"] >= 2 and state["steps"] == 2 * state["chunks"]
+    assert state["pours"] >= state["steps"] + state["chunks"]
     lines = (tmp_path / "sac-s0" / "progress.jsonl").read_text().splitlines()
     assert len(lines) == state["chunks"] >= 2
     # a larger budget continues from the checkpoint (the replay buffer comes back too)
