@@ -140,9 +140,10 @@ def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
     ``causal-auto~3000`` (any model-based policy, with the model fitted on 3000 training pours),
     ``random-fu``, ``greedy-rd``, ``bfs-rc+fu+rd``, ``corner-rc+fu+rd``, ``repeat`` (unchanged),
     ``give-up`` (declines); ``causal-v2``, ``greedy-v2``, ``causal-v2-static`` (the agent v2 and
-    its ablations: ``make_v2``); ``rl-ppo`` / ``rl-sac`` (``rl-ppo-s1``: training seed 1) load
-    the latest checkpoint of ``benchmarks.rl_train`` (named with its seed and training pours,
-    e.g. rl-ppo-s0-3000p)."""
+    its ablations: ``make_v2``); ``rl-ppo`` / ``rl-sac`` (``rl-ppo-s1``: training seed 1;
+    ``rl-ppo-explore-s1``: hyperparameter set ``explore``; a ``-stochastic`` suffix samples its
+    actions) load the latest checkpoint of ``benchmarks.rl_train`` (named with its seed and
+    training pours, e.g. rl-ppo-s0-3000p)."""
     if name.partition("~")[0].partition("@")[0] in _V2:
         return make_v2(name)
     if name == "repeat":
@@ -179,11 +180,20 @@ def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
         return PredictiveGreedy(agent, vars_, threshold=threshold, name=name)
     if kind == "bfs":
         return BreadthFirstSearch(agent, vars_, threshold=threshold, name=name)
-    if kind == "rl":  # rl-ppo, rl-sac-s1: the latest checkpoint of benchmarks.rl_train (seed 0 default)
+    if kind == "rl":  # rl-ppo, rl-sac-s1, rl-ppo-explore-s2-stochastic: benchmarks.rl_train's checkpoints
         from benchmarks.rl_train import load_policy
 
-        algo, _, seed = variables.partition("-s")
-        return load_policy(algo, int(seed or 0))
+        parts = base.split("-")[1:]
+        stochastic = parts[-1] == "stochastic"
+        parts = parts[:-1] if stochastic else parts
+        seeds = [int(x[1:]) for x in parts[1:] if x[:1] == "s" and x[1:].isdigit()]
+        configs = [x for x in parts[1:] if not (x[:1] == "s" and x[1:].isdigit())]
+        return load_policy(
+            parts[0],
+            seeds[0] if seeds else 0,
+            config=configs[0] if configs else "default",
+            deterministic=not stochastic,
+        )
     raise ValueError(f"unknown policy {name!r}")
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -60,6 +61,11 @@ class Args:
     """parallel envs (one process each). Two envs in one run gave 1.2 pours/s on 2 cores (the
     envs wait for each other's pours); two runs side by side with one env each give ~1 each"""
     seed: int = 0
+    config: str = "default"
+    snapshots: tuple[int, ...] = (1000, 3000, 10000)
+    """keep a copy of the model at the first checkpoint at or past each of these pours
+    (``model-1000p.zip``...): the points of the learning curve evaluated on data/val"""
+    """hyperparameter set (``HYPERPARAMETERS``); runs of another set live in ``{algo}-{config}-s{seed}``"""
     max_retries: int = DEFAULT_MAX_RETRIES
     change_cost: float = DEFAULT_CHANGE_COST
     pour_cost: float = DEFAULT_POUR_COST
@@ -102,37 +108,44 @@ def _env_factory(scenarios: np.ndarray, seed: int, max_retries: int, change_cost
     return lambda: make_env(scenarios, seed, max_retries, change_cost, pour_cost)
 
 
-def new_model(algo: str, env: VecEnv, seed: int) -> BaseAlgorithm:
-    """Small networks and short horizons: episodes last at most a few retries, and the budget is
-    a few thousand steps, so a discount of 0.9 and updates after every few hundred steps."""
+HYPERPARAMETERS: dict[str, dict[str, dict[str, Any]]] = {
+    # "default": the settings of the first benchmark (small networks, short horizons: episodes
+    # last a few retries, so a discount of 0.9 and updates every few hundred steps)
+    "ppo": {
+        "default": {"n_steps": 64, "batch_size": 64, "n_epochs": 10, "learning_rate": 3e-4, "ent_coef": 0.0},
+        # candidate for the choice on data/val: more exploration, longer rollouts
+        "explore": {
+            "n_steps": 128,
+            "batch_size": 64,
+            "n_epochs": 10,
+            "learning_rate": 3e-4,
+            "ent_coef": 0.01,
+        },
+    },
+    "sac": {
+        "default": {"learning_starts": 128, "batch_size": 64, "learning_rate": 3e-4, "gradient_steps": -1},
+        # candidate: slower, steadier updates (the default's stochastic success fell while training)
+        "steady": {"learning_starts": 256, "batch_size": 256, "learning_rate": 1e-4, "gradient_steps": 1},
+    },
+}
+"""Named hyperparameter sets per algorithm; which one the benchmark uses is chosen on data/val."""
+
+
+def new_model(algo: str, env: VecEnv, seed: int, config: str = "default") -> BaseAlgorithm:
+    """A fresh agent with the hyperparameter set ``config`` of ``HYPERPARAMETERS``."""
+    if config not in HYPERPARAMETERS[algo]:
+        raise ValueError(f"config must be one of {sorted(HYPERPARAMETERS[algo])} for {algo}, got {config!r}")
+    hp = HYPERPARAMETERS[algo][config]
+    common: dict[str, Any] = {
+        "gamma": 0.9,
+        "policy_kwargs": {"net_arch": [64, 64]},
+        "seed": seed,
+        "device": "cpu",
+    }
     if algo == "ppo":
-        return PPO(
-            "MlpPolicy",
-            env,
-            n_steps=64,
-            batch_size=64,
-            n_epochs=10,
-            learning_rate=3e-4,
-            gamma=0.9,
-            ent_coef=0.0,
-            policy_kwargs={"net_arch": [64, 64]},
-            seed=seed,
-            device="cpu",
-        )
-    return SAC(
-        "MlpPolicy",
-        env,
-        learning_starts=128,
-        buffer_size=20_000,
-        batch_size=64,
-        gamma=0.9,
-        train_freq=1,
-        gradient_steps=-1,  # one update per transition collected, with every env
-        learning_rate=3e-4,
-        policy_kwargs={"net_arch": [64, 64]},
-        seed=seed,
-        device="cpu",
-    )
+        return PPO("MlpPolicy", env, **hp, **common)
+    # train_freq 1: one env step between updates (gradient_steps -1: one update per transition)
+    return SAC("MlpPolicy", env, buffer_size=20_000, train_freq=1, **hp, **common)
 
 
 class EpisodeLog(BaseCallback):
@@ -193,7 +206,7 @@ def _save(model: BaseAlgorithm, algo_dir: Path, state: dict[str, Any]) -> None:
 def train(args: Args) -> dict[str, Any]:
     if args.budget < 1 or args.chunk < 1 or args.n_envs < 1:
         raise ValueError("budget, chunk and n_envs must be >= 1")
-    algo_dir = run_dir(args.out_dir, args.algo, args.seed)
+    algo_dir = run_dir(args.out_dir, args.algo, args.seed, args.config)
     algo_dir.mkdir(parents=True, exist_ok=True)
     state_path = algo_dir / "state.json"
     state: dict[str, Any] = (
@@ -226,7 +239,7 @@ def train(args: Args) -> dict[str, Any]:
         if isinstance(model, SAC) and (algo_dir / "replay_buffer.pkl").exists():
             model.load_replay_buffer(algo_dir / "replay_buffer.pkl")
     else:
-        model = new_model(args.algo, venv, args.seed)
+        model = new_model(args.algo, venv, args.seed, args.config)
     bar = tqdm(total=args.budget, initial=state["pours"], desc=f"{args.algo} pours", unit="pour")
     progress = algo_dir / "progress.jsonl"
     try:
@@ -257,6 +270,12 @@ def train(args: Args) -> dict[str, Any]:
                 "wall_s": state["wall_s"],
             }
             _save(model, algo_dir, state)
+            for mark in args.snapshots:
+                snap = algo_dir / f"model-{mark}p.zip"
+                if state["pours"] >= mark and not snap.exists():
+                    shutil.copyfile(algo_dir / "model.zip", algo_dir / "snapshot.tmp.zip")
+                    os.replace(algo_dir / "snapshot.tmp.zip", snap)
+                    (algo_dir / f"model-{mark}p.json").write_text(json.dumps(state, indent=2) + "\n")
             with progress.open("a") as f:  # after the checkpoint: a line means a saved chunk
                 f.write(json.dumps(line) + "\n")
             bar.set_postfix(success=line["success_rate"])
@@ -298,32 +317,46 @@ def plot_progress(out_dir: Path = DEFAULT_DIR) -> Path:
     return path
 
 
-def run_dir(out_dir: Path, algo: str, seed: int) -> Path:
-    """Where one training run lives: ``out_dir/ppo-s0`` etc."""
-    return out_dir / f"{algo}-s{seed}"
+def run_dir(out_dir: Path, algo: str, seed: int, config: str = "default") -> Path:
+    """Where one training run lives: ``out_dir/ppo-s0``, ``out_dir/ppo-explore-s0`` etc."""
+    return out_dir / (f"{algo}-s{seed}" if config == "default" else f"{algo}-{config}-s{seed}")
 
 
-def load_policy(algo: str, seed: int = 0, out_dir: Path = DEFAULT_DIR) -> RLRetryPolicy:
+def load_policy(
+    algo: str,
+    seed: int = 0,
+    out_dir: Path = DEFAULT_DIR,
+    config: str = "default",
+    deterministic: bool = True,
+    snapshot: int | None = None,
+) -> RLRetryPolicy:
     """The trained agent as a ``RetryPolicy``, named with its seed and the pours its training
-    used (``rl-ppo-s0-3012p``)."""
+    used (``rl-ppo-s0-3012p``; ``rl-ppo-explore-s0-...`` for another hyperparameter set, and a
+    ``-stochastic`` suffix when its actions are sampled). ``snapshot``: the copy kept at that
+    many pours (``Args.snapshots``) instead of the latest checkpoint."""
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {list(ALGOS)}, got {algo!r}")
-    algo_dir = run_dir(out_dir, algo, seed)
+    algo_dir = run_dir(out_dir, algo, seed, config)
     if not (algo_dir / "model.zip").exists():
         raise FileNotFoundError(
             f"no trained {algo} agent in {algo_dir}; train one: "
-            f"python -m benchmarks.rl_train --algo {algo} --seed {seed}"
+            f"python -m benchmarks.rl_train --algo {algo} --seed {seed} --config {config}"
         )
-    state = json.loads((algo_dir / "state.json").read_text())
-    model = ALGOS[algo].load(algo_dir / "model.zip", device="cpu")
+    stem = "model" if snapshot is None else f"model-{snapshot}p"
+    if not (algo_dir / f"{stem}.zip").exists():
+        raise FileNotFoundError(f"no snapshot at {snapshot} pours in {algo_dir}")
+    state = json.loads((algo_dir / ("state.json" if snapshot is None else f"{stem}.json")).read_text())
+    model = ALGOS[algo].load(algo_dir / f"{stem}.zip", device="cpu")
     max_retries = int(state.get("args", {}).get("max_retries", 5))
     return RLRetryPolicy(
         model,
         action_scaled=True,
         max_retries=max_retries,
-        name=f"rl-{algo}-s{seed}-{state['pours']}p",
+        name=f"rl-{algo}-{algo_dir.name.partition('-')[2]}-{state['pours']}p"
+        + ("" if deterministic else "-stochastic"),
         training_pours=int(state["pours"]),
         training_wall_s=float(state["wall_s"]),
+        deterministic=deterministic,
     )
 
 

@@ -112,7 +112,7 @@ def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> No
     from benchmarks import rl_train
 
     threads = torch.get_num_threads()
-    args = rl_train.Args(algo="sac", budget=6, chunk=2, n_envs=1, out_dir=tmp_path)
+    args = rl_train.Args(algo="sac", budget=6, chunk=2, n_envs=1, out_dir=tmp_path, snapshots=(3,))
     state = rl_train.train(args)
     assert torch.get_num_threads() == threads  # training runs on one thread, then gives them back
     # every step is a pour, and so is every reset (one per chunk, one per finished episode); a
@@ -130,6 +130,10 @@ def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> No
     with pytest.raises(ValueError, match="n_envs must stay 1"):
         rl_train.train(rl_train.Args(algo="sac", budget=10**6, n_envs=2, out_dir=tmp_path))
     # the trained agent is a RetryPolicy; the retry benchmark reports its training budget
+    snap = rl_train.load_policy("sac", 0, tmp_path, snapshot=3)  # the copy kept at >= 3 pours
+    assert 3 <= snap.training_pours < more["pours"] and (tmp_path / "sac-s0" / "model-3p.zip").exists()
+    with pytest.raises(FileNotFoundError, match="no snapshot"):
+        rl_train.load_policy("sac", 0, tmp_path, snapshot=99)
     policy = rl_train.load_policy("sac", 0, tmp_path)
     assert policy.name == f"rl-sac-s0-{more['pours']}p" and policy.training_pours == more["pours"]
     out = retry_policies.run(
@@ -149,7 +153,7 @@ def test_rl_run_is_the_same_whether_interrupted_or_not(
 
     from benchmarks import rl_train
 
-    def small_sac(algo: str, env: object, seed: int) -> SAC:  # updates from the second step on
+    def small_sac(algo: str, env: object, seed: int, config: str) -> SAC:  # updates from the second step on
         return SAC(
             "MlpPolicy", env, learning_starts=1, batch_size=2, policy_kwargs={"net_arch": [8]}, seed=seed
         )
