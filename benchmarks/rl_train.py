@@ -190,17 +190,40 @@ def start_chunk(model: BaseAlgorithm, seed: int, chunk: int) -> None:
 
 
 def _save(model: BaseAlgorithm, algo_dir: Path, state: dict[str, Any]) -> None:
-    """Model, replay buffer and state, each written to a temporary file and renamed."""
+    """Checkpoint a chunk so that a kill at any moment leaves a consistent one: the model (and
+    SAC's replay buffer) go to files named for the chunk, then ``state.json``, which names them,
+    is replaced atomically; only then are the previous chunk's files removed. Until the state
+    is replaced it still names the previous, complete checkpoint."""
+    c = state["chunks"]
+    files = {"model_file": f"model-c{c}.zip"}
+    if isinstance(model, SAC):
+        files["buffer_file"] = f"replay-c{c}.pkl"
     tmp = algo_dir / "model.tmp.zip"
     model.save(tmp)
-    os.replace(tmp, algo_dir / "model.zip")
+    os.replace(tmp, algo_dir / files["model_file"])
     if isinstance(model, SAC):
-        tmpb = algo_dir / "replay_buffer.tmp.pkl"
+        tmpb = algo_dir / "replay.tmp.pkl"
         model.save_replay_buffer(tmpb)
-        os.replace(tmpb, algo_dir / "replay_buffer.pkl")
+        os.replace(tmpb, algo_dir / files["buffer_file"])
+    state.update(files)
+    _write_state(algo_dir, state)
+    for old in [*algo_dir.glob("model-c*.zip"), *algo_dir.glob("replay-c*.pkl"), algo_dir / "model.zip"]:
+        if old.name not in files.values() and old.exists():
+            old.unlink()
+    legacy_buffer = algo_dir / "replay_buffer.pkl"
+    if legacy_buffer.exists() and "buffer_file" in files:
+        legacy_buffer.unlink()
+
+
+def _write_state(algo_dir: Path, state: dict[str, Any]) -> None:
     tmps = algo_dir / "state.tmp.json"
     tmps.write_text(json.dumps(state, indent=2) + "\n")
     os.replace(tmps, algo_dir / "state.json")
+
+
+def model_path(algo_dir: Path, state: dict[str, Any]) -> Path:
+    """The checkpoint ``state`` names (runs saved before per-chunk files: ``model.zip``)."""
+    return algo_dir / state.get("model_file", "model.zip")
 
 
 def train(args: Args) -> dict[str, Any]:
@@ -234,10 +257,11 @@ def train(args: Args) -> dict[str, Any]:
     ]
     venv: VecEnv = SubprocVecEnv(fns) if args.n_envs > 1 else DummyVecEnv(fns)
     cls = ALGOS[args.algo]
-    if (algo_dir / "model.zip").exists():
-        model = cls.load(algo_dir / "model.zip", env=venv, device="cpu")
-        if isinstance(model, SAC) and (algo_dir / "replay_buffer.pkl").exists():
-            model.load_replay_buffer(algo_dir / "replay_buffer.pkl")
+    if state_path.exists() and model_path(algo_dir, state).exists():
+        model = cls.load(model_path(algo_dir, state), env=venv, device="cpu")
+        buffer = algo_dir / state.get("buffer_file", "replay_buffer.pkl")
+        if isinstance(model, SAC) and buffer.exists():
+            model.load_replay_buffer(buffer)
     else:
         model = new_model(args.algo, venv, args.seed, args.config)
     bar = tqdm(total=args.budget, initial=state["pours"], desc=f"{args.algo} pours", unit="pour")
@@ -273,7 +297,7 @@ def train(args: Args) -> dict[str, Any]:
             for mark in args.snapshots:
                 snap = algo_dir / f"model-{mark}p.zip"
                 if state["pours"] >= mark and not snap.exists():
-                    shutil.copyfile(algo_dir / "model.zip", algo_dir / "snapshot.tmp.zip")
+                    shutil.copyfile(model_path(algo_dir, state), algo_dir / "snapshot.tmp.zip")
                     os.replace(algo_dir / "snapshot.tmp.zip", snap)
                     (algo_dir / f"model-{mark}p.json").write_text(json.dumps(state, indent=2) + "\n")
             with progress.open("a") as f:  # after the checkpoint: a line means a saved chunk
@@ -337,16 +361,20 @@ def load_policy(
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {list(ALGOS)}, got {algo!r}")
     algo_dir = run_dir(out_dir, algo, seed, config)
-    if not (algo_dir / "model.zip").exists():
+    if not (algo_dir / "state.json").exists():
         raise FileNotFoundError(
             f"no trained {algo} agent in {algo_dir}; train one: "
             f"python -m benchmarks.rl_train --algo {algo} --seed {seed} --config {config}"
         )
-    stem = "model" if snapshot is None else f"model-{snapshot}p"
-    if not (algo_dir / f"{stem}.zip").exists():
-        raise FileNotFoundError(f"no snapshot at {snapshot} pours in {algo_dir}")
-    state = json.loads((algo_dir / ("state.json" if snapshot is None else f"{stem}.json")).read_text())
-    model = ALGOS[algo].load(algo_dir / f"{stem}.zip", device="cpu")
+    if snapshot is None:
+        state = json.loads((algo_dir / "state.json").read_text())
+        path = model_path(algo_dir, state)
+    else:
+        path = algo_dir / f"model-{snapshot}p.zip"
+        if not path.exists():
+            raise FileNotFoundError(f"no snapshot at {snapshot} pours in {algo_dir}")
+        state = json.loads(path.with_suffix(".json").read_text())
+    model = ALGOS[algo].load(path, device="cpu")
     max_retries = int(state.get("args", {}).get("max_retries", 5))
     return RLRetryPolicy(
         model,

@@ -163,11 +163,25 @@ def test_rl_run_is_the_same_whether_interrupted_or_not(
     rl_train.train(
         rl_train.Args(algo="sac", budget=1, chunk=2, out_dir=tmp_path / "twice")
     )  # stops after a chunk
+    # killed while checkpointing the next chunk: its model and buffer are written, the state is not
+    write_state = rl_train._write_state
+
+    def killed(algo_dir: Path, state: dict) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rl_train, "_write_state", killed)
+    with pytest.raises(KeyboardInterrupt):
+        rl_train.train(rl_train.Args(algo="sac", budget=9, chunk=2, out_dir=tmp_path / "twice"))
+    monkeypatch.setattr(rl_train, "_write_state", write_state)
     twice = rl_train.train(rl_train.Args(algo="sac", budget=9, chunk=2, out_dir=tmp_path / "twice"))
     assert once["chunks"] == twice["chunks"] >= 2 and once["pours"] == twice["pours"]
-    a = SAC.load(tmp_path / "once" / "sac-s0" / "model.zip").policy.state_dict()
-    b = SAC.load(tmp_path / "twice" / "sac-s0" / "model.zip").policy.state_dict()
+    a = SAC.load(rl_train.model_path(tmp_path / "once" / "sac-s0", once)).policy.state_dict()
+    b = SAC.load(rl_train.model_path(tmp_path / "twice" / "sac-s0", twice)).policy.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
+    assert sorted(p.name for p in (tmp_path / "twice" / "sac-s0").glob("*-c*.*")) == [
+        f"model-c{twice['chunks']}.zip",
+        f"replay-c{twice['chunks']}.pkl",
+    ]  # the earlier chunks' files are gone
     read = [(tmp_path / d / "sac-s0" / "progress.jsonl").read_text().splitlines() for d in ("once", "twice")]
     strip = [[{k: v for k, v in json.loads(x).items() if k != "wall_s"} for x in r] for r in read]
     assert strip[0] == strip[1]  # the same episodes, chunk by chunk
