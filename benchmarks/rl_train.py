@@ -3,7 +3,8 @@
 Every env step is a simulated pour (about 1 s on one core here), so the budget is counted in
 pours, resets included (``env.unwrapped.pour_count``), and stops training once spent. Episodes
 start from the spill scenarios of ``data/train``, the pours the causal agent learned from (the
-first pour is simulated again, so it may not spill; then the step's pour is judged as usual).
+first pour is simulated again on a new arrangement; when it does not spill, another scenario is
+drawn: ``TrainingScenarios``).
 Actions are rescaled to [-1, 1] (``RescaleAction``); the agent sets all of RC, FU, RD.
 
 Training runs in chunks of ``chunk`` env steps; after each one the model (and SAC's replay
@@ -75,21 +76,34 @@ class Args:
 
 
 class TrainingScenarios(gym.Wrapper):
-    """Start each episode from a scenario drawn from ``scenarios`` (rows of rc, fu, rd)."""
+    """Start each episode from a scenario drawn from ``scenarios`` (rows of rc, fu, rd, pours
+    that spilled in the dataset). The first pour is simulated again on a new arrangement and
+    may not spill; then another scenario is drawn (each draw is a pour, counted by the budget),
+    so training episodes start from a spill as evaluation episodes do. After ``max_draws``
+    clean pours in a row the episode starts from the last one."""
 
-    def __init__(self, env: gym.Env, scenarios: np.ndarray, seed: int) -> None:
+    def __init__(self, env: gym.Env, scenarios: np.ndarray, seed: int, max_draws: int = 20) -> None:
         super().__init__(env)
         self.scenarios = np.asarray(scenarios, dtype=float)
         if self.scenarios.ndim != 2 or self.scenarios.shape[1] != 3 or len(self.scenarios) == 0:
             raise ValueError("scenarios must be a non-empty (n, 3) array of rc, fu, rd")
         self._rng = np.random.default_rng(seed)
+        self.max_draws = max_draws
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
             self._rng = np.random.default_rng([seed, 1])
-        row = self.scenarios[self._rng.integers(len(self.scenarios))]
-        params = dict(zip(PARAM_NAMES, map(float, row), strict=True))
-        return self.env.reset(seed=seed, options={**(options or {}), "params": params})
+        for _ in range(self.max_draws):
+            row = self.scenarios[self._rng.integers(len(self.scenarios))]
+            params = dict(zip(PARAM_NAMES, map(float, row), strict=True))
+            # the scenario's own pour, once: only_spill would redraw these same parameters
+            obs, info = self.env.reset(
+                seed=seed, options={**(options or {}), "params": params, "only_spill": False}
+            )
+            seed = None  # seed the first pour only; the env's generator continues from it
+            if info["spilled"]:
+                break
+        return obs, info
 
 
 def make_env(

@@ -246,3 +246,19 @@ def test_calibration_scores_of_perfect_and_biased_predictions() -> None:
     assert good["ece"] < 0.02 < 0.1 < biased["ece"]
     assert good["brier"] < biased["brier"] and good["log_loss"] < biased["log_loss"]
     assert sum(b["n"] for b in good["reliability"]) == p.size
+
+
+@pytest.mark.slow
+def test_training_episodes_start_from_a_spill() -> None:
+    import gymnasium as gym
+
+    from benchmarks import rl_train
+
+    safe, spilly = [2.0, 0.3, 1.5], [0.5, 1.0, 0.5]  # a wide big target; an overfull small one
+    env = rl_train.TrainingScenarios(gym.make("PouringSpill-v0"), np.array([safe, spilly]), seed=0)
+    for k in range(3):
+        _, info = env.reset(seed=k)
+        assert info["spilled"] and info["original_params"]["rc"] == 0.5
+    never = rl_train.TrainingScenarios(gym.make("PouringSpill-v0"), np.array([safe]), seed=0, max_draws=2)
+    _, info = never.reset(seed=0)  # gives up after two clean pours instead of looping
+    assert not info["spilled"] and never.unwrapped.pour_count == 2  # type: ignore[attr-defined]
