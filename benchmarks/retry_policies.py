@@ -132,7 +132,7 @@ def make_v2(name: str) -> ExpectedReturnAgent:
     )
 
 
-def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
+def make_policy(name: str, agent: CausalRetryAgent, rl_dir: Path | None = None) -> RetryPolicy:
     """Policies by name: ``kind-variables[@threshold]``, e.g. ``causal-rd``, ``causal-auto@0.05``,
     ``causal-auto@0.05,0.1`` (a margin first, then the plain threshold: ``AutoCausal.thresholds``),
     ``causal-joint@0.05,0.1`` (actual causes changed together: ``JointCausal``; ``greedy-joint``
@@ -143,7 +143,7 @@ def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
     its ablations: ``make_v2``); ``rl-ppo`` / ``rl-sac`` (``rl-ppo-s1``: training seed 1;
     ``rl-ppo-explore-s1``: hyperparameter set ``explore``; a ``-stochastic`` suffix samples its
     actions) load the latest checkpoint of ``benchmarks.rl_train`` (named with its seed and
-    training pours, e.g. rl-ppo-s0-3000p)."""
+    training pours, e.g. rl-ppo-s0-3000p), from ``rl_dir`` (default ``benchmarks/results/rl``)."""
     if name.partition("~")[0].partition("@")[0] in _V2:
         return make_v2(name)
     if name == "repeat":
@@ -191,6 +191,7 @@ def make_policy(name: str, agent: CausalRetryAgent) -> RetryPolicy:
         return load_policy(
             parts[0],
             seeds[0] if seeds else 0,
+            rl_dir or Path("benchmarks/results/rl"),
             config=configs[0] if configs else "default",
             deterministic=not stochastic,
         )

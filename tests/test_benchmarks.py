@@ -262,3 +262,37 @@ def test_training_episodes_start_from_a_spill() -> None:
     never = rl_train.TrainingScenarios(gym.make("PouringSpill-v0"), np.array([safe]), seed=0, max_draws=2)
     _, info = never.reset(seed=0)  # gives up after two clean pours instead of looping
     assert not info["spilled"] and never.unwrapped.pour_count == 2  # type: ignore[attr-defined]
+
+
+def test_sealed_decision_rule() -> None:
+    from benchmarks.sealed import decide
+
+    def paired(lo: float, hi: float) -> dict:
+        return {"mean": (lo + hi) / 2, "ci": [lo, hi]}
+
+    stats = {
+        "causal-v2": {
+            "paired": {"bfs-rc+fu+rd": paired(0.01, 0.04), "random-rc+fu+rd": paired(0.5, 0.7)},
+        }
+    }
+    d = decide(stats)
+    assert d["verdict"] == "wins" and d["against"] == {"bfs-rc+fu+rd": "wins", "random-rc+fu+rd": "wins"}
+    stats["causal-v2"]["paired"]["rl-ppo-s0-10000p"] = paired(-0.02, 0.01)
+    d = decide(stats)
+    assert d["verdict"] == "ties with rl-ppo-s0-10000p" and d["by_family"]["search"] == "wins"
+    stats["causal-v2"]["paired"]["greedy-v2"] = paired(-0.03, -0.01)
+    d = decide(stats)
+    assert d["verdict"] == "loses to greedy-v2" and d["by_family"]["RL"] == "ties with rl-ppo-s0-10000p"
+
+
+@pytest.mark.slow
+def test_sealed_benchmark_quick_mode_stays_off_the_sealed_set(tmp_path: Path) -> None:
+    from benchmarks import sealed
+
+    res = sealed.run(sealed.Args(quick=True, out_dir=tmp_path, workers=1))
+    assert res["dataset"] == "data/val" and res["spill_trials"] == 3
+    assert set(res["decision"]["against"]) == {"bfs-rc+fu+rd", "random-rc+fu+rd"}
+    assert (tmp_path / "quick" / "results.md").read_text().count("| ") > 10
+    assert (tmp_path / "quick" / "pareto.png").stat().st_size > 1000
+    with pytest.raises(ValueError, match="must include"):
+        sealed.run(sealed.Args(policies=("bfs-rc+fu+rd",), out_dir=tmp_path))

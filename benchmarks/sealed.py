@@ -1,0 +1,230 @@
+"""The sealed retry benchmark v2 (``benchmarks/PROTOCOL.md``): every policy on the sealed spill
+scenarios, judged by the simulator, with the protocol's statistics and its decision rule.
+
+Sealed set: the spill trials of ``data/test`` after its first 200 (``--dataset`` and ``--skip``
+exist for the quick mode and for users' own sets; the protocol's run uses the defaults). Pours
+run through the harness's backends: ``--backend process --workers N`` on one machine, ``--backend
+ray`` on a cluster. Records are appended as pours finish (``records.jsonl``), so a killed run
+continues with the same command. ``--quick`` runs the same code on 3 spill trials of
+``data/val`` with two cheap policies (the CI smoke test; it never touches the sealed set).
+
+Run: ``python -m benchmarks.sealed`` (see Args). Results: ``benchmarks/results/sealed/``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import tyro
+
+from benchmarks.agent_v2 import MAX_RETRIES, analyse
+from benchmarks.common import command_line, machine, write_json
+from benchmarks.retry_policies import make_policy, proposal_latency_ms
+from causal_agent.agents import CausalRetryAgent
+from pouring_env.dataset import Backend
+from pouring_env.evaluation import run_episodes, spill_scenarios
+
+AGENT = "causal-v2"
+FAMILIES: dict[str, tuple[str, ...]] = {
+    "causal (paper, v1)": ("causal-rd", "causal-fu", "causal-rc", "causal-joint"),
+    "search": ("bfs", "greedy-rc", "greedy-v2"),
+    "model-free": ("random", "repeat", "corner", "give-up"),
+    "RL": ("rl-",),
+}
+
+
+@dataclass
+class Args:
+    dataset: Path = Path("data/test")
+    skip: int = 200
+    """spill trials skipped first (the protocol: the first 200 of data/test were seen before)"""
+    n_trials: int | None = None
+    """at most this many spill trials after ``skip`` (default: all)"""
+    policies: tuple[str, ...] = (
+        "causal-v2",
+        "greedy-v2",
+        "causal-rd",
+        "causal-fu",
+        "causal-rc",
+        "causal-joint@0.05,0.1",
+        "greedy-rc+fu+rd",
+        "bfs-rc+fu+rd",
+        "repeat",
+        "random-rc+fu+rd",
+        "corner-rc+fu+rd",
+        "give-up",
+    )
+    """the protocol's policies; RL runs are added by name (``rl-ppo-s0``, ``rl-sac-s1-stochastic``)"""
+    rl_dir: Path = Path("benchmarks/results/rl-v2")
+    seeds: int = 3
+    """seeds of the stochastic policies (random, RL with sampled actions)"""
+    workers: int = 2
+    backend: Backend = "process"
+    out_dir: Path = Path("benchmarks/results/sealed")
+    quick: bool = False
+
+
+def family(name: str) -> str:
+    for fam, prefixes in FAMILIES.items():
+        if any(name.startswith(p) for p in prefixes):
+            return fam
+    return "other"
+
+
+def decide(stats: dict[str, Any], agent: str = AGENT) -> dict[str, Any]:
+    """The protocol's decision rule: against each policy X, the agent wins when the 95% interval
+    of its paired return difference lies above 0, loses when it lies below, ties otherwise; the
+    headline is "wins" (against all), "loses" (to any) or "ties"; the same per family."""
+    against: dict[str, str] = {}
+    for other, d in stats[agent]["paired"].items():
+        lo, hi = d["ci"]
+        against[other] = "wins" if lo > 0 else "loses" if hi < 0 else "ties"
+
+    def headline(names: list[str]) -> str:
+        outcomes = {against[n] for n in names}
+        if not names:
+            return "none run"
+        if "loses" in outcomes:
+            return "loses to " + ", ".join(n for n in names if against[n] == "loses")
+        if outcomes == {"wins"}:
+            return "wins"
+        return "ties with " + ", ".join(n for n in names if against[n] == "ties")
+
+    by_family: dict[str, list[str]] = {}
+    for other in against:
+        by_family.setdefault(family(other), []).append(other)
+    return {
+        "agent": agent,
+        "against": against,
+        "verdict": headline(list(against)),
+        "by_family": {fam: headline(names) for fam, names in by_family.items()},
+    }
+
+
+def run(args: Args) -> dict[str, Any]:
+    if args.quick:
+        args = dataclasses.replace(
+            args,
+            dataset=Path("data/val"),
+            skip=0,
+            n_trials=3,
+            policies=("causal-v2", "bfs-rc+fu+rd", "random-rc+fu+rd"),
+            seeds=2,
+            out_dir=args.out_dir / "quick",
+        )
+    if AGENT not in args.policies:
+        raise ValueError(f"policies must include {AGENT!r}, the agent the decision rule is about")
+    base = CausalRetryAgent.load()
+    policies = {}
+    for name in args.policies:
+        p = make_policy(name, base, rl_dir=args.rl_dir)
+        policies[p.name if name.startswith("rl-") else name] = p
+    n_spills = len(spill_scenarios(args.dataset, 10**9, args.skip))
+    scenarios = spill_scenarios(args.dataset, min(args.n_trials or n_spills, n_spills), args.skip)
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    episodes = run_episodes(
+        policies,
+        scenarios,
+        max_retries=MAX_RETRIES,
+        seeds=args.seeds,
+        records=args.out_dir / "records.jsonl",
+        workers=args.workers,
+        backend=args.backend,
+    )
+    names = list(policies)
+    stats = analyse(episodes, names, AGENT, [sc.trial for sc in scenarios])
+    firsts = [ep.first_trial for ep in episodes if ep.seed == 0 and ep.policy == AGENT][:20]
+    for name, p in policies.items():
+        stats[name]["proposal_ms"] = proposal_latency_ms(p, firsts)
+        stats[name]["training_pours"] = getattr(p, "training_pours", None)
+        stats[name]["training_wall_s"] = getattr(p, "training_wall_s", None)
+    result = {
+        "command": command_line(),
+        "machine": machine(),
+        "dataset": str(args.dataset),
+        "skip": args.skip,
+        "spill_trials": len(scenarios),
+        "max_retries": MAX_RETRIES,
+        "seeds": args.seeds,
+        "policies": stats,
+        "decision": decide(stats),
+    }
+    write_json(args.out_dir / "results.json", result)
+    (args.out_dir / "results.md").write_text(markdown(result))
+    pareto_plot(result, args.out_dir / "pareto.png")
+    print(markdown(result))
+    return result
+
+
+def markdown(result: dict[str, Any]) -> str:
+    stats, decision = result["policies"], result["decision"]
+    names = sorted((n for n in stats if not n.startswith("_")), key=lambda n: -stats[n]["mean_return"])
+    lines = [
+        f"{result['spill_trials']} spill trials of `{result['dataset']}` after the first {result['skip']}, "
+        f"up to {result['max_retries']} retries; command: `{result['command']}`",
+        "",
+        f"**Verdict (decision rule of benchmarks/PROTOCOL.md): {AGENT} {decision['verdict']}.** "
+        + "; ".join(f"{fam}: {v}" for fam, v in decision["by_family"].items()),
+        "",
+        f"| policy | mean return (95% CI) | {AGENT} minus it (95% CI) | first-retry success (Wilson) "
+        f"| within {result['max_retries']} | D of first retry | pours | ms per proposal | training pours |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for n in names:
+        s = stats[n]
+        d = stats[AGENT]["paired"].get(n)
+        fr, wk = s["first_retry_success"], s[f"success_within_{result['max_retries']}"]
+        lines.append(
+            f"| {n} | {s['mean_return']:+.3f} ({s['return_ci'][0]:+.3f} to {s['return_ci'][1]:+.3f}) | "
+            + (
+                f"{d['mean']:+.3f} ({d['ci'][0]:+.3f} to {d['ci'][1]:+.3f}), {decision['against'][n]}"
+                if d
+                else "-"
+            )
+            + f" | {fr['successes']}/{fr['n']} ({100 * fr['ci'][0]:.1f}-{100 * fr['ci'][1]:.1f}%) "
+            f"| {wk['successes']}/{wk['n']} | {s['mean_first_retry_change_D']:.3f} | {s['mean_pours']:.2f} "
+            f"| {s['proposal_ms']:.1f} | {s['training_pours'] if s['training_pours'] is not None else '-'} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def pareto_plot(result: dict[str, Any], path: Path) -> None:
+    """First-retry success (Wilson interval) against the first retry's change D: up and to the
+    left is better; the reward's iso-lines (success - 0.5 D constant) are drawn faintly."""
+    stats = result["policies"]
+    fig, ax = plt.subplots(figsize=(7, 5))
+    for c in (0.2, 0.4, 0.6, 0.8):
+        ax.plot([0, 2.2], [c, c + 1.1], color="0.85", lw=0.8, zorder=0)
+    for i, (name, s) in enumerate((n, s) for n, s in stats.items() if not n.startswith("_")):
+        fr = s["first_retry_success"]
+        err = [[fr["rate"] - fr["ci"][0]], [fr["ci"][1] - fr["rate"]]]
+        ax.errorbar(
+            s["mean_first_retry_change_D"], fr["rate"], yerr=err, marker="osD^v"[i // 10 % 5], capsize=2
+        )
+        ax.annotate(
+            name,
+            (s["mean_first_retry_change_D"], fr["rate"]),
+            fontsize=6,
+            xytext=(3, 2),
+            textcoords="offset points",
+        )
+    ax.set_xlabel("mean change D of the first retry (sum over RC, FU, RD)")
+    ax.set_ylabel("first-retry success (95% Wilson)")
+    ax.set_ylim(0, 1.02)
+    ax.set_xlim(left=-0.05)
+    ax.grid(alpha=0.3)
+    ax.set_title("success against change; grey lines: equal success - 0.5 D", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    run(tyro.cli(Args))
