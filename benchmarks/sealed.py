@@ -25,11 +25,13 @@ import matplotlib.pyplot as plt
 import tyro
 
 from benchmarks.agent_v2 import MAX_RETRIES, analyse
-from benchmarks.common import command_line, machine, write_json
+from benchmarks.common import command_line, machine, wilson_interval, write_json
 from benchmarks.retry_policies import make_policy, proposal_latency_ms
 from causal_agent.agents import CausalRetryAgent
 from pouring_env.dataset import Backend
-from pouring_env.evaluation import run_episodes, spill_scenarios
+from pouring_env.evaluation import Episode, Scenario, run_episodes, spill_scenarios
+from pouring_env.params import PARAM_NAMES
+from pouring_env.task import FailedTrial
 
 AGENT = "causal-v2"
 FAMILIES: dict[str, tuple[str, ...]] = {
@@ -108,6 +110,48 @@ def decide(stats: dict[str, Any], agent: str = AGENT) -> dict[str, Any]:
     }
 
 
+PAPER = {
+    "alternative_found": {"rc": 0.027, "fu": 0.59, "rd": 0.979},
+    "retry_success": {"rd": 0.887, "fu": 0.869},
+}
+"""The paper's Table: share of spills with an alternative below 0.1, and retry success with it."""
+
+
+def paper_table(
+    episodes: list[Episode], base: CausalRetryAgent, scenarios: list[Scenario], threshold: float = 0.1
+) -> dict[str, Any]:
+    """The paper's table with the paper's definitions: an alternative is found for a variable
+    when its raising region holds a value with predicted P(S) < ``threshold`` (also when P at
+    the actual value is already under it, where our agent would rather repeat); retry success
+    counts the first retries that changed the variable (repeats left out)."""
+    out: dict[str, Any] = {"paper": PAPER, "alternative_found": {}, "retry_success": {}}
+    trials = {sc.trial: sc for sc in scenarios}
+    for v in PARAM_NAMES:
+        found = 0
+        for sc in scenarios:
+            trial = FailedTrial(rc=sc.params.rc, fu=sc.params.fu, rd=sc.params.rd, rv=sc.rv)
+            a = base.explain(trial, variables=(v,), threshold=threshold)[v].analysis
+            found += bool((a.actual_cause_mask & (a.contrast < threshold)).any())
+        out["alternative_found"][v] = {
+            "rate": found / len(scenarios),
+            "ci": wilson_interval(found, len(scenarios)),
+            "n": len(scenarios),
+        }
+        firsts = [
+            ep.attempts[0]
+            for ep in episodes
+            if ep.policy == f"causal-{v}" and ep.trial in trials and ep.attempts
+        ]
+        changed = [a for a in firsts if not a["declined"] and v in a.get("changed", [])]
+        ok = sum(a["success"] for a in changed)
+        out["retry_success"][v] = {
+            "rate": ok / len(changed) if changed else None,
+            "ci": wilson_interval(ok, len(changed)),
+            "n": len(changed),
+        }
+    return out
+
+
 def run(args: Args) -> dict[str, Any]:
     if args.quick:
         args = dataclasses.replace(
@@ -156,6 +200,8 @@ def run(args: Args) -> dict[str, Any]:
         "policies": stats,
         "decision": decide(stats),
     }
+    if all(f"causal-{v}" in policies for v in PARAM_NAMES):
+        result["paper_table"] = paper_table(episodes, base, scenarios)
     write_json(args.out_dir / "results.json", result)
     (args.out_dir / "results.md").write_text(markdown(result))
     pareto_plot(result, args.out_dir / "pareto.png")
@@ -192,6 +238,30 @@ def markdown(result: dict[str, Any]) -> str:
             f"| {wk['successes']}/{wk['n']} | {s['mean_first_retry_change_D']:.3f} | {s['mean_pours']:.2f} "
             f"| {s['proposal_ms']:.1f} | {s['training_pours'] if s['training_pours'] is not None else '-'} |"
         )
+    table = result.get("paper_table")
+    if table:
+        lines += [
+            "",
+            "The paper's table, with the paper's definitions (alternative below P = 0.1 in the raising "
+            "region; retry success over first retries that changed the variable):",
+            "",
+            "| variable | alternative found (Wilson) | paper | retry success (Wilson) | paper |",
+            "|---|---|---|---|---|",
+        ]
+        for v in PARAM_NAMES:
+            f, r = table["alternative_found"][v], table["retry_success"][v]
+            rs = (
+                "-"
+                if r["rate"] is None
+                else f"{100 * r['rate']:.1f}% ({100 * r['ci'][0]:.1f}-{100 * r['ci'][1]:.1f}), n={r['n']}"
+            )
+            paper_rs = PAPER["retry_success"].get(v)
+            lines.append(
+                f"| {v.upper()} | {100 * f['rate']:.1f}% ({100 * f['ci'][0]:.1f}-{100 * f['ci'][1]:.1f}) | "
+                f"{100 * PAPER['alternative_found'][v]:.1f}% | {rs} | "
+                + ("-" if paper_rs is None else f"{100 * paper_rs:.1f}%")
+                + " |"
+            )
     return "\n".join(lines) + "\n"
 
 

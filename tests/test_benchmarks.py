@@ -296,3 +296,32 @@ def test_sealed_benchmark_quick_mode_stays_off_the_sealed_set(tmp_path: Path) ->
     assert (tmp_path / "quick" / "pareto.png").stat().st_size > 1000
     with pytest.raises(ValueError, match="must include"):
         sealed.run(sealed.Args(policies=("bfs-rc+fu+rd",), out_dir=tmp_path))
+
+
+def test_paper_table_uses_the_papers_definitions() -> None:
+    from benchmarks.sealed import paper_table
+    from causal_agent.agents import CausalRetryAgent
+    from pouring_env.evaluation import Episode, spill_scenarios
+    from pouring_env.task import RetryEpisode
+
+    scenarios = spill_scenarios("data/val", 4)
+    episodes = []
+    for k, sc in enumerate(scenarios):
+        for v in ("rc", "fu", "rd"):
+            ep = Episode(
+                f"causal-{v}",
+                0,
+                sc.trial,
+                RetryEpisode(sc.params, rv=sc.rv, spilled=True, spilled_fraction=0.1),
+            )
+            # trial 0: a repeat (not an alternative); the others change the variable, odd ones succeed
+            changed = [] if k == 0 else [v]
+            ep.attempts.append({"declined": False, "success": k % 2 == 1, "changed": changed})
+            episodes.append(ep)
+    table = paper_table(episodes, CausalRetryAgent.load(), scenarios)
+    for v in ("rc", "fu", "rd"):
+        r = table["retry_success"][v]
+        assert r["n"] == 3 and r["rate"] == pytest.approx(2 / 3)  # the repeat is left out
+        f = table["alternative_found"][v]
+        assert f["n"] == 4 and 0 <= f["ci"][0] <= f["rate"] <= f["ci"][1] <= 1
+    assert table["alternative_found"]["rd"]["rate"] >= table["alternative_found"]["rc"]["rate"]
