@@ -142,8 +142,9 @@ def make_policy(name: str, agent: CausalRetryAgent, rl_dir: Path | None = None) 
     ``give-up`` (declines); ``causal-v2``, ``greedy-v2``, ``causal-v2-static`` (the agent v2 and
     its ablations: ``make_v2``); ``rl-ppo`` / ``rl-sac`` (``rl-ppo-s1``: training seed 1;
     ``rl-ppo-explore-s1``: hyperparameter set ``explore``; a ``-stochastic`` suffix samples its
-    actions) load the latest checkpoint of ``benchmarks.rl_train`` (named with its seed and
-    training pours, e.g. rl-ppo-s0-3000p), from ``rl_dir`` (default ``benchmarks/results/rl``)."""
+    actions; ``@3000``: the snapshot kept at 3000 pours) load the latest checkpoint of
+    ``benchmarks.rl_train`` (named with its seed and training pours, e.g. rl-ppo-s0-3000p), from
+    ``rl_dir`` (default ``benchmarks/results/rl``)."""
     if name.partition("~")[0].partition("@")[0] in _V2:
         return make_v2(name)
     if name == "repeat":
@@ -183,7 +184,7 @@ def make_policy(name: str, agent: CausalRetryAgent, rl_dir: Path | None = None) 
     if kind == "rl":  # rl-ppo, rl-sac-s1, rl-ppo-explore-s2-stochastic: benchmarks.rl_train's checkpoints
         from benchmarks.rl_train import load_policy
 
-        parts = base.split("-")[1:]
+        parts = spec.split("-")[1:]  # rl-ppo-explore-s1@3000: the snapshot kept at 3000 pours
         stochastic = parts[-1] == "stochastic"
         parts = parts[:-1] if stochastic else parts
         seeds = [int(x[1:]) for x in parts[1:] if x[:1] == "s" and x[1:].isdigit()]
@@ -194,6 +195,7 @@ def make_policy(name: str, agent: CausalRetryAgent, rl_dir: Path | None = None) 
             rl_dir or Path("benchmarks/results/rl"),
             config=configs[0] if configs else "default",
             deterministic=not stochastic,
+            snapshot=int(thr) if thr else None,
         )
     raise ValueError(f"unknown policy {name!r}")
 

@@ -325,3 +325,20 @@ def test_paper_table_uses_the_papers_definitions() -> None:
         f = table["alternative_found"][v]
         assert f["n"] == 4 and 0 <= f["ci"][0] <= f["rate"] <= f["ci"][1] <= 1
     assert table["alternative_found"]["rd"]["rate"] >= table["alternative_found"]["rc"]["rate"]
+
+
+@pytest.mark.slow
+def test_learning_curves_quick(tmp_path: Path) -> None:
+    from benchmarks import learning_curves
+
+    (tmp_path / "rl" / "ppo-s3").mkdir(parents=True)
+    for name in ("model-1000p.zip", "model-c4.zip", "model-3000p.json"):
+        (tmp_path / "rl" / "ppo-s3" / name).write_text("")
+    assert learning_curves.rl_snapshots(tmp_path / "rl") == {"rl-ppo-s3@1000": ("ppo-s3", 1000)}
+    res = learning_curves.run(
+        learning_curves.Args(quick=True, out_dir=tmp_path, rl_dir=tmp_path / "none", workers=1)
+    )
+    assert set(res["curves"]) == {"causal-v2", "greedy-v2", "bfs-rc+fu+rd"}
+    point = res["curves"]["causal-v2"][0]
+    assert point["training_pours"] == 6000 and point["ci"][0] <= point["mean_return"] <= point["ci"][1]
+    assert (tmp_path / "quick" / "learning_curves.png").stat().st_size > 1000
