@@ -112,15 +112,15 @@ def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> No
     from benchmarks import rl_train
 
     threads = torch.get_num_threads()
-    args = rl_train.Args(algo="sac", budget=6, chunk=2, n_envs=1, out_dir=tmp_path, snapshots=(3,))
-    state = rl_train.train(args)
+    args = rl_train.Args(algo="sac", budget=1, chunk=2, n_envs=1, out_dir=tmp_path, snapshots=(3,))
+    state = rl_train.train(args)  # the first chunk spends the budget
     assert torch.get_num_threads() == threads  # training runs on one thread, then gives them back
-    # every step is a pour, and so is every reset (one per chunk, one per finished episode); a
-    # chunk spends at most 2 steps + 3 resets = 5 pours, so 6 take two chunks
-    assert state["chunks"] >= 2 and state["steps"] == 2 * state["chunks"]
-    assert state["pours"] >= state["steps"] + state["chunks"]
+    # every step is a pour, and so is every reset (one per chunk, one per finished episode,
+    # more where a re-simulated scenario did not spill)
+    assert state["chunks"] == 1 and state["steps"] == 2
+    assert state["pours"] >= state["steps"] + 1
     lines = (tmp_path / "sac-s0" / "progress.jsonl").read_text().splitlines()
-    assert len(lines) == state["chunks"] >= 2
+    assert len(lines) == state["chunks"]
     # a larger budget continues from the checkpoint (the replay buffer comes back too)
     more = rl_train.train(
         rl_train.Args(algo="sac", budget=state["pours"] + 1, chunk=2, n_envs=1, out_dir=tmp_path)
