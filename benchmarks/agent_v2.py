@@ -28,7 +28,6 @@ Run: ``python -m benchmarks.agent_v2 episodes --split design`` (and the other su
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
 
@@ -42,6 +41,7 @@ import tyro
 
 from benchmarks.common import bootstrap_mean_ci, command_line, machine, wilson_interval, write_json
 from benchmarks.retry_policies import budget_ensemble, make_policy, proposal_latency_ms
+from benchmarks.reward_check import per_trial
 from causal_agent.agents import CausalRetryAgent
 from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.expected_return import SHIPPED_ENSEMBLE_PATH, ExpectedReturnAgent
@@ -49,6 +49,7 @@ from causal_agent.pouring import NODE, POURING_VARIABLES, paper_dag, to_model_fr
 from pouring_env.dataset import load_dataset
 from pouring_env.evaluation import Episode, run_episodes, spill_scenarios
 from pouring_env.params import PARAM_NAMES
+from pouring_env.task import RetryEpisode
 
 OUT = Path("benchmarks/results/agent_v2")
 VAL = Path("data/val")
@@ -64,15 +65,6 @@ def _split(split: Literal["design", "confirm"], n_trials: int | None) -> tuple[i
         return 0, min(n_trials or DESIGN_SPILLS, DESIGN_SPILLS)
     available = n_spills - DESIGN_SPILLS
     return DESIGN_SPILLS, min(n_trials or available, available)
-
-
-def per_trial(episodes: list[Episode], name: str, fn: Callable[[Episode], float]) -> dict[int, float]:
-    """``fn(episode)`` averaged over a policy's seeds, per trial (seeds nested in a trial)."""
-    by_trial: dict[int, list[float]] = {}
-    for ep in episodes:
-        if ep.policy == name:
-            by_trial.setdefault(ep.trial, []).append(fn(ep))
-    return {t: float(np.mean(v)) for t, v in by_trial.items()}
 
 
 def _ret(ep: Episode) -> float:
@@ -477,7 +469,10 @@ def speed(trials: int = 50, members: int = 8, out_dir: Path = OUT) -> dict[str, 
     """
     torch.set_num_threads(1)
     scenarios = spill_scenarios(VAL, trials)
-    firsts = [ep.first_trial for ep in (Episode("x", 0, sc.trial, _rules(sc)) for sc in scenarios)]
+    firsts = [
+        RetryEpisode(sc.params, rv=sc.rv, spilled=True, spilled_fraction=sc.spilled_fraction).failed_trial()
+        for sc in scenarios
+    ]
     agent = CausalRetryAgent.load()
     names = ("causal-v2", "greedy-v2", "causal-v2-static", "causal-joint@0.05,0.1", "bfs-rc+fu+rd")
     latency = {n: proposal_latency_ms(make_policy(n, agent), firsts, n=trials) for n in names}
@@ -501,12 +496,6 @@ def speed(trials: int = 50, members: int = 8, out_dir: Path = OUT) -> dict[str, 
     write_json(out_dir / "speed.json", result)
     print(result)
     return result
-
-
-def _rules(sc: Any) -> Any:
-    from pouring_env.task import RetryEpisode
-
-    return RetryEpisode(sc.params, rv=sc.rv, spilled=True, spilled_fraction=sc.spilled_fraction)
 
 
 _ = budget_ensemble  # re-exported for users building budget ensembles by hand

@@ -49,7 +49,7 @@ import torch
 from causal_agent.agents import CausalRetryAgent
 from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.pouring import NODE, POURING_VARIABLES, paper_dag, to_model_frame
-from pouring_env.params import PARAM_NAMES, PARAM_RANGES, RV_MAX, ParamName
+from pouring_env.params import PARAM_NAMES, PARAM_RANGES, RV_MAX, ParamName, normalized_changes
 from pouring_env.task import (
     DEFAULT_CHANGE_COST,
     DEFAULT_MAX_RETRIES,
@@ -251,12 +251,9 @@ class ExpectedReturnAgent:
         shape = probs.shape[1:]
         probs = probs.reshape(len(self.ensemble), -1)
         mesh = np.meshgrid(*(axes[v] for v in PARAM_NAMES), indexing="ij")
-        cand = {v: m.ravel() for v, m in zip(PARAM_NAMES, mesh, strict=True)}
+        cand: dict[str, np.ndarray] = {v: m.ravel() for v, m in zip(PARAM_NAMES, mesh, strict=True)}
         original = trial.original or (trial.rc, trial.fu, trial.rd)
-        change = sum(
-            np.abs(cand[v] - o) / (PARAM_RANGES[v][1] - PARAM_RANGES[v][0])
-            for v, o in zip(PARAM_NAMES, original, strict=True)
-        )
+        change = normalized_changes(cand, dict(zip(PARAM_NAMES, original, strict=True))).sum(0)
         ok_reward = 1.0 - self.change_cost * change - self.pour_cost
         k = trial.retries_left if trial.retries_left is not None else self.max_retries
         k = max(1, k)
