@@ -1,0 +1,144 @@
+"""Choose each RL algorithm's hyperparameter set on data/val, by the rule of benchmarks/PROTOCOL.md.
+
+Seed 0 of every candidate in ``benchmarks.rl_train.HYPERPARAMETERS`` is trained to at least
+``--pours`` (3,000); its snapshot kept at that many pours is run with deterministic actions on
+the design split of ``data/val`` (spills 1-200, the marble arrangement of seed 0, up to 5
+retries). Per algorithm the candidate with the higher mean return is chosen; a candidate beats
+``default`` only by more than ``--tie`` (0.01). The choice goes to
+``<rl-dir>/selection.md`` and ``selection.json``, before any sealed run.
+
+Episodes go to the design split's records (``benchmarks/results/agent_v2/design/records.jsonl``),
+shared with ``benchmarks.learning_curves``, which plots the same snapshots: nothing runs twice.
+
+Run: ``python -m benchmarks.rl_select`` (after the candidates' training commands, which it prints
+when a snapshot is missing).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import tyro
+
+from benchmarks.agent_v2 import DESIGN_SPILLS, MAX_RETRIES, OUT, VAL, analyse
+from benchmarks.common import command_line, machine, write_json
+from benchmarks.retry_policies import make_policy
+from benchmarks.rl_train import HYPERPARAMETERS, run_dir
+from causal_agent.agents import CausalRetryAgent
+from pouring_env.evaluation import run_episodes, spill_scenarios
+
+
+@dataclass
+class Args:
+    rl_dir: Path = Path("benchmarks/results/rl-v2")
+    pours: int = 3000
+    """the snapshot compared: the one kept at this many training pours"""
+    tie: float = 0.01
+    """a candidate replaces ``default`` only if its mean return is higher by more than this"""
+    n_trials: int = DESIGN_SPILLS
+    workers: int = 2
+    records: Path = OUT / "design" / "records.jsonl"
+
+
+def policy_name(algo: str, config: str, pours: int) -> str:
+    """``rl-ppo-s0@3000`` for the default set, ``rl-ppo-explore-s0@3000`` for another."""
+    return f"rl-{algo}-s0@{pours}" if config == "default" else f"rl-{algo}-{config}-s0@{pours}"
+
+
+def choose(returns: dict[str, float], tie: float) -> str:
+    """The protocol's rule for one algorithm: the highest mean return, ``default`` unless beaten
+    by more than ``tie``."""
+    if "default" not in returns:
+        raise ValueError(f"the default candidate must be among {sorted(returns)}")
+    best = max(returns, key=lambda c: returns[c])
+    return best if returns[best] > returns["default"] + tie else "default"
+
+
+def run(args: Args) -> dict[str, Any]:
+    missing = [
+        f"python -m benchmarks.rl_train --algo {algo} --config {config} --seed 0 "
+        f"--budget {args.pours} --out-dir {args.rl_dir}"
+        for algo, configs in HYPERPARAMETERS.items()
+        for config in configs
+        if not (run_dir(args.rl_dir, algo, 0, config) / f"model-{args.pours}p.zip").exists()
+    ]
+    if missing:
+        raise SystemExit("missing snapshots; train them first:\n  " + "\n  ".join(missing))
+    base = CausalRetryAgent.load()
+    names = {
+        (algo, config): policy_name(algo, config, args.pours)
+        for algo, configs in HYPERPARAMETERS.items()
+        for config in configs
+    }
+    policies = {name: make_policy(name, base, rl_dir=args.rl_dir) for name in names.values()}
+    scenarios = spill_scenarios(VAL, args.n_trials)
+    episodes = run_episodes(
+        policies, scenarios, max_retries=MAX_RETRIES, seeds=1, records=args.records, workers=args.workers
+    )
+    labels = list(policies)
+    stats = analyse(episodes, labels, labels[0], [sc.trial for sc in scenarios])
+    result: dict[str, Any] = {
+        "command": command_line(),
+        "machine": machine(),
+        "rule": f"per algorithm the higher mean return; ties within {args.tie}: default",
+        "spill_trials": {"dataset": str(VAL), "n": len(scenarios), "seeds": 1},
+        "candidates": {},
+        "chosen": {},
+    }
+    for algo, configs in HYPERPARAMETERS.items():
+        returns = {c: stats[names[(algo, c)]]["mean_return"] for c in configs}
+        result["candidates"][algo] = {
+            c: {
+                "policy": names[(algo, c)],
+                "mean_return": stats[names[(algo, c)]]["mean_return"],
+                "ci": stats[names[(algo, c)]]["return_ci"],
+                "hyperparameters": HYPERPARAMETERS[algo][c],
+                "first_retry_success": stats[names[(algo, c)]]["first_retry_success"],
+                "paired_vs_default": stats[names[(algo, c)]]["paired"].get(names[(algo, "default")]),
+            }
+            for c in configs
+        }
+        result["chosen"][algo] = choose(returns, args.tie)
+    write_json(args.rl_dir / "selection.json", result)
+    (args.rl_dir / "selection.md").write_text(render(result))
+    print(render(result))
+    return result
+
+
+def render(result: dict[str, Any]) -> str:
+    n = result["spill_trials"]["n"]
+    lines = [
+        "# RL hyperparameters, chosen on data/val before the sealed run",
+        "",
+        f"Rule (benchmarks/PROTOCOL.md): {result['rule']}. Snapshots of seed 0 at the same training",
+        f"pours, deterministic actions, the first {n} spill trials of data/val, up to 5 retries.",
+        "",
+        f"Command: `{result['command']}` ({result['machine']['cores']} cores, "
+        f"MuJoCo {result['machine']['mujoco']}, torch {result['machine']['torch']})",
+        "",
+        "| algorithm | candidate | policy | mean return (95% CI) | paired vs default (95% CI) | chosen |",
+        "|---|---|---|---|---|---|",
+    ]
+    for algo, cands in result["candidates"].items():
+        for c, v in cands.items():
+            mark = "yes" if result["chosen"][algo] == c else ""
+            d = v["paired_vs_default"]
+            paired = f"{d['mean']:+.3f} ({d['ci'][0]:+.3f} to {d['ci'][1]:+.3f})" if d else "0"
+            lines.append(
+                f"| {algo} | {c} | {v['policy']} | {v['mean_return']:+.3f} "
+                f"({v['ci'][0]:+.3f} to {v['ci'][1]:+.3f}) | {paired} | {mark} |"
+            )
+    lines += ["", "The chosen sets are trained with seeds 0, 1, 2 to 10,000 pours each:", ""]
+    for algo, c in result["chosen"].items():
+        for seed in (0, 1, 2):
+            lines.append(
+                f"    python -m benchmarks.rl_train --algo {algo} --config {c} --seed {seed} --budget 10000 "
+                "--out-dir benchmarks/results/rl-v2"
+            )
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    run(tyro.cli(Args))
