@@ -315,7 +315,8 @@ class ExpectedReturnAgent:
         return np.unique(np.concatenate(picks))
 
     def _risk_rows(self, w: np.ndarray, probs: np.ndarray) -> np.ndarray:
-        """``_risk`` for every row of weights ``w`` (K, M): shape (K, N)."""
+        """The spill probability the decision uses, for every row of weights ``w`` (K, M) over
+        the members' ``probs`` (M, N): posterior mean (+ pessimism * sd), shape (K, N)."""
         mean = w @ probs
         if self.pessimism == 0.0:
             return mean
@@ -323,9 +324,5 @@ class ExpectedReturnAgent:
         return np.clip(mean + self.pessimism * sd, 0.0, 1.0)
 
     def _risk(self, w: np.ndarray, probs: np.ndarray) -> np.ndarray:
-        """The spill probability the decision uses: posterior mean (+ pessimism * sd)."""
-        mean = w @ probs
-        if self.pessimism == 0.0:
-            return mean
-        sd = np.sqrt(np.clip(w @ (probs - mean) ** 2, 0.0, None))
-        return np.clip(mean + self.pessimism * sd, 0.0, 1.0)
+        """``_risk_rows`` for one belief ``w`` (M,): shape (N,)."""
+        return self._risk_rows(w[None, :], probs)[0]
