@@ -72,7 +72,11 @@ def run(args: Args) -> dict[str, Any]:
         for algo, configs in HYPERPARAMETERS.items()
         for config in configs
     }
-    policies = {name: make_policy(name, base, rl_dir=args.rl_dir) for name in names.values()}
+    # keyed by the policy's own name (run, seed and training pours, e.g. rl-ppo-s0-3102p), as
+    # benchmarks.learning_curves does, so the shared records are found and nothing runs twice
+    loaded = {key: make_policy(name, base, rl_dir=args.rl_dir) for key, name in names.items()}
+    names = {key: p.name for key, p in loaded.items()}
+    policies = {p.name: p for p in loaded.values()}
     scenarios = spill_scenarios(VAL, args.n_trials)
     episodes = run_episodes(
         policies, scenarios, max_retries=MAX_RETRIES, seeds=1, records=args.records, workers=args.workers
