@@ -8,12 +8,17 @@ ray`` on a cluster. Records are appended as pours finish (``records.jsonl``), so
 continues with the same command. ``--quick`` runs the same code on 3 spill trials of
 ``data/val`` with two cheap policies (the CI smoke test; it never touches the sealed set).
 
+The RL runs come from ``benchmarks/results/rl-v2/selection.json`` (the sets chosen on data/val),
+seeds 0-2 at their 10,000-pour snapshots; the run refuses to start until they exist
+(``--no-rl``: the other policies only, e.g. while the RL runs train).
+
 Run: ``python -m benchmarks.sealed`` (see Args). Results: ``benchmarks/results/sealed/``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +32,7 @@ import tyro
 from benchmarks.agent_v2 import MAX_RETRIES, analyse
 from benchmarks.common import command_line, machine, wilson_interval, write_json
 from benchmarks.retry_policies import make_policy, proposal_latency_ms
+from benchmarks.rl_train import run_dir
 from causal_agent.agents import CausalRetryAgent
 from pouring_env.dataset import Backend
 from pouring_env.evaluation import Episode, Scenario, run_episodes, spill_scenarios
@@ -63,8 +69,14 @@ class Args:
         "corner-rc+fu+rd",
         "give-up",
     )
-    """the protocol's policies; RL runs are added by name (``rl-ppo-s0``, ``rl-sac-s1-stochastic``)"""
+    """the protocol's policies without RL (``--rl`` adds those); other RL runs can be named
+    (``rl-ppo-s0``, ``rl-sac-s1-stochastic``, ``rl-ppo-explore-s0@3000``)"""
     rl_dir: Path = Path("benchmarks/results/rl-v2")
+    rl: bool = True
+    """add the RL runs the protocol names: the sets chosen in ``<rl_dir>/selection.json``
+    (``benchmarks.rl_select``), seeds 0-2, their snapshots at ``rl_pours``, deterministic and
+    sampled actions; ``--no-rl`` runs only ``policies``"""
+    rl_pours: int = 10_000
     seeds: int = 3
     """seeds of the stochastic policies (random, RL with sampled actions)"""
     workers: int = 2
@@ -152,6 +164,33 @@ def paper_table(
     return out
 
 
+RL_SEEDS = (0, 1, 2)
+
+
+def rl_policies(rl_dir: Path, pours: int) -> tuple[str, ...]:
+    """The protocol's RL policy names: every algorithm's chosen set (``selection.json``), seeds
+    0-2, the snapshot kept at ``pours``, deterministic then sampled actions. Refuses, naming the
+    commands to run, when the choice or a snapshot is missing: the sealed run evaluates final
+    agents only."""
+    selection = rl_dir / "selection.json"
+    if not selection.exists():
+        raise SystemExit(f"no {selection}: choose the RL sets first (python -m benchmarks.rl_select)")
+    chosen: dict[str, str] = json.loads(selection.read_text())["chosen"]
+    names, missing = [], []
+    for algo, config in chosen.items():
+        for seed in RL_SEEDS:
+            if not (run_dir(rl_dir, algo, seed, config) / f"model-{pours}p.zip").exists():
+                missing.append(
+                    f"python -m benchmarks.rl_train --algo {algo} --config {config} --seed {seed} "
+                    f"--budget {pours} --out-dir {rl_dir}"
+                )
+            stem = f"rl-{algo}" + ("" if config == "default" else f"-{config}") + f"-s{seed}"
+            names += [f"{stem}@{pours}", f"{stem}-stochastic@{pours}"]
+    if missing:
+        raise SystemExit("RL runs not finished (or run with --no-rl):\n  " + "\n  ".join(missing))
+    return tuple(names)
+
+
 def run(args: Args) -> dict[str, Any]:
     if args.quick:
         args = dataclasses.replace(
@@ -162,7 +201,10 @@ def run(args: Args) -> dict[str, Any]:
             policies=("causal-v2", "bfs-rc+fu+rd", "random-rc+fu+rd"),
             seeds=2,
             out_dir=args.out_dir / "quick",
+            rl=False,
         )
+    if args.rl:
+        args = dataclasses.replace(args, policies=(*args.policies, *rl_policies(args.rl_dir, args.rl_pours)))
     if AGENT not in args.policies:
         raise ValueError(f"policies must include {AGENT!r}, the agent the decision rule is about")
     base = CausalRetryAgent.load()

@@ -295,7 +295,26 @@ def test_sealed_benchmark_quick_mode_stays_off_the_sealed_set(tmp_path: Path) ->
     assert (tmp_path / "quick" / "results.md").read_text().count("| ") > 10
     assert (tmp_path / "quick" / "pareto.png").stat().st_size > 1000
     with pytest.raises(ValueError, match="must include"):
-        sealed.run(sealed.Args(policies=("bfs-rc+fu+rd",), out_dir=tmp_path))
+        sealed.run(sealed.Args(policies=("bfs-rc+fu+rd",), out_dir=tmp_path, rl=False))
+
+
+def test_sealed_run_adds_the_chosen_rl_runs_only_when_they_are_finished(tmp_path: Path) -> None:
+    import json
+
+    from benchmarks.sealed import rl_policies
+
+    with pytest.raises(SystemExit, match="rl_select"):
+        rl_policies(tmp_path, 10_000)
+    (tmp_path / "selection.json").write_text(json.dumps({"chosen": {"ppo": "explore", "sac": "default"}}))
+    with pytest.raises(SystemExit, match="--algo sac --config default --seed 2 --budget 10000"):
+        rl_policies(tmp_path, 10_000)
+    for run in ("ppo-explore-s0", "ppo-explore-s1", "ppo-explore-s2", "sac-s0", "sac-s1", "sac-s2"):
+        (tmp_path / run).mkdir()
+        (tmp_path / run / "model-10000p.zip").write_bytes(b"")
+    names = rl_policies(tmp_path, 10_000)
+    assert len(names) == 12
+    assert names[:2] == ("rl-ppo-explore-s0@10000", "rl-ppo-explore-s0-stochastic@10000")
+    assert "rl-sac-s2-stochastic@10000" in names
 
 
 def test_paper_table_uses_the_papers_definitions() -> None:
