@@ -25,7 +25,7 @@ import tyro
 from benchmarks.agent_v2 import DESIGN_SPILLS, MAX_RETRIES, OUT, VAL, analyse
 from benchmarks.common import command_line, machine, write_json
 from benchmarks.retry_policies import make_policy
-from benchmarks.rl_train import HYPERPARAMETERS, run_dir
+from benchmarks.rl_train import HYPERPARAMETERS, policy_name, run_dir, snapshot_path, train_command
 from causal_agent.agents import CausalRetryAgent
 from pouring_env.evaluation import run_episodes, spill_scenarios
 
@@ -42,11 +42,6 @@ class Args:
     records: Path = OUT / "design" / "records.jsonl"
 
 
-def policy_name(algo: str, config: str, pours: int) -> str:
-    """``rl-ppo-s0@3000`` for the default set, ``rl-ppo-explore-s0@3000`` for another."""
-    return f"rl-{algo}-s0@{pours}" if config == "default" else f"rl-{algo}-{config}-s0@{pours}"
-
-
 def choose(returns: dict[str, float], tie: float) -> str:
     """The protocol's rule for one algorithm: the highest mean return, ``default`` unless beaten
     by more than ``tie``."""
@@ -57,25 +52,21 @@ def choose(returns: dict[str, float], tie: float) -> str:
 
 
 def run(args: Args) -> dict[str, Any]:
+    candidates = [(algo, config) for algo, configs in HYPERPARAMETERS.items() for config in configs]
     missing = [
-        f"python -m benchmarks.rl_train --algo {algo} --config {config} --seed 0 "
-        f"--budget {args.pours} --out-dir {args.rl_dir}"
-        for algo, configs in HYPERPARAMETERS.items()
-        for config in configs
-        if not (run_dir(args.rl_dir, algo, 0, config) / f"model-{args.pours}p.zip").exists()
+        train_command(algo, 0, config, args.pours, args.rl_dir)
+        for algo, config in candidates
+        if not snapshot_path(run_dir(args.rl_dir, algo, 0, config), args.pours).exists()
     ]
     if missing:
         raise SystemExit("missing snapshots; train them first:\n  " + "\n  ".join(missing))
     base = CausalRetryAgent.load()
-    names = {
-        (algo, config): policy_name(algo, config, args.pours)
-        for algo, configs in HYPERPARAMETERS.items()
-        for config in configs
+    loaded = {
+        key: make_policy(f"{policy_name(key[0], 0, key[1])}@{args.pours}", base, rl_dir=args.rl_dir)
+        for key in candidates
     }
     # keyed by the policy's own name (run, seed and training pours, e.g. rl-ppo-s0-3102p), as
     # benchmarks.learning_curves does, so the shared records are found and nothing runs twice
-    loaded = {key: make_policy(name, base, rl_dir=args.rl_dir) for key, name in names.items()}
-    names = {key: p.name for key, p in loaded.items()}
     policies = {p.name: p for p in loaded.values()}
     scenarios = spill_scenarios(VAL, args.n_trials)
     episodes = run_episodes(
@@ -88,26 +79,30 @@ def run(args: Args) -> dict[str, Any]:
         "machine": machine(),
         "rule": f"per algorithm the higher mean return; ties within {args.tie}: default",
         "spill_trials": {"dataset": str(VAL), "n": len(scenarios), "seeds": 1},
+        "rl_dir": str(args.rl_dir),
         "candidates": {},
         "chosen": {},
     }
     for algo, configs in HYPERPARAMETERS.items():
-        returns = {c: stats[names[(algo, c)]]["mean_return"] for c in configs}
-        result["candidates"][algo] = {
-            c: {
-                "policy": names[(algo, c)],
-                "mean_return": stats[names[(algo, c)]]["mean_return"],
-                "ci": stats[names[(algo, c)]]["return_ci"],
+        default = loaded[(algo, "default")].name
+        result["candidates"][algo] = {}
+        for c in configs:
+            name = loaded[(algo, c)].name
+            s = stats[name]
+            result["candidates"][algo][c] = {
+                "policy": name,
+                "mean_return": s["mean_return"],
+                "ci": s["return_ci"],
                 "hyperparameters": HYPERPARAMETERS[algo][c],
-                "first_retry_success": stats[names[(algo, c)]]["first_retry_success"],
-                "paired_vs_default": stats[names[(algo, c)]]["paired"].get(names[(algo, "default")]),
+                "first_retry_success": s["first_retry_success"],
+                "paired_vs_default": s["paired"].get(default),
             }
-            for c in configs
-        }
+        returns = {c: v["mean_return"] for c, v in result["candidates"][algo].items()}
         result["chosen"][algo] = choose(returns, args.tie)
     write_json(args.rl_dir / "selection.json", result)
-    (args.rl_dir / "selection.md").write_text(render(result))
-    print(render(result))
+    text = render(result)
+    (args.rl_dir / "selection.md").write_text(text)
+    print(text)
     return result
 
 
@@ -137,10 +132,7 @@ def render(result: dict[str, Any]) -> str:
     lines += ["", "The chosen sets are trained with seeds 0, 1, 2 to 10,000 pours each:", ""]
     for algo, c in result["chosen"].items():
         for seed in (0, 1, 2):
-            lines.append(
-                f"    python -m benchmarks.rl_train --algo {algo} --config {c} --seed {seed} --budget 10000 "
-                "--out-dir benchmarks/results/rl-v2"
-            )
+            lines.append("    " + train_command(algo, seed, c, 10_000, Path(result["rl_dir"])))
     return "\n".join(lines) + "\n"
 
 

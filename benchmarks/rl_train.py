@@ -63,10 +63,10 @@ class Args:
     envs wait for each other's pours); two runs side by side with one env each give ~1 each"""
     seed: int = 0
     config: str = "default"
+    """hyperparameter set (``HYPERPARAMETERS``); runs of another set live in ``{algo}-{config}-s{seed}``"""
     snapshots: tuple[int, ...] = (1000, 3000, 10000)
     """keep a copy of the model at the first checkpoint at or past each of these pours
     (``model-1000p.zip``...): the points of the learning curve evaluated on data/val"""
-    """hyperparameter set (``HYPERPARAMETERS``); runs of another set live in ``{algo}-{config}-s{seed}``"""
     max_retries: int = DEFAULT_MAX_RETRIES
     change_cost: float = DEFAULT_CHANGE_COST
     pour_cost: float = DEFAULT_POUR_COST
@@ -309,11 +309,15 @@ def train(args: Args) -> dict[str, Any]:
             }
             _save(model, algo_dir, state)
             for mark in args.snapshots:
-                snap = algo_dir / f"model-{mark}p.zip"
+                snap = snapshot_path(algo_dir, mark)
                 if state["pours"] >= mark and not snap.exists():
+                    # its state first, the model last: the model's presence marks a complete
+                    # snapshot, so a kill in between leaves one that the next chunk writes again
+                    tmp_state = algo_dir / "snapshot.tmp.json"
+                    tmp_state.write_text(json.dumps(state, indent=2) + "\n")
+                    os.replace(tmp_state, snap.with_suffix(".json"))
                     shutil.copyfile(model_path(algo_dir, state), algo_dir / "snapshot.tmp.zip")
                     os.replace(algo_dir / "snapshot.tmp.zip", snap)
-                    (algo_dir / f"model-{mark}p.json").write_text(json.dumps(state, indent=2) + "\n")
             with progress.open("a") as f:  # after the checkpoint: a line means a saved chunk
                 f.write(json.dumps(line) + "\n")
             bar.set_postfix(success=line["success_rate"])
@@ -360,6 +364,25 @@ def run_dir(out_dir: Path, algo: str, seed: int, config: str = "default") -> Pat
     return out_dir / (f"{algo}-s{seed}" if config == "default" else f"{algo}-{config}-s{seed}")
 
 
+def snapshot_path(algo_dir: Path, pours: int) -> Path:
+    """The copy of a run's model kept at ``pours`` (``Args.snapshots``); its state beside it."""
+    return algo_dir / f"model-{pours}p.zip"
+
+
+def policy_name(algo: str, seed: int, config: str = "default") -> str:
+    """A run's name as a policy (``benchmarks.retry_policies.make_policy``): ``rl-ppo-s0``,
+    ``rl-ppo-explore-s0``; add ``-stochastic`` or ``@pours`` to pick its actions or a snapshot."""
+    return f"rl-{run_dir(Path(), algo, seed, config).name}"
+
+
+def train_command(algo: str, seed: int, config: str, budget: int, out_dir: Path) -> str:
+    """The command that trains (or continues) one run to ``budget`` pours."""
+    return (
+        f"python -m benchmarks.rl_train --algo {algo} --config {config} --seed {seed} "
+        f"--budget {budget} --out-dir {out_dir}"
+    )
+
+
 def load_policy(
     algo: str,
     seed: int = 0,
@@ -384,7 +407,7 @@ def load_policy(
         state = json.loads((algo_dir / "state.json").read_text())
         path = model_path(algo_dir, state)
     else:
-        path = algo_dir / f"model-{snapshot}p.zip"
+        path = snapshot_path(algo_dir, snapshot)
         if not path.exists():
             raise FileNotFoundError(f"no snapshot at {snapshot} pours in {algo_dir}")
         state = json.loads(path.with_suffix(".json").read_text())
@@ -394,8 +417,7 @@ def load_policy(
         model,
         action_scaled=True,
         max_retries=max_retries,
-        name=f"rl-{algo}-{algo_dir.name.partition('-')[2]}-{state['pours']}p"
-        + ("" if deterministic else "-stochastic"),
+        name=f"{policy_name(algo, seed, config)}-{state['pours']}p{'' if deterministic else '-stochastic'}",
         training_pours=int(state["pours"]),
         training_wall_s=float(state["wall_s"]),
         deterministic=deterministic,

@@ -32,7 +32,7 @@ import tyro
 from benchmarks.agent_v2 import MAX_RETRIES, analyse
 from benchmarks.common import command_line, machine, wilson_interval, write_json
 from benchmarks.retry_policies import make_policy, proposal_latency_ms
-from benchmarks.rl_train import run_dir
+from benchmarks.rl_train import policy_name, run_dir, snapshot_path, train_command
 from causal_agent.agents import CausalRetryAgent
 from pouring_env.dataset import Backend
 from pouring_env.evaluation import Episode, Scenario, run_episodes, spill_scenarios
@@ -179,12 +179,9 @@ def rl_policies(rl_dir: Path, pours: int) -> tuple[str, ...]:
     names, missing = [], []
     for algo, config in chosen.items():
         for seed in RL_SEEDS:
-            if not (run_dir(rl_dir, algo, seed, config) / f"model-{pours}p.zip").exists():
-                missing.append(
-                    f"python -m benchmarks.rl_train --algo {algo} --config {config} --seed {seed} "
-                    f"--budget {pours} --out-dir {rl_dir}"
-                )
-            stem = f"rl-{algo}" + ("" if config == "default" else f"-{config}") + f"-s{seed}"
+            if not snapshot_path(run_dir(rl_dir, algo, seed, config), pours).exists():
+                missing.append(train_command(algo, seed, config, pours, rl_dir))
+            stem = policy_name(algo, seed, config)
             names += [f"{stem}@{pours}", f"{stem}-stochastic@{pours}"]
     if missing:
         raise SystemExit("RL runs not finished (or run with --no-rl):\n  " + "\n  ".join(missing))

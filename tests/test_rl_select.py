@@ -4,7 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.rl_select import Args, choose, policy_name, run
+from benchmarks.rl_select import Args, choose, run
+from benchmarks.rl_train import policy_name
 
 
 def test_default_kept_on_a_tie_and_replaced_only_by_a_clear_win() -> None:
@@ -19,8 +20,8 @@ def test_the_default_candidate_is_required() -> None:
 
 
 def test_policy_names_match_the_training_runs() -> None:
-    assert policy_name("ppo", "default", 3000) == "rl-ppo-s0@3000"
-    assert policy_name("sac", "steady", 3000) == "rl-sac-steady-s0@3000"
+    assert policy_name("ppo", 0) == "rl-ppo-s0"
+    assert policy_name("sac", 2, "steady") == "rl-sac-steady-s2"
 
 
 def test_missing_snapshots_name_the_commands_that_train_them(tmp_path: Path) -> None:
