@@ -6,7 +6,8 @@ exist for the quick mode and for users' own sets; the protocol's run uses the de
 run through the harness's backends: ``--backend process --workers N`` on one machine, ``--backend
 ray`` on a cluster. Records are appended as pours finish (``records.jsonl``), so a killed run
 continues with the same command. ``--quick`` runs the same code on 3 spill trials of
-``data/val`` with two cheap policies (the CI smoke test; it never touches the sealed set).
+``data/val`` with three cheap policies and a committed RL snapshot (the CI smoke test; it never
+touches the sealed set).
 
 The RL runs come from ``benchmarks/results/rl-v2/selection.json`` (the sets chosen on data/val),
 seeds 0-2 at their 10,000-pour snapshots; the run refuses to start until they exist
@@ -37,7 +38,7 @@ from causal_agent.agents import CausalRetryAgent
 from pouring_env.dataset import Backend
 from pouring_env.evaluation import Episode, Scenario, run_episodes, spill_scenarios
 from pouring_env.params import PARAM_NAMES
-from pouring_env.task import FailedTrial
+from pouring_env.task import FailedTrial, RetryPolicy, is_stochastic
 
 AGENT = "causal-v2"
 FAMILIES: dict[str, tuple[str, ...]] = {
@@ -78,7 +79,11 @@ class Args:
     sampled actions; ``--no-rl`` runs only ``policies``"""
     rl_pours: int = 10_000
     seeds: int = 3
-    """seeds of the stochastic policies (random, RL with sampled actions)"""
+    """episodes per scenario of a stochastic policy (random) other than RL with sampled actions"""
+    rl_sample_seeds: int = 1
+    """episodes per scenario of an RL run with sampled actions (the protocol's amendment of
+    2026-12-16: 1, from 3, for compute; each algorithm still has 3 sampled episodes per scenario,
+    one per training seed)"""
     workers: int = 2
     backend: Backend = "process"
     out_dir: Path = Path("benchmarks/results/sealed")
@@ -188,6 +193,17 @@ def rl_policies(rl_dir: Path, pours: int) -> tuple[str, ...]:
     return tuple(names)
 
 
+def split_by_seeds(
+    policies: dict[str, RetryPolicy], seeds: int, rl_sample_seeds: int
+) -> list[tuple[dict[str, RetryPolicy], int]]:
+    """The policies in the groups that run with one number of seeds each: every policy but RL
+    with sampled actions (``seeds``), then RL with sampled actions (``rl_sample_seeds``); empty
+    groups left out."""
+    sampled = {n: p for n, p in policies.items() if n.startswith("rl-") and is_stochastic(p)}
+    rest = {n: p for n, p in policies.items() if n not in sampled}
+    return [(g, k) for g, k in ((rest, seeds), (sampled, rl_sample_seeds)) if g]
+
+
 def run(args: Args) -> dict[str, Any]:
     if args.quick:
         args = dataclasses.replace(
@@ -195,8 +211,10 @@ def run(args: Args) -> dict[str, Any]:
             dataset=Path("data/val"),
             skip=0,
             n_trials=3,
-            policies=("causal-v2", "bfs-rc+fu+rd", "random-rc+fu+rd"),
+            # the committed 1,000-pour PPO snapshot, sampled: the quick mode runs the RL pass too
+            policies=("causal-v2", "bfs-rc+fu+rd", "random-rc+fu+rd", "rl-ppo-explore-s0-stochastic@1000"),
             seeds=2,
+            rl_sample_seeds=1,
             out_dir=args.out_dir / "quick",
             rl=False,
         )
@@ -212,15 +230,19 @@ def run(args: Args) -> dict[str, Any]:
     n_spills = len(spill_scenarios(args.dataset, 10**9, args.skip))
     scenarios = spill_scenarios(args.dataset, min(args.n_trials or n_spills, n_spills), args.skip)
     args.out_dir.mkdir(parents=True, exist_ok=True)
-    episodes = run_episodes(
-        policies,
-        scenarios,
-        max_retries=MAX_RETRIES,
-        seeds=args.seeds,
-        records=args.out_dir / "records.jsonl",
-        workers=args.workers,
-        backend=args.backend,
-    )
+    episodes: list[Episode] = []
+    # Two passes over one records file, as each resumes from it: RL with sampled actions runs
+    # its own number of seeds, and last (the protocol's amendment of 2026-12-16).
+    for group, seeds in split_by_seeds(policies, args.seeds, args.rl_sample_seeds):
+        episodes += run_episodes(
+            group,
+            scenarios,
+            max_retries=MAX_RETRIES,
+            seeds=seeds,
+            records=args.out_dir / "records.jsonl",
+            workers=args.workers,
+            backend=args.backend,
+        )
     names = list(policies)
     stats = analyse(episodes, names, AGENT, [sc.trial for sc in scenarios])
     firsts = [ep.first_trial for ep in episodes if ep.seed == 0 and ep.policy == AGENT][:20]
@@ -236,6 +258,7 @@ def run(args: Args) -> dict[str, Any]:
         "spill_trials": len(scenarios),
         "max_retries": MAX_RETRIES,
         "seeds": args.seeds,
+        "rl_sample_seeds": args.rl_sample_seeds,
         "policies": stats,
         "decision": decide(stats),
     }

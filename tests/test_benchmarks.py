@@ -288,10 +288,20 @@ def test_sealed_decision_rule() -> None:
 @pytest.mark.slow
 def test_sealed_benchmark_quick_mode_stays_off_the_sealed_set(tmp_path: Path) -> None:
     from benchmarks import sealed
+    from pouring_env.evaluation import read_jsonl
 
     res = sealed.run(sealed.Args(quick=True, out_dir=tmp_path, workers=1))
     assert res["dataset"] == "data/val" and res["spill_trials"] == 3
-    assert set(res["decision"]["against"]) == {"bfs-rc+fu+rd", "random-rc+fu+rd"}
+    against = set(res["decision"]["against"])
+    (rl,) = against - {"bfs-rc+fu+rd", "random-rc+fu+rd"}  # named with its snapshot's pours
+    assert rl.startswith("rl-ppo-explore-s0-") and rl.endswith("p-stochastic")
+    # random runs `seeds` (2) episodes per scenario, RL with sampled actions `rl_sample_seeds` (1)
+    episodes = {
+        (r["policy"], r["seed"], r["trial"]) for r in read_jsonl(tmp_path / "quick" / "records.jsonl")
+    }
+    assert {s for p, s, _ in episodes if p == "random-rc+fu+rd"} == {0, 1}
+    assert {s for p, s, _ in episodes if p == rl} == {0}
+    assert len({t for p, _, t in episodes if p == rl}) == 3
     assert (tmp_path / "quick" / "results.md").read_text().count("| ") > 10
     assert (tmp_path / "quick" / "pareto.png").stat().st_size > 1000
     with pytest.raises(ValueError, match="must include"):
