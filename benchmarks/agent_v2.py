@@ -84,36 +84,54 @@ def _first_change(ep: Episode) -> float:
     return float(a["change"]) if a is not None and not a["declined"] else 0.0
 
 
-def _proportion(x: np.ndarray) -> dict[str, Any]:
+def _proportion(x: np.ndarray, trials: list[int] | None = None) -> dict[str, Any]:
+    """Successes over episodes, with the 95% Wilson interval. With several episodes of one trial
+    (a stochastic policy's seeds), the seeds are averaged inside a trial first and the interval
+    is Wilson's at that rate over the trials: the seeds of one scenario are not independent
+    draws of it."""
     k, n = round(float(x.sum())), len(x)
+    by_trial: dict[int, list[float]] = {}
+    for t, v in zip(trials if trials is not None else range(n), x, strict=True):
+        by_trial.setdefault(t, []).append(float(v))
+    m = len(by_trial)
+    rate = float(np.mean([np.mean(v) for v in by_trial.values()])) if m else float("nan")
     return {
         "rate": float(x.mean()) if n else float("nan"),
         "successes": k,
         "n": n,
-        "ci": wilson_interval(k, n),
+        "trials": m,
+        "ci": wilson_interval(rate * m, m) if m else wilson_interval(0, 0),
     }
 
 
 def analyse(
-    episodes: list[Episode], names: list[str], reference: str, trials: list[int], seed: int = 0
+    episodes: list[Episode],
+    names: list[str],
+    reference: str,
+    trials: list[int],
+    seed: int = 0,
+    resamples: int = 2000,
 ) -> dict[str, Any]:
-    """Per policy: return (bootstrap CI), paired differences to every other policy, success
-    rates (Wilson), first-retry D, pours, later-retry success and proposals that differ."""
+    """Per policy: return (bootstrap CI over trials, ``resamples`` resamples, seeds averaged
+    inside a trial), paired differences to every other policy, success rates (Wilson; seeds
+    averaged inside a trial), first-retry D, pours, later-retry success."""
     rng = np.random.default_rng(seed)
     ret = {n: per_trial(episodes, n, _ret) for n in names}
     out: dict[str, Any] = {}
     for n in names:
         r = np.array([ret[n][t] for t in trials])
         eps = [ep for ep in episodes if ep.policy == n]
+        ts = [ep.trial for ep in eps]
         first = np.array([_first_ok(ep) for ep in eps])
         within = np.array([_within(ep) for ep in eps])
-        later = np.array([_within(ep) for ep in eps if ep.attempts and not ep.attempts[0]["success"]])
+        failed = [ep for ep in eps if ep.attempts and not ep.attempts[0]["success"]]
+        later = np.array([_within(ep) for ep in failed])
         out[n] = {
             "mean_return": float(r.mean()),
-            "return_ci": bootstrap_mean_ci(r, rng),
-            "first_retry_success": _proportion(first),
-            f"success_within_{MAX_RETRIES}": _proportion(within),
-            "later_retry_success": _proportion(later),
+            "return_ci": bootstrap_mean_ci(r, rng, resamples),
+            "first_retry_success": _proportion(first, ts),
+            f"success_within_{MAX_RETRIES}": _proportion(within, ts),
+            "later_retry_success": _proportion(later, [ep.trial for ep in failed]),
             "mean_first_retry_change_D": float(np.mean([_first_change(ep) for ep in eps])),
             "mean_pours": float(np.mean([sum(not a["declined"] for a in ep.attempts) for ep in eps])),
             "predicted_vs_observed_at_retries": _decision_calibration(eps),
@@ -124,7 +142,7 @@ def analyse(
             if other == n:
                 continue
             d = r - np.array([ret[other][t] for t in trials])
-            out[n]["paired"][other] = {"mean": float(d.mean()), "ci": bootstrap_mean_ci(d, rng)}
+            out[n]["paired"][other] = {"mean": float(d.mean()), "ci": bootstrap_mean_ci(d, rng, resamples)}
     out["_reference"] = reference
     return out
 

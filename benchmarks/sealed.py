@@ -170,6 +170,8 @@ def paper_table(
 
 
 RL_SEEDS = (0, 1, 2)
+RESAMPLES = 10_000
+"""bootstrap resamples of the returns and paired differences (benchmarks/PROTOCOL.md)"""
 
 
 def rl_policies(rl_dir: Path, pours: int) -> tuple[str, ...]:
@@ -244,7 +246,7 @@ def run(args: Args) -> dict[str, Any]:
             backend=args.backend,
         )
     names = list(policies)
-    stats = analyse(episodes, names, AGENT, [sc.trial for sc in scenarios])
+    stats = analyse(episodes, names, AGENT, [sc.trial for sc in scenarios], resamples=RESAMPLES)
     firsts = [ep.first_trial for ep in episodes if ep.seed == 0 and ep.policy == AGENT][:20]
     for name, p in policies.items():
         stats[name]["proposal_ms"] = proposal_latency_ms(p, firsts)
@@ -300,6 +302,12 @@ def markdown(result: dict[str, Any]) -> str:
             f"| {wk['successes']}/{wk['n']} | {s['mean_first_retry_change_D']:.3f} | {s['mean_pours']:.2f} "
             f"| {s['proposal_ms']:.1f} | {s['training_pours'] if s['training_pours'] is not None else '-'} |"
         )
+    lines += [
+        "",
+        "Returns and paired differences: bootstrap over scenarios (a stochastic policy's seeds averaged "
+        "inside a scenario). Success columns count episodes; their Wilson intervals are taken over "
+        "scenarios, seeds averaged inside a scenario.",
+    ]
     table = result.get("paper_table")
     if table:
         lines += [

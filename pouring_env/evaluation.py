@@ -51,8 +51,9 @@ SEED_SCHEME: Final = 2
 ``pouring_env.seeding``, sha256 of "trial/seed/attempt"); records of another scheme are refused."""
 
 
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson score interval of a proportion (well behaved near 0 and 1)."""
+def wilson_interval(successes: float, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a proportion (well behaved near 0 and 1); ``successes`` may
+    be fractional (a rate averaged over seeds, times ``n``)."""
     if n == 0:
         return (float("nan"), float("nan"))
     p = successes / n

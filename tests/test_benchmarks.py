@@ -264,6 +264,18 @@ def test_training_episodes_start_from_a_spill() -> None:
     assert not info["spilled"] and never.unwrapped.pour_count == 2  # type: ignore[attr-defined]
 
 
+def test_proportions_of_seeded_episodes_are_not_narrower_than_one_seed() -> None:
+    from benchmarks.agent_v2 import _proportion
+    from pouring_env.evaluation import wilson_interval
+
+    one = np.array([1, 0, 1, 1, 0, 1, 1, 1, 0, 1], dtype=float)
+    three = np.repeat(one, 3)  # three seeds per trial that all agree: no more information
+    p1, p3 = _proportion(one), _proportion(three, list(np.repeat(np.arange(10), 3)))
+    assert p3["n"] == 30 and p3["trials"] == 10 and p3["successes"] == 21
+    assert p3["ci"] == pytest.approx(p1["ci"]) and p1["ci"] == pytest.approx(wilson_interval(7, 10))
+    assert p3["ci"][1] - p3["ci"][0] > _proportion(three)["ci"][1] - _proportion(three)["ci"][0]
+
+
 def test_sealed_decision_rule() -> None:
     from benchmarks.sealed import decide
 
