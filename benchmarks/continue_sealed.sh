@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Continue the sealed benchmark v2 (issue 13, benchmarks/PROTOCOL.md) wherever it stopped.
+# Every step resumes from what it has written and gives the same result however often it is
+# interrupted, so the same command finishes the whole protocol across sessions:
+#   1. the non-RL policies on the sealed set (skipped once their results.json exists);
+#   2. the 6 RL runs (the sets chosen on data/val, seeds 0-2, 10,000 pours), two at a time;
+#   3. the sealed run again, which adds the RL runs to the records and writes the final results;
+#   4. the learning curves with the RL runs' 10,000-pour snapshots (data/val).
+# Run from the repository root: bash benchmarks/continue_sealed.sh
+# A killed run leaves at most a chunk's files behind; the next start writes over them.
+set -euo pipefail
+trap 'kill $(jobs -p) 2>/dev/null || true' EXIT
+WORKERS="${WORKERS:-2}"
+SEALED=benchmarks/results/sealed
+RL=benchmarks/results/rl-v2
+
+if [[ ! -f "$SEALED/results.json" ]]; then
+  python -m benchmarks.sealed --no-rl --workers "$WORKERS"
+fi
+
+# One training run per core, longest first; xargs fails if any run fails.
+python - "$RL" <<'PY' | xargs -P "$WORKERS" -I{} sh -c '{}'
+import json, sys
+from pathlib import Path
+from benchmarks.rl_train import train_command
+from benchmarks.sealed import RL_SEEDS
+rl = Path(sys.argv[1])
+for algo, config in sorted(json.loads((rl / "selection.json").read_text())["chosen"].items(), reverse=True):
+    for seed in RL_SEEDS:
+        print(train_command(algo, seed, config, 10_000, rl))
+PY
+
+python -m benchmarks.sealed --workers "$WORKERS"
+python -m benchmarks.learning_curves --workers "$WORKERS"
