@@ -401,7 +401,7 @@ def load_policy(
     if not (algo_dir / "state.json").exists():
         raise FileNotFoundError(
             f"no trained {algo} agent in {algo_dir}; train one: "
-            f"python -m benchmarks.rl_train --algo {algo} --seed {seed} --config {config}"
+            + train_command(algo, seed, config, Args.budget, out_dir)
         )
     if snapshot is None:
         state = json.loads((algo_dir / "state.json").read_text())

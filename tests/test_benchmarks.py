@@ -134,6 +134,8 @@ def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> No
     assert 3 <= snap.training_pours < more["pours"] and (tmp_path / "sac-s0" / "model-3p.zip").exists()
     with pytest.raises(FileNotFoundError, match="no snapshot"):
         rl_train.load_policy("sac", 0, tmp_path, snapshot=99)
+    with pytest.raises(FileNotFoundError, match=f"--seed 4 --budget 3000 --out-dir {tmp_path}$"):
+        rl_train.load_policy("sac", 4, tmp_path)  # names the command that trains it there
     policy = rl_train.load_policy("sac", 0, tmp_path)
     assert policy.name == f"rl-sac-s0-{more['pours']}p" and policy.training_pours == more["pours"]
     out = retry_policies.run(
