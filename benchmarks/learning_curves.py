@@ -16,7 +16,6 @@ Run: ``python -m benchmarks.learning_curves`` (``--quick``: 2 trials, the shippe
 from __future__ import annotations
 
 import dataclasses
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,6 +30,7 @@ import tyro
 from benchmarks.agent_v2 import BUDGETS, DESIGN_SPILLS, MAX_RETRIES, OUT, VAL, analyse
 from benchmarks.common import command_line, machine, write_json
 from benchmarks.retry_policies import make_policy
+from benchmarks.rl_train import snapshot_pours
 from causal_agent.agents import CausalRetryAgent
 from pouring_env.dataset import load_dataset
 from pouring_env.evaluation import run_episodes, spill_scenarios
@@ -54,9 +54,9 @@ def rl_snapshots(rl_dir: Path) -> dict[str, tuple[str, int]]:
     """Policy name (``rl-ppo-s0@3000``) -> (run, snapshot pours) for every kept snapshot."""
     out = {}
     for snap in sorted(rl_dir.glob("*/model-*p.zip")):
-        m = re.fullmatch(r"model-(\d+)p\.zip", snap.name)
-        if m:
-            out[f"rl-{snap.parent.name}@{m.group(1)}"] = (snap.parent.name, int(m.group(1)))
+        pours = snapshot_pours(snap)
+        if pours is not None:
+            out[f"rl-{snap.parent.name}@{pours}"] = (snap.parent.name, pours)
     return out
 
 

@@ -369,6 +369,12 @@ def snapshot_path(algo_dir: Path, pours: int) -> Path:
     return algo_dir / f"model-{pours}p.zip"
 
 
+def snapshot_pours(path: Path) -> int | None:
+    """The pours of a snapshot file named by ``snapshot_path`` (None for any other file)."""
+    stem = path.name.removeprefix("model-").removesuffix("p.zip")
+    return int(stem) if path.name == f"model-{stem}p.zip" and stem.isdigit() else None
+
+
 def policy_name(algo: str, seed: int, config: str = "default") -> str:
     """A run's name as a policy (``benchmarks.retry_policies.make_policy``): ``rl-ppo-s0``,
     ``rl-ppo-explore-s0``; add ``-stochastic`` or ``@pours`` to pick its actions or a snapshot."""
