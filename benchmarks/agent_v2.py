@@ -84,24 +84,26 @@ def _first_change(ep: Episode) -> float:
     return float(a["change"]) if a is not None and not a["declined"] else 0.0
 
 
-def _proportion(x: np.ndarray, trials: list[int] | None = None) -> dict[str, Any]:
-    """Successes over episodes, with the 95% Wilson interval. With several episodes of one trial
-    (a stochastic policy's seeds), the seeds are averaged inside a trial first and the interval
-    is Wilson's at that rate over the trials: the seeds of one scenario are not independent
-    draws of it."""
+def _proportion(x: np.ndarray, trial_rates: list[float] | None = None) -> dict[str, Any]:
+    """Successes over ``x``, with the 95% Wilson interval; with ``trial_rates`` (a stochastic
+    policy's seeds averaged inside each trial), Wilson's at their mean over the trials: the
+    seeds of one scenario are not independent draws of it."""
     k, n = round(float(x.sum())), len(x)
-    by_trial: dict[int, list[float]] = {}
-    for t, v in zip(trials if trials is not None else range(n), x, strict=True):
-        by_trial.setdefault(t, []).append(float(v))
-    m = len(by_trial)
-    rate = float(np.mean([np.mean(v) for v in by_trial.values()])) if m else float("nan")
+    rates = np.asarray(x if trial_rates is None else trial_rates, dtype=float)
+    m = len(rates)
     return {
         "rate": float(x.mean()) if n else float("nan"),
         "successes": k,
         "n": n,
         "trials": m,
-        "ci": wilson_interval(rate * m, m) if m else wilson_interval(0, 0),
+        "ci": wilson_interval(float(rates.sum()), m),
     }
+
+
+def _episode_proportion(eps: list[Episode], fn: Any) -> dict[str, Any]:
+    """``_proportion`` of ``fn(episode)`` over one policy's episodes, seeds averaged per trial."""
+    x = np.array([fn(ep) for ep in eps])
+    return _proportion(x, list(per_trial(eps, eps[0].policy, fn).values()) if eps else [])
 
 
 def analyse(
@@ -121,17 +123,13 @@ def analyse(
     for n in names:
         r = np.array([ret[n][t] for t in trials])
         eps = [ep for ep in episodes if ep.policy == n]
-        ts = [ep.trial for ep in eps]
-        first = np.array([_first_ok(ep) for ep in eps])
-        within = np.array([_within(ep) for ep in eps])
         failed = [ep for ep in eps if ep.attempts and not ep.attempts[0]["success"]]
-        later = np.array([_within(ep) for ep in failed])
         out[n] = {
             "mean_return": float(r.mean()),
             "return_ci": bootstrap_mean_ci(r, rng, resamples),
-            "first_retry_success": _proportion(first, ts),
-            f"success_within_{MAX_RETRIES}": _proportion(within, ts),
-            "later_retry_success": _proportion(later, [ep.trial for ep in failed]),
+            "first_retry_success": _episode_proportion(eps, _first_ok),
+            f"success_within_{MAX_RETRIES}": _episode_proportion(eps, _within),
+            "later_retry_success": _episode_proportion(failed, _within),
             "mean_first_retry_change_D": float(np.mean([_first_change(ep) for ep in eps])),
             "mean_pours": float(np.mean([sum(not a["declined"] for a in ep.attempts) for ep in eps])),
             "predicted_vs_observed_at_retries": _decision_calibration(eps),

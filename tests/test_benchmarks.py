@@ -267,15 +267,31 @@ def test_training_episodes_start_from_a_spill() -> None:
 
 
 def test_proportions_of_seeded_episodes_are_not_narrower_than_one_seed() -> None:
-    from benchmarks.agent_v2 import _proportion
-    from pouring_env.evaluation import wilson_interval
+    from benchmarks.agent_v2 import _episode_proportion, _first_ok
+    from pouring_env.evaluation import Episode, wilson_interval
+    from pouring_env.params import PourParams
+    from pouring_env.task import RetryEpisode
 
-    one = np.array([1, 0, 1, 1, 0, 1, 1, 1, 0, 1], dtype=float)
-    three = np.repeat(one, 3)  # three seeds per trial that all agree: no more information
-    p1, p3 = _proportion(one), _proportion(three, list(np.repeat(np.arange(10), 3)))
+    def episodes(outcomes: list[int], seeds: int) -> list[Episode]:
+        out = []
+        for trial, ok in enumerate(outcomes):
+            for seed in range(seeds):  # every seed of a trial agrees: no more information
+                rules = RetryEpisode(
+                    PourParams(rc=1.0, fu=0.7, rd=1.0), rv=0.5, spilled=True, spilled_fraction=0.1
+                )
+                ep = Episode("random-rd", seed, trial, rules)
+                ep.attempts.append({"declined": False, "success": bool(ok)})
+                out.append(ep)
+        return out
+
+    one = [1, 0, 1, 1, 0, 1, 1, 1, 0, 1]
+    p1, p3 = (
+        _episode_proportion(episodes(one, 1), _first_ok),
+        _episode_proportion(episodes(one, 3), _first_ok),
+    )
     assert p3["n"] == 30 and p3["trials"] == 10 and p3["successes"] == 21
     assert p3["ci"] == pytest.approx(p1["ci"]) and p1["ci"] == pytest.approx(wilson_interval(7, 10))
-    assert p3["ci"][1] - p3["ci"][0] > _proportion(three)["ci"][1] - _proportion(three)["ci"][0]
+    assert p3["ci"][1] - p3["ci"][0] > wilson_interval(21, 30)[1] - wilson_interval(21, 30)[0]
 
 
 def test_sealed_decision_rule() -> None:
