@@ -9,7 +9,6 @@
 # Run from the repository root: bash benchmarks/continue_sealed.sh
 # A killed run leaves at most a chunk's files behind; the next start writes over them.
 set -euo pipefail
-trap 'kill $(jobs -p) 2>/dev/null || true' EXIT
 WORKERS="${WORKERS:-2}"
 SEALED=benchmarks/results/sealed
 RL=benchmarks/results/rl-v2
@@ -18,16 +17,16 @@ if [[ ! -f "$SEALED/results.json" ]]; then
   python -m benchmarks.sealed --no-rl --workers "$WORKERS"
 fi
 
-# One training run per core, longest first; xargs fails if any run fails.
+# One training run per core, SAC's first (its runs have the most pours left); xargs fails if
+# any run fails, and a finished run returns at once.
 python - "$RL" <<'PY' | xargs -P "$WORKERS" -I{} sh -c '{}'
-import json, sys
+import sys
 from pathlib import Path
 from benchmarks.rl_train import train_command
-from benchmarks.sealed import RL_SEEDS
+from benchmarks.sealed import rl_runs
 rl = Path(sys.argv[1])
-for algo, config in sorted(json.loads((rl / "selection.json").read_text())["chosen"].items(), reverse=True):
-    for seed in RL_SEEDS:
-        print(train_command(algo, seed, config, 10_000, rl))
+for algo, config, seed in sorted(rl_runs(rl), key=lambda run: run[0] != "sac"):
+    print(train_command(algo, seed, config, 10_000, rl))
 PY
 
 python -m benchmarks.sealed --workers "$WORKERS"

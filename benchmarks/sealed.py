@@ -174,22 +174,26 @@ RESAMPLES = 10_000
 """bootstrap resamples of the returns and paired differences (benchmarks/PROTOCOL.md)"""
 
 
-def rl_policies(rl_dir: Path, pours: int) -> tuple[str, ...]:
-    """The protocol's RL policy names: every algorithm's chosen set (``selection.json``), seeds
-    0-2, the snapshot kept at ``pours``, deterministic then sampled actions. Refuses, naming the
-    commands to run, when the choice or a snapshot is missing: the sealed run evaluates final
-    agents only."""
+def rl_runs(rl_dir: Path) -> list[tuple[str, str, int]]:
+    """The protocol's RL runs as (algo, config, seed): every algorithm's chosen set
+    (``selection.json``), seeds 0-2. Refuses when the sets have not been chosen."""
     selection = rl_dir / "selection.json"
     if not selection.exists():
         raise SystemExit(f"no {selection}: choose the RL sets first (python -m benchmarks.rl_select)")
     chosen: dict[str, str] = json.loads(selection.read_text())["chosen"]
+    return [(algo, config, seed) for algo, config in chosen.items() for seed in RL_SEEDS]
+
+
+def rl_policies(rl_dir: Path, pours: int) -> tuple[str, ...]:
+    """The protocol's RL policy names: each of ``rl_runs``, the snapshot kept at ``pours``,
+    deterministic then sampled actions. Refuses, naming the commands to run, when a snapshot is
+    missing: the sealed run evaluates final agents only."""
     names, missing = [], []
-    for algo, config in chosen.items():
-        for seed in RL_SEEDS:
-            if not snapshot_path(run_dir(rl_dir, algo, seed, config), pours).exists():
-                missing.append(train_command(algo, seed, config, pours, rl_dir))
-            stem = policy_name(algo, seed, config)
-            names += [f"{stem}@{pours}", f"{stem}-stochastic@{pours}"]
+    for algo, config, seed in rl_runs(rl_dir):
+        if not snapshot_path(run_dir(rl_dir, algo, seed, config), pours).exists():
+            missing.append(train_command(algo, seed, config, pours, rl_dir))
+        stem = policy_name(algo, seed, config)
+        names += [f"{stem}@{pours}", f"{stem}-stochastic@{pours}"]
     if missing:
         raise SystemExit("RL runs not finished (or run with --no-rl):\n  " + "\n  ".join(missing))
     return tuple(names)
