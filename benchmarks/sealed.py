@@ -339,35 +339,47 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def pareto_plot(result: dict[str, Any], path: Path) -> None:
+def pareto_plot(result: dict[str, Any], path: Path) -> list[str]:
     """First-retry success (Wilson interval) against the first retry's change D: up and to the
-    left is better; the reward's iso-lines (success - 0.5 D constant) are drawn faintly."""
-    stats = result["policies"]
-    fig, ax = plt.subplots(figsize=(7, 5))
+    left is better; the reward's iso-lines (success - 0.5 D constant) are drawn faintly. The
+    legend names every policy with its mean return, best first (labels on the points overlap
+    where policies cluster). Returns the legend's labels, in its order."""
+    stats = {n: s for n, s in result["policies"].items() if not n.startswith("_")}
+    ranked = sorted(stats, key=lambda n: -stats[n]["mean_return"])
+    fig, ax = plt.subplots(figsize=(9.5, 5.5))
     for c in (0.2, 0.4, 0.6, 0.8):
         ax.plot([0, 2.2], [c, c + 1.1], color="0.85", lw=0.8, zorder=0)
-    for i, (name, s) in enumerate((n, s) for n, s in stats.items() if not n.startswith("_")):
+    for i, name in enumerate(ranked):
+        s = stats[name]
         fr = s["first_retry_success"]
         err = [[fr["rate"] - fr["ci"][0]], [fr["ci"][1] - fr["rate"]]]
         ax.errorbar(
-            s["mean_first_retry_change_D"], fr["rate"], yerr=err, marker="osD^v"[i // 10 % 5], capsize=2
+            s["mean_first_retry_change_D"],
+            fr["rate"],
+            yerr=err,
+            marker="osD^v"[i // 10 % 5],
+            color=plt.get_cmap("tab10")(i % 10),
+            capsize=2,
+            label=f"{name} ({s['mean_return']:+.3f})",
         )
-        ax.annotate(
-            name,
-            (s["mean_first_retry_change_D"], fr["rate"]),
-            fontsize=6,
-            xytext=(3, 2),
-            textcoords="offset points",
-        )
+    legend = ax.legend(
+        title="policy (mean return)",
+        fontsize=6,
+        title_fontsize=7,
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        frameon=False,
+    )
     ax.set_xlabel("mean change D of the first retry (sum over RC, FU, RD)")
     ax.set_ylabel("first-retry success (95% Wilson)")
-    ax.set_ylim(0, 1.02)
+    ax.set_ylim(-0.03, 1.03)
     ax.set_xlim(left=-0.05)
     ax.grid(alpha=0.3)
     ax.set_title("success against change; grey lines: equal success - 0.5 D", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return [text.get_text() for text in legend.get_texts()]
 
 
 if __name__ == "__main__":

@@ -401,3 +401,27 @@ def test_learning_curves_quick(tmp_path: Path) -> None:
     point = res["curves"]["causal-v2"][0]
     assert point["training_pours"] == 6000 and point["ci"][0] <= point["mean_return"] <= point["ci"][1]
     assert (tmp_path / "quick" / "learning_curves.png").stat().st_size > 1000
+
+
+def test_pareto_plot_legend_ranks_policies_by_return(tmp_path):
+    from benchmarks.sealed import pareto_plot
+
+    def stats(ret, rate, d):
+        ci = [rate - 0.05, min(rate + 0.05, 1.0)]
+        return {
+            "mean_return": ret,
+            "mean_first_retry_change_D": d,
+            "first_retry_success": {"rate": rate, "ci": ci},
+        }
+
+    result = {
+        "policies": {
+            "give-up": stats(0.0, 0.0, 0.0),
+            "causal-v2": stats(0.73, 0.82, 0.25),
+            "corner": stats(-0.09, 1.0, 1.97),
+            "_meta": {},
+        }
+    }
+    labels = pareto_plot(result, tmp_path / "p.png")
+    assert labels == ["causal-v2 (+0.730)", "give-up (+0.000)", "corner (-0.090)"]
+    assert (tmp_path / "p.png").stat().st_size > 1000
