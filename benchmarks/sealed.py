@@ -277,9 +277,15 @@ def run(args: Args) -> dict[str, Any]:
     return result
 
 
+def ranked_policies(stats: dict[str, Any]) -> list[str]:
+    """The policies of ``stats`` (keys starting with "_" are metadata), best mean return first:
+    the order of the results table and of the Pareto plot's legend."""
+    return sorted((n for n in stats if not n.startswith("_")), key=lambda n: -stats[n]["mean_return"])
+
+
 def markdown(result: dict[str, Any]) -> str:
     stats, decision = result["policies"], result["decision"]
-    names = sorted((n for n in stats if not n.startswith("_")), key=lambda n: -stats[n]["mean_return"])
+    names = ranked_policies(stats)
     lines = [
         f"{result['spill_trials']} spill trials of `{result['dataset']}` after the first {result['skip']}, "
         f"up to {result['max_retries']} retries; command: `{result['command']}`",
@@ -344,12 +350,11 @@ def pareto_plot(result: dict[str, Any], path: Path) -> list[str]:
     left is better; the reward's iso-lines (success - 0.5 D constant) are drawn faintly. The
     legend names every policy with its mean return, best first (labels on the points overlap
     where policies cluster). Returns the legend's labels, in its order."""
-    stats = {n: s for n, s in result["policies"].items() if not n.startswith("_")}
-    ranked = sorted(stats, key=lambda n: -stats[n]["mean_return"])
+    stats = result["policies"]
     fig, ax = plt.subplots(figsize=(9.5, 5.5))
     for c in (0.2, 0.4, 0.6, 0.8):
         ax.plot([0, 2.2], [c, c + 1.1], color="0.85", lw=0.8, zorder=0)
-    for i, name in enumerate(ranked):
+    for i, name in enumerate(ranked_policies(stats)):
         s = stats[name]
         fr = s["first_retry_success"]
         err = [[fr["rate"] - fr["ci"][0]], [fr["ci"][1] - fr["rate"]]]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -403,10 +404,10 @@ def test_learning_curves_quick(tmp_path: Path) -> None:
     assert (tmp_path / "quick" / "learning_curves.png").stat().st_size > 1000
 
 
-def test_pareto_plot_legend_ranks_policies_by_return(tmp_path):
+def test_pareto_plot_legend_ranks_policies_by_return(tmp_path: Path) -> None:
     from benchmarks.sealed import pareto_plot
 
-    def stats(ret, rate, d):
+    def stats(ret: float, rate: float, d: float) -> dict[str, Any]:
         ci = [rate - 0.05, min(rate + 0.05, 1.0)]
         return {
             "mean_return": ret,
