@@ -358,6 +358,33 @@ def test_sealed_run_adds_the_chosen_rl_runs_only_when_they_are_finished(tmp_path
     assert "rl-sac-s2-stochastic@10000" in names
 
 
+def test_sealed_prefill_runs_finished_runs_only_and_yields_to_the_final_run(tmp_path: Path) -> None:
+    import json
+
+    from benchmarks import sealed, sealed_prefill
+
+    (tmp_path / "selection.json").write_text(json.dumps({"chosen": {"ppo": "explore", "sac": "default"}}))
+    args = sealed.Args(rl_dir=tmp_path, out_dir=tmp_path / "sealed")
+    runs = ("ppo-explore-s0", "sac-s1", "ppo-explore-s1", "ppo-explore-s2", "sac-s0", "sac-s2")
+    for i, run in enumerate(runs):
+        (tmp_path / run).mkdir()
+        (tmp_path / run / "model-10000p.zip").write_bytes(b"")
+        if i == 1:  # two runs finished: their names, in the sealed run's order
+            assert sealed_prefill.finished_policies(args) == [
+                "rl-ppo-explore-s0@10000",
+                "rl-ppo-explore-s0-stochastic@10000",
+                "rl-sac-s1@10000",
+                "rl-sac-s1-stochastic@10000",
+            ]
+            stop = tmp_path / "stop"
+            stop.write_text("")
+            assert sealed_prefill.run(sealed_prefill.Args(stop_file=stop), args) == []
+    assert sealed_prefill.finished_policies(args) == list(sealed.rl_policies(tmp_path, 10_000))
+    # every snapshot exists: the final sealed run owns the records, so nothing runs
+    assert sealed_prefill.run(sealed_prefill.Args(stop_file=tmp_path / "absent"), args) == []
+    assert not (tmp_path / "sealed" / "records.jsonl").exists()
+
+
 def test_paper_table_uses_the_papers_definitions() -> None:
     from benchmarks.sealed import paper_table
     from causal_agent.agents import CausalRetryAgent
