@@ -4,7 +4,8 @@
 # interrupted, so the same command finishes the whole protocol across sessions:
 #   1. the non-RL policies on the sealed set (skipped once their results.json exists);
 #   2. the 6 RL runs (the sets chosen on data/val, seeds 0-2, 10,000 pours), two at a time;
-#   3. the sealed run again, which adds the RL runs to the records and writes the final results;
+#   3. the sealed run again, which adds the RL runs to the records and writes the final results
+#      (resuming from what benchmarks.sealed_prefill ran meanwhile, if it ran);
 #   4. the learning curves with the RL runs' 10,000-pour snapshots (data/val).
 # Run from the repository root: bash benchmarks/continue_sealed.sh
 # A killed run leaves at most a chunk's files behind; the next start writes over them.
@@ -29,5 +30,7 @@ for algo, config, seed in sorted(rl_runs(rl), key=lambda run: run[0] != "sac"):
     print(train_command(algo, seed, config, 10_000, rl))
 PY
 
-python -m benchmarks.sealed --workers "$WORKERS"
+# the lock waits for a running benchmarks.sealed_prefill (it holds the same lock, and stops at
+# its next policy once every snapshot exists): one writer of the records at a time
+flock "$SEALED/records.lock" python -m benchmarks.sealed --workers "$WORKERS"
 python -m benchmarks.learning_curves --workers "$WORKERS"

@@ -9,14 +9,16 @@ from them and runs only what is missing. Analysis, tables and the verdict stay w
 ``benchmarks.sealed``; this writes records and nothing else.
 
 It goes one policy at a time, and stops between policies once all the protocol's snapshots exist
-(the final sealed run then owns the records file) or ``--stop-file`` exists. Do not start the
-final sealed run while this one is running: both would append to one file.
+(the final sealed run then owns the records file) or ``--stop-file`` exists. One writer at a
+time: it holds ``records.lock`` beside the records while it runs, and refuses to start while
+another holder runs; ``benchmarks/continue_sealed.sh`` takes the same lock for the sealed run.
 
 Run: ``python -m benchmarks.sealed_prefill --workers 1``.
 """
 
 from __future__ import annotations
 
+import fcntl
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,23 +59,29 @@ def run(args: Args, sealed: SealedArgs | None = None) -> list[str]:
     base = CausalRetryAgent.load()
     n_spills = len(spill_scenarios(sealed.dataset, 10**9, sealed.skip))
     scenarios = spill_scenarios(sealed.dataset, min(sealed.n_trials or n_spills, n_spills), sealed.skip)
+    sealed.out_dir.mkdir(parents=True, exist_ok=True)
     done = []
-    for name in finished_policies(sealed):
-        if args.stop_file.exists() or len(finished_policies(sealed)) == n_protocol:
-            print(f"stopping before {name}: all snapshots exist or {args.stop_file} does")
-            break
-        policy = make_policy(name, base, rl_dir=sealed.rl_dir)
-        for group, seeds in split_by_seeds({policy.name: policy}, sealed.seeds, sealed.rl_sample_seeds):
-            run_episodes(
-                group,
-                scenarios,
-                max_retries=MAX_RETRIES,
-                seeds=seeds,
-                records=sealed.out_dir / "records.jsonl",
-                workers=args.workers,
-                backend=sealed.backend,
-            )
-        done.append(name)
+    with (sealed.out_dir / "records.lock").open("w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise SystemExit(f"{lock.name} is held: a sealed run is writing these records") from None
+        for name in finished_policies(sealed):
+            if args.stop_file.exists() or len(finished_policies(sealed)) == n_protocol:
+                print(f"stopping before {name}: all snapshots exist or {args.stop_file} does")
+                break
+            policy = make_policy(name, base, rl_dir=sealed.rl_dir)
+            for group, seeds in split_by_seeds({policy.name: policy}, sealed.seeds, sealed.rl_sample_seeds):
+                run_episodes(
+                    group,
+                    scenarios,
+                    max_retries=MAX_RETRIES,
+                    seeds=seeds,
+                    records=sealed.out_dir / "records.jsonl",
+                    workers=args.workers,
+                    backend=sealed.backend,
+                )
+            done.append(name)
     return done
 
 

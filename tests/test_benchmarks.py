@@ -359,6 +359,7 @@ def test_sealed_run_adds_the_chosen_rl_runs_only_when_they_are_finished(tmp_path
 
 
 def test_sealed_prefill_runs_finished_runs_only_and_yields_to_the_final_run(tmp_path: Path) -> None:
+    import fcntl
     import json
 
     from benchmarks import sealed, sealed_prefill
@@ -382,6 +383,10 @@ def test_sealed_prefill_runs_finished_runs_only_and_yields_to_the_final_run(tmp_
     assert sealed_prefill.finished_policies(args) == list(sealed.rl_policies(tmp_path, 10_000))
     # every snapshot exists: the final sealed run owns the records, so nothing runs
     assert sealed_prefill.run(sealed_prefill.Args(stop_file=tmp_path / "absent"), args) == []
+    with (tmp_path / "sealed" / "records.lock").open("w") as held:  # as continue_sealed.sh's flock
+        fcntl.flock(held, fcntl.LOCK_EX)
+        with pytest.raises(SystemExit, match="is held"):
+            sealed_prefill.run(sealed_prefill.Args(stop_file=tmp_path / "absent"), args)
     assert not (tmp_path / "sealed" / "records.jsonl").exists()
 
 
