@@ -19,6 +19,8 @@ Run: ``python -m benchmarks.sealed_prefill --workers 1``.
 from __future__ import annotations
 
 import fcntl
+import signal
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -86,4 +88,7 @@ def run(args: Args, sealed: SealedArgs | None = None) -> list[str]:
 
 
 if __name__ == "__main__":
+    # a SIGTERM (continue_sealed.sh stops it when training ends) unwinds like an exit, so the
+    # records file is flushed and closed: no finished pour is lost
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     run(tyro.cli(Args))
