@@ -25,10 +25,9 @@ fi
 LEFT=$(python - "$RL" <<'PY'
 import sys
 from pathlib import Path
-from benchmarks.rl_train import run_dir, snapshot_path
-from benchmarks.sealed import rl_runs
+from benchmarks.sealed import rl_runs, run_finished
 rl = Path(sys.argv[1])
-print(sum(not snapshot_path(run_dir(rl, a, s, c), 10_000).exists() for a, c, s in rl_runs(rl)))
+print(sum(not run_finished(rl, run, 10_000) for run in rl_runs(rl)))
 PY
 )
 if (( LEFT > 0 && LEFT < WORKERS )); then

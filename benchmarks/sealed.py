@@ -184,16 +184,28 @@ def rl_runs(rl_dir: Path) -> list[tuple[str, str, int]]:
     return [(algo, config, seed) for algo, config in chosen.items() for seed in RL_SEEDS]
 
 
+def run_finished(rl_dir: Path, run: tuple[str, str, int], pours: int) -> bool:
+    """Whether an (algo, config, seed) run of ``rl_runs`` has kept its snapshot at ``pours``."""
+    algo, config, seed = run
+    return snapshot_path(run_dir(rl_dir, algo, seed, config), pours).exists()
+
+
+def run_policy_names(run: tuple[str, str, int], pours: int) -> list[str]:
+    """A run's two sealed policies: its snapshot at ``pours``, deterministic then sampled."""
+    stem = policy_name(run[0], run[2], run[1])
+    return [f"{stem}@{pours}", f"{stem}-stochastic@{pours}"]
+
+
 def rl_policies(rl_dir: Path, pours: int) -> tuple[str, ...]:
     """The protocol's RL policy names: each of ``rl_runs``, the snapshot kept at ``pours``,
     deterministic then sampled actions. Refuses, naming the commands to run, when a snapshot is
     missing: the sealed run evaluates final agents only."""
     names, missing = [], []
-    for algo, config, seed in rl_runs(rl_dir):
-        if not snapshot_path(run_dir(rl_dir, algo, seed, config), pours).exists():
+    for run in rl_runs(rl_dir):
+        if not run_finished(rl_dir, run, pours):
+            algo, config, seed = run
             missing.append(train_command(algo, seed, config, pours, rl_dir))
-        stem = policy_name(algo, seed, config)
-        names += [f"{stem}@{pours}", f"{stem}-stochastic@{pours}"]
+        names += run_policy_names(run, pours)
     if missing:
         raise SystemExit("RL runs not finished (or run with --no-rl):\n  " + "\n  ".join(missing))
     return tuple(names)
@@ -208,6 +220,34 @@ def split_by_seeds(
     sampled = {n: p for n, p in policies.items() if n.startswith("rl-") and is_stochastic(p)}
     rest = {n: p for n, p in policies.items() if n not in sampled}
     return [(g, k) for g, k in ((rest, seeds), (sampled, rl_sample_seeds)) if g]
+
+
+def sealed_scenarios(args: Args) -> list[Scenario]:
+    """The spill scenarios ``args`` names: at most ``n_trials`` after the first ``skip``."""
+    n_spills = len(spill_scenarios(args.dataset, 10**9, args.skip))
+    return spill_scenarios(args.dataset, min(args.n_trials or n_spills, n_spills), args.skip)
+
+
+def run_sealed_episodes(
+    policies: dict[str, RetryPolicy], scenarios: list[Scenario], args: Args
+) -> list[Episode]:
+    """Every policy's episodes on ``scenarios``, appended to and resumed from
+    ``<out_dir>/records.jsonl``."""
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    episodes: list[Episode] = []
+    # Two passes over one records file, as each resumes from it: RL with sampled actions runs
+    # its own number of seeds, and last (the protocol's amendment of 2026-12-16).
+    for group, seeds in split_by_seeds(policies, args.seeds, args.rl_sample_seeds):
+        episodes += run_episodes(
+            group,
+            scenarios,
+            max_retries=MAX_RETRIES,
+            seeds=seeds,
+            records=args.out_dir / "records.jsonl",
+            workers=args.workers,
+            backend=args.backend,
+        )
+    return episodes
 
 
 def run(args: Args) -> dict[str, Any]:
@@ -233,22 +273,8 @@ def run(args: Args) -> dict[str, Any]:
     for name in args.policies:
         p = make_policy(name, base, rl_dir=args.rl_dir)
         policies[p.name if name.startswith("rl-") else name] = p
-    n_spills = len(spill_scenarios(args.dataset, 10**9, args.skip))
-    scenarios = spill_scenarios(args.dataset, min(args.n_trials or n_spills, n_spills), args.skip)
-    args.out_dir.mkdir(parents=True, exist_ok=True)
-    episodes: list[Episode] = []
-    # Two passes over one records file, as each resumes from it: RL with sampled actions runs
-    # its own number of seeds, and last (the protocol's amendment of 2026-12-16).
-    for group, seeds in split_by_seeds(policies, args.seeds, args.rl_sample_seeds):
-        episodes += run_episodes(
-            group,
-            scenarios,
-            max_retries=MAX_RETRIES,
-            seeds=seeds,
-            records=args.out_dir / "records.jsonl",
-            workers=args.workers,
-            backend=args.backend,
-        )
+    scenarios = sealed_scenarios(args)
+    episodes = run_sealed_episodes(policies, scenarios, args)
     names = list(policies)
     stats = analyse(episodes, names, AGENT, [sc.trial for sc in scenarios], resamples=RESAMPLES)
     firsts = [ep.first_trial for ep in episodes if ep.seed == 0 and ep.policy == AGENT][:20]

@@ -1,12 +1,12 @@
 """Run the sealed benchmark's episodes of the RL runs that have finished training, into the
 sealed records, while the last runs still train (a core would otherwise idle).
 
-A scheduling helper only: it builds the policies, scenarios and seed groups exactly as
-``benchmarks.sealed`` does and appends to the same ``records.jsonl``. ``run_episodes`` keys each
-record by (policy, seed, trial, attempt) and seeds every pour and every sampled action from those
-alone, so these are the records the final ``python -m benchmarks.sealed`` would write; it resumes
-from them and runs only what is missing. Analysis, tables and the verdict stay with
-``benchmarks.sealed``; this writes records and nothing else.
+A scheduling helper only: it runs the policies through ``benchmarks.sealed``'s own scenarios and
+episode runner (``sealed_scenarios``, ``run_sealed_episodes``), into the same ``records.jsonl``.
+``run_episodes`` keys each record by (policy, seed, trial, attempt) and seeds every pour and
+every sampled action from those alone, so these are the records the final
+``python -m benchmarks.sealed`` would write; it resumes from them and runs only what is missing.
+Analysis, tables and the verdict stay with ``benchmarks.sealed``; this writes records only.
 
 It goes one policy at a time, and stops between policies once all the protocol's snapshots exist
 (the final sealed run then owns the records file) or ``--stop-file`` exists. One writer at a
@@ -18,6 +18,7 @@ Run: ``python -m benchmarks.sealed_prefill --workers 1``.
 
 from __future__ import annotations
 
+import dataclasses
 import fcntl
 import signal
 import sys
@@ -26,13 +27,10 @@ from pathlib import Path
 
 import tyro
 
-from benchmarks.agent_v2 import MAX_RETRIES
 from benchmarks.retry_policies import make_policy
-from benchmarks.rl_train import policy_name, run_dir, snapshot_path
 from benchmarks.sealed import Args as SealedArgs
-from benchmarks.sealed import rl_runs, split_by_seeds
+from benchmarks.sealed import rl_runs, run_finished, run_policy_names, run_sealed_episodes, sealed_scenarios
 from causal_agent.agents import CausalRetryAgent
-from pouring_env.evaluation import run_episodes, spill_scenarios
 
 
 @dataclass
@@ -46,21 +44,13 @@ class Args:
 def finished_policies(sealed: SealedArgs) -> list[str]:
     """The protocol's RL policy names (``rl-ppo-explore-s0@10000`` and its ``-stochastic``) of the
     runs whose snapshot at ``sealed.rl_pours`` exists."""
-    names = []
-    for algo, config, seed in rl_runs(sealed.rl_dir):
-        if snapshot_path(run_dir(sealed.rl_dir, algo, seed, config), sealed.rl_pours).exists():
-            stem = policy_name(algo, seed, config)
-            names += [f"{stem}@{sealed.rl_pours}", f"{stem}-stochastic@{sealed.rl_pours}"]
-    return names
+    runs = [r for r in rl_runs(sealed.rl_dir) if run_finished(sealed.rl_dir, r, sealed.rl_pours)]
+    return [name for r in runs for name in run_policy_names(r, sealed.rl_pours)]
 
 
 def run(args: Args, sealed: SealedArgs | None = None) -> list[str]:
     """Run every finished RL policy's sealed episodes; returns the names it ran."""
-    sealed = sealed or SealedArgs()
-    n_protocol = 2 * len(rl_runs(sealed.rl_dir))
-    base = CausalRetryAgent.load()
-    n_spills = len(spill_scenarios(sealed.dataset, 10**9, sealed.skip))
-    scenarios = spill_scenarios(sealed.dataset, min(sealed.n_trials or n_spills, n_spills), sealed.skip)
+    sealed = dataclasses.replace(sealed or SealedArgs(), workers=args.workers)
     sealed.out_dir.mkdir(parents=True, exist_ok=True)
     done = []
     with (sealed.out_dir / "records.lock").open("w") as lock:
@@ -68,21 +58,15 @@ def run(args: Args, sealed: SealedArgs | None = None) -> list[str]:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             raise SystemExit(f"{lock.name} is held: a sealed run is writing these records") from None
+        base = CausalRetryAgent.load()
+        scenarios = sealed_scenarios(sealed)
         for name in finished_policies(sealed):
-            if args.stop_file.exists() or len(finished_policies(sealed)) == n_protocol:
+            every_run = all(run_finished(sealed.rl_dir, r, sealed.rl_pours) for r in rl_runs(sealed.rl_dir))
+            if args.stop_file.exists() or every_run:
                 print(f"stopping before {name}: all snapshots exist or {args.stop_file} does")
                 break
             policy = make_policy(name, base, rl_dir=sealed.rl_dir)
-            for group, seeds in split_by_seeds({policy.name: policy}, sealed.seeds, sealed.rl_sample_seeds):
-                run_episodes(
-                    group,
-                    scenarios,
-                    max_retries=MAX_RETRIES,
-                    seeds=seeds,
-                    records=sealed.out_dir / "records.jsonl",
-                    workers=args.workers,
-                    backend=sealed.backend,
-                )
+            run_sealed_episodes({policy.name: policy}, scenarios, sealed)
             done.append(name)
     return done
 
