@@ -20,6 +20,7 @@ import tyro
 
 from benchmarks.common import command_line, machine, write_json
 from causal_agent.agents import CausalRetryAgent
+from causal_agent.core.model import CausalModel
 from pouring_env.dataset import load_dataset
 from pouring_env.task import FailedTrial
 
@@ -40,11 +41,12 @@ def main(args: Args) -> dict[str, Any]:
     if args.fit:
         train = load_dataset(args.train)
         t0 = time.perf_counter()
-        fitted = CausalRetryAgent.fit(train)
+        model = CausalRetryAgent.fit(train).model
+        assert isinstance(model, CausalModel)
         result["fit"] = {
             "rows": len(train),
             "seconds": time.perf_counter() - t0,
-            "epochs": {k: r.epochs for k, r in fitted.model.reports.items()},
+            "epochs": {k: r.epochs for k, r in model.reports.items()},
         }
     agent = CausalRetryAgent.load(variables=("rd", "fu", "rc"))
     test = load_dataset(args.test)

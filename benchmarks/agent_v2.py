@@ -39,24 +39,25 @@ import numpy as np
 import torch
 import tyro
 
-from benchmarks.common import bootstrap_mean_ci, command_line, machine, wilson_interval, write_json
-from benchmarks.retry_policies import budget_ensemble, make_policy, proposal_latency_ms
-from benchmarks.reward_check import per_trial
+from benchmarks.common import BUDGETS, MODELS_DIR, command_line, machine, proposal_latency_ms, write_json
 from causal_agent.agents import CausalRetryAgent
 from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.expected_return import SHIPPED_ENSEMBLE_PATH, ExpectedReturnAgent
+from causal_agent.policies import Context, make_policy
 from causal_agent.pouring import NODE, POURING_VARIABLES, paper_dag, to_model_frame
+from pouring_env.analysis import analyse, wilson_interval
 from pouring_env.dataset import load_dataset
-from pouring_env.evaluation import Episode, run_episodes, spill_scenarios
+from pouring_env.evaluation import Episode, decision_calibration, outcomes, run_episodes, spill_scenarios
 from pouring_env.params import PARAM_NAMES
 from pouring_env.task import RetryEpisode
+
+CONTEXT = Context(models_dir=MODELS_DIR, train_data="data/train")
 
 OUT = Path("benchmarks/results/agent_v2")
 VAL = Path("data/val")
 DESIGN_SPILLS = 200
 """the first 200 spill trials of data/val: the design split; the rest: the confirm split"""
 MAX_RETRIES = 5
-BUDGETS = (100, 300, 1000, 3000, 6000)
 
 
 def _split(split: Literal["design", "confirm"], n_trials: int | None) -> tuple[int, int]:
@@ -67,105 +68,24 @@ def _split(split: Literal["design", "confirm"], n_trials: int | None) -> tuple[i
     return DESIGN_SPILLS, min(n_trials or available, available)
 
 
-def _ret(ep: Episode) -> float:
-    return float(sum(a.get("reward", 0.0) for a in ep.attempts))
-
-
-def _first_ok(ep: Episode) -> float:
-    return float(bool(ep.attempts) and ep.attempts[0]["success"])
-
-
-def _within(ep: Episode) -> float:
-    return float(any(a["success"] for a in ep.attempts))
-
-
-def _first_change(ep: Episode) -> float:
-    a = ep.attempts[0] if ep.attempts else None
-    return float(a["change"]) if a is not None and not a["declined"] else 0.0
-
-
-def _proportion(x: np.ndarray, trial_rates: list[float] | None = None) -> dict[str, Any]:
-    """Successes over ``x``, with the 95% Wilson interval; with ``trial_rates`` (a stochastic
-    policy's seeds averaged inside each trial), Wilson's at their mean over the trials: the
-    seeds of one scenario are not independent draws of it."""
-    k, n = round(float(x.sum())), len(x)
-    rates = np.asarray(x if trial_rates is None else trial_rates, dtype=float)
-    m = len(rates)
-    return {
-        "rate": float(x.mean()) if n else float("nan"),
-        "successes": k,
-        "n": n,
-        "trials": m,
-        "ci": wilson_interval(float(rates.sum()), m),
-    }
-
-
-def _episode_proportion(eps: list[Episode], fn: Any) -> dict[str, Any]:
-    """``_proportion`` of ``fn(episode)`` over one policy's episodes, seeds averaged per trial."""
-    x = np.array([fn(ep) for ep in eps])
-    return _proportion(x, list(per_trial(eps, eps[0].policy, fn).values()) if eps else [])
-
-
-def analyse(
-    episodes: list[Episode],
-    names: list[str],
-    reference: str,
-    trials: list[int],
-    seed: int = 0,
-    resamples: int = 2000,
+def analyse_split(
+    episodes: list[Episode], names: list[str], reference: str, trials: list[int]
 ) -> dict[str, Any]:
-    """Per policy: return (bootstrap CI over trials, ``resamples`` resamples, seeds averaged
-    inside a trial), paired differences to every other policy, success rates (Wilson; seeds
-    averaged inside a trial), first-retry D, pours, later-retry success."""
-    rng = np.random.default_rng(seed)
-    ret = {n: per_trial(episodes, n, _ret) for n in names}
-    out: dict[str, Any] = {}
+    """The package's analysis (``pouring_env.analysis.analyse``, 2,000 resamples as when these
+    results were published) plus each policy's decision calibration."""
+    stats = analyse(outcomes(episodes), names, trials, MAX_RETRIES, reference=reference, resamples=2000)
     for n in names:
-        r = np.array([ret[n][t] for t in trials])
-        eps = [ep for ep in episodes if ep.policy == n]
-        failed = [ep for ep in eps if ep.attempts and not ep.attempts[0]["success"]]
-        out[n] = {
-            "mean_return": float(r.mean()),
-            "return_ci": bootstrap_mean_ci(r, rng, resamples),
-            "first_retry_success": _episode_proportion(eps, _first_ok),
-            f"success_within_{MAX_RETRIES}": _episode_proportion(eps, _within),
-            "later_retry_success": _episode_proportion(failed, _within),
-            "mean_first_retry_change_D": float(np.mean([_first_change(ep) for ep in eps])),
-            "mean_pours": float(np.mean([sum(not a["declined"] for a in ep.attempts) for ep in eps])),
-            "predicted_vs_observed_at_retries": _decision_calibration(eps),
-            "declined_first": int(sum(bool(ep.attempts) and ep.attempts[0]["declined"] for ep in eps)),
-            "paired": {},
-        }
-        for other in names:
-            if other == n:
-                continue
-            d = r - np.array([ret[other][t] for t in trials])
-            out[n]["paired"][other] = {"mean": float(d.mean()), "ci": bootstrap_mean_ci(d, rng, resamples)}
-    out["_reference"] = reference
-    return out
-
-
-def _decision_calibration(eps: list[Episode]) -> dict[str, Any] | None:
-    """The policy's own predicted spill probability at the retries it chose against the spills
-    observed there: a model is optimistic where its decisions put it (the optimizer's curse)."""
-    pours = [
-        a for ep in eps for a in ep.attempts if not a["declined"] and a.get("predicted_spill") is not None
-    ]
-    if not pours:
-        return None
-    spilled = np.array([not a["success"] for a in pours], dtype=float)
-    return {
-        "pours": len(pours),
-        "mean_predicted": float(np.mean([a["predicted_spill"] for a in pours])),
-        "observed": _proportion(spilled),
-    }
+        stats[n]["predicted_vs_observed_at_retries"] = decision_calibration(
+            ep for ep in episodes if ep.policy == n
+        )
+    return stats
 
 
 def _first_params(episodes: list[Episode], name: str) -> dict[int, tuple[float, ...]]:
     return {
-        ep.trial: tuple(ep.attempts[0][v] for v in PARAM_NAMES)
+        ep.trial: tuple(getattr(ep.attempts[0], v) for v in PARAM_NAMES)
         for ep in episodes
-        if ep.policy == name and ep.seed == 0 and ep.attempts and not ep.attempts[0]["declined"]
+        if ep.policy == name and ep.seed == 0 and ep.attempts and not ep.attempts[0].declined
     }
 
 
@@ -226,8 +146,7 @@ def episodes(
     """
     skip, n = _split(split, n_trials)
     scenarios = spill_scenarios(VAL, n, skip)
-    agent = CausalRetryAgent.load()
-    pols = {name: make_policy(name, agent) for name in policies}
+    pols = {name: make_policy(name, CONTEXT) for name in policies}
     folder = out_dir / split
     folder.mkdir(parents=True, exist_ok=True)
     eps = run_episodes(
@@ -261,7 +180,7 @@ def episodes(
         "split": split,
         "spill_trials": {"skip": skip, "n": n},
         "max_retries": MAX_RETRIES,
-        "policies": analyse(eps, names, reference, trials),
+        "policies": analyse_split(eps, names, reference, trials),
         "pairs": pairs,
         "differing_first_proposals": differ,
         "proposal_ms": latency,
@@ -407,7 +326,6 @@ def data_efficiency(
     """
     skip, n = _split("design", n_trials)
     scenarios = spill_scenarios(VAL, n, skip)
-    agent = CausalRetryAgent.load()
     all_rows = len(load_dataset(Path("data/train")))
 
     def name(kind: str, rows: int) -> str:
@@ -415,7 +333,7 @@ def data_efficiency(
         return kind if rows == all_rows else f"{kind}~{rows}"
 
     names = [name(kind, b) for b in budgets for kind in ("causal-v2", "greedy-v2")] + ["bfs-rc+fu+rd"]
-    pols = {nm: make_policy(nm, agent) for nm in names}
+    pols = {nm: make_policy(nm, CONTEXT) for nm in names}
     folder = out_dir / "data_efficiency"
     folder.mkdir(parents=True, exist_ok=True)
     # the design split's records file: the shipped agent's and BFS's episodes are run once
@@ -428,7 +346,7 @@ def data_efficiency(
         workers=workers,
     )
     trials = [sc.trial for sc in scenarios]
-    stats = analyse(eps, names, "bfs-rc+fu+rd", trials)
+    stats = analyse_split(eps, names, "bfs-rc+fu+rd", trials)
     result = {
         "command": command_line(),
         "machine": machine(),
@@ -489,9 +407,8 @@ def speed(trials: int = 50, members: int = 8, out_dir: Path = OUT) -> dict[str, 
         RetryEpisode(sc.params, rv=sc.rv, spilled=True, spilled_fraction=sc.spilled_fraction).failed_trial()
         for sc in scenarios
     ]
-    agent = CausalRetryAgent.load()
     names = ("causal-v2", "greedy-v2", "causal-v2-static", "causal-joint@0.05,0.1", "bfs-rc+fu+rd")
-    latency = {n: proposal_latency_ms(make_policy(n, agent), firsts, n=trials) for n in names}
+    latency = {n: proposal_latency_ms(make_policy(n, CONTEXT), firsts, n=trials) for n in names}
     train = to_model_frame(load_dataset(Path("data/train")))
     t0 = time.perf_counter()
     ensemble = ModelEnsemble.fit(paper_dag(), POURING_VARIABLES, train, members=members, seed=0)
@@ -513,8 +430,6 @@ def speed(trials: int = 50, members: int = 8, out_dir: Path = OUT) -> dict[str, 
     print(result)
     return result
 
-
-_ = budget_ensemble  # re-exported for users building budget ensembles by hand
 
 if __name__ == "__main__":
     tyro.extras.subcommand_cli_from_dict(

@@ -21,8 +21,9 @@ import numpy as np
 import pandas as pd
 import tyro
 
-from benchmarks.common import command_line, machine, wilson_interval, write_json
+from benchmarks.common import command_line, machine, write_json
 from causal_agent.core.discovery import DegenerateGaussianLRT
+from pouring_env.analysis import wilson_interval
 from pouring_env.dataset import TrialTask, load_dataset, map_trials, trial_params
 from pouring_env.sim import SimConfig
 

@@ -1,5 +1,5 @@
-"""Helpers shared by the benchmark scripts: machine description, result files; the intervals are
-the harness's (``pouring_env.evaluation``), re-exported here."""
+"""Helpers shared by the benchmark scripts: machine description, result files, proposal timing.
+The analysis (intervals, rows, decision rule) is the package's: ``pouring_env.analysis``."""
 
 from __future__ import annotations
 
@@ -7,13 +7,15 @@ import json
 import os
 import platform
 import sys
+import time
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
 import mujoco
+import numpy as np
 
-from pouring_env.evaluation import bootstrap_mean_ci, wilson_interval
+from pouring_env.task import FailedTrial, RetryPolicy
 
 
 def machine() -> dict[str, Any]:
@@ -52,4 +54,28 @@ def command_line() -> str:
     return " ".join([head, *sys.argv[1:]])
 
 
-__all__ = ["bootstrap_mean_ci", "command_line", "machine", "wilson_interval", "write_json"]
+def proposal_latency_ms(policy: RetryPolicy, trials: list[FailedTrial], n: int = 20) -> float:
+    """Median wall time of one proposal (no simulation, one torch thread when torch is loaded),
+    over up to ``n`` distinct trials; the first call warms up and is not counted."""
+    unique = list(dict.fromkeys(trials))[:n]
+    rng = np.random.default_rng(0)
+    torch = sys.modules.get("torch")
+    threads = torch.get_num_threads() if torch is not None else None
+    if torch is not None:
+        torch.set_num_threads(1)  # as benchmarks.agent_speed: comparable on a loaded machine
+    times = []
+    try:
+        for trial in [unique[0], *unique] if unique else []:
+            t0 = time.perf_counter()
+            policy.propose(trial, rng)
+            times.append(time.perf_counter() - t0)
+    finally:
+        if torch is not None:
+            torch.set_num_threads(threads)
+    return float(np.median(times[1:]) * 1e3) if times else float("nan")
+
+
+MODELS_DIR = Path("benchmarks/results/models")
+"""The committed models fitted on training budgets (``causal_agent.policies``' ``~n`` names)."""
+BUDGETS = (100, 300, 1000, 3000, 6000)
+"""Training pours of the data-efficiency and learning-curve points."""

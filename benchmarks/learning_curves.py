@@ -27,14 +27,16 @@ import matplotlib.pyplot as plt
 import numpy as np
 import tyro
 
-from benchmarks.agent_v2 import BUDGETS, DESIGN_SPILLS, MAX_RETRIES, OUT, VAL, analyse
-from benchmarks.common import command_line, machine, write_json
-from benchmarks.retry_policies import make_policy
-from benchmarks.rl_train import snapshot_pours
-from causal_agent.agents import CausalRetryAgent
+from benchmarks.common import BUDGETS, MODELS_DIR, command_line, machine, write_json
+from causal_agent.policies import Context, make_policy
+from causal_agent.rl import snapshot_pours
+from pouring_env.analysis import analyse
 from pouring_env.dataset import load_dataset
-from pouring_env.evaluation import run_episodes, spill_scenarios
-from pouring_env.task import RetryPolicy
+from pouring_env.evaluation import outcomes, run_episodes
+from pouring_env.suites import SUITES
+from pouring_env.task import RetryPolicy, policy_info
+
+SUITE = SUITES["val-design"]
 
 MODEL_BASED = ("causal-v2", "greedy-v2", "bfs-rc+fu+rd")
 
@@ -43,9 +45,10 @@ MODEL_BASED = ("causal-v2", "greedy-v2", "bfs-rc+fu+rd")
 class Args:
     rl_dir: Path = Path("benchmarks/results/rl-v2")
     budgets: tuple[int, ...] = BUDGETS
-    n_trials: int = DESIGN_SPILLS
+    n_trials: int = 200
+    """the first n scenarios of the suite val-design (all 200)"""
     workers: int = 2
-    records: Path = OUT / "design" / "records.jsonl"
+    records: Path = Path("benchmarks/results/agent_v2/design/records.jsonl")
     out_dir: Path = Path("benchmarks/results/learning_curves")
     quick: bool = False
 
@@ -64,30 +67,38 @@ def run(args: Args) -> dict[str, Any]:
     if args.quick:
         args = dataclasses.replace(args, budgets=(6000,), n_trials=2, out_dir=args.out_dir / "quick")
         args = dataclasses.replace(args, records=args.out_dir / "records.jsonl")
-    all_rows = len(load_dataset(Path("data/train")))
-    base = CausalRetryAgent.load()
+    all_rows = len(load_dataset("data/train"))
+    context = Context(rl_dir=args.rl_dir, models_dir=MODELS_DIR, train_data="data/train")
     curves: dict[str, list[tuple[int, str]]] = {}
     policies: dict[str, RetryPolicy] = {}
     for kind in MODEL_BASED:
         for b in args.budgets:
             name = kind if b == all_rows else f"{kind}~{b}"
-            policies[name] = make_policy(name, base)
+            policies[name] = make_policy(name, context)
             curves.setdefault(kind, []).append((b, name))
     for name, (run_name, _) in rl_snapshots(args.rl_dir).items():
-        policy = make_policy(name, base, rl_dir=args.rl_dir)
+        policy = make_policy(name, context)
         policies[policy.name] = policy
-        curves.setdefault(f"rl-{run_name}", []).append((int(policy.training_pours or 0), policy.name))  # type: ignore[attr-defined]
-    scenarios = spill_scenarios(VAL, args.n_trials)
+        curves.setdefault(f"rl-{run_name}", []).append((policy_info(policy).training_pours or 0, policy.name))
+    scenarios = SUITE.scenarios(args.n_trials)
     args.out_dir.mkdir(parents=True, exist_ok=True)
     episodes = run_episodes(
-        policies, scenarios, max_retries=MAX_RETRIES, seeds=1, records=args.records, workers=args.workers
+        policies,
+        scenarios,
+        max_retries=SUITE.max_retries,
+        seeds=1,
+        records=args.records,
+        workers=args.workers,
     )
     names = list(policies)
-    stats = analyse(episodes, names, names[0], [sc.trial for sc in scenarios])
+    # 2,000 resamples, as when these curves were published
+    stats = analyse(
+        outcomes(episodes), names, [sc.trial for sc in scenarios], SUITE.max_retries, resamples=2000
+    )
     result = {
         "command": command_line(),
         "machine": machine(),
-        "spill_trials": {"dataset": str(VAL), "n": len(scenarios)},
+        "spill_trials": {"dataset": "data/val", "suite": SUITE.name, "n": len(scenarios)},
         "curves": {
             label: [
                 {

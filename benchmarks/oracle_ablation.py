@@ -25,7 +25,6 @@ command. Run: ``python -m benchmarks.oracle_ablation`` (see Args).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,11 +37,12 @@ import numpy as np
 import tyro
 from tqdm.auto import tqdm
 
-from benchmarks.common import bootstrap_mean_ci, command_line, machine, write_json
+from benchmarks.common import command_line, machine, write_json
 from causal_agent.agents import AutoCausal, CausalRetryAgent
+from pouring_env.analysis import bootstrap_mean_ci
 from pouring_env.dataset import TrialTask, load_dataset, map_trials
-from pouring_env.evaluation import read_jsonl
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, PourParams, normalized_changes
+from pouring_env.records import RecordStore
 from pouring_env.seeding import derive_seed
 from pouring_env.sim import SimConfig
 from pouring_env.task import FailedTrial
@@ -73,13 +73,13 @@ def _pour_all(
     tasks = [
         TrialTask(i, PourParams.from_mapping(jobs[k][0]), jobs[k][1], SimConfig()) for i, k in enumerate(todo)
     ]
-    with path.open("a") as sink:
+    with RecordStore(path) as store:
         for out in tqdm(map_trials(tasks, workers), total=len(tasks), desc=desc, unit="pour"):
             key = todo[out["trial"]]
             invalid = "invalid_reason" in out
-            rec = {"key": list(key), "invalid": invalid, "spilled": None if invalid else bool(out["spilled"])}
-            sink.write(json.dumps(rec) + "\n")
-            sink.flush()
+            store.append(
+                {"key": list(key), "invalid": invalid, "spilled": None if invalid else bool(out["spilled"])}
+            )
             done.add(key)
 
 
@@ -106,7 +106,7 @@ def main(args: Args) -> dict[str, Any]:
     agent = CausalRetryAgent.load(threshold=args.threshold)
     auto = AutoCausal(agent)
     records_path = args.out.with_suffix(".jsonl")
-    records = read_jsonl(records_path)
+    records = RecordStore(records_path).read()
     spilled: dict[tuple, bool] = {tuple(r["key"]): r["spilled"] for r in records if not r["invalid"]}
     done = {tuple(r["key"]) for r in records}
     grids: dict[str, np.ndarray] = {v: np.linspace(*PARAM_RANGES[v], args.grid) for v in PARAM_NAMES}
@@ -122,7 +122,7 @@ def main(args: Args) -> dict[str, Any]:
                     params[v] = float(x)
                     jobs[("grid", t, v, gi, rep)] = (params, derive_seed(t, vi, gi, rep, 23))
     _pour_all(jobs, done, records_path, args.workers, "grid")
-    spilled |= {tuple(r["key"]): r["spilled"] for r in read_jsonl(records_path) if not r["invalid"]}
+    spilled |= {tuple(r["key"]): r["spilled"] for r in RecordStore(records_path).read() if not r["invalid"]}
 
     # choices of every predictor x rule, plus the agent's own proposal
     per_trial: list[dict[str, Any]] = []
@@ -171,7 +171,7 @@ def main(args: Args) -> dict[str, Any]:
             for rep in range(args.eval_reps):
                 jobs[("eval", t, name, rep)] = (params, derive_seed(t, rep, 29))
     _pour_all(jobs, done, records_path, args.workers, "evaluate")
-    spilled |= {tuple(r["key"]): r["spilled"] for r in read_jsonl(records_path) if not r["invalid"]}
+    spilled |= {tuple(r["key"]): r["spilled"] for r in RecordStore(records_path).read() if not r["invalid"]}
 
     rng = np.random.default_rng(0)
     names = [f"{p}-{r}" for p in PREDICTORS for r in RULES] + ["agent-auto"]
@@ -221,7 +221,7 @@ def main(args: Args) -> dict[str, Any]:
         "grid_reps": args.grid_reps,
         "eval_reps": args.eval_reps,
         "threshold": args.threshold,
-        "simulator_calls": len({tuple(r["key"]) for r in read_jsonl(records_path)}),
+        "simulator_calls": len({tuple(r["key"]) for r in RecordStore(records_path).read()}),
         "model_vs_simulator": {
             "points": len(err),
             "mean_abs_error": float(np.abs(err[:, 0] - err[:, 1]).mean()),

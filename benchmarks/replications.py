@@ -10,7 +10,6 @@ Run: ``python -m benchmarks.replications`` (paper: 100 trials x 10 replications)
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ from benchmarks.common import command_line, machine, write_json
 from causal_agent.agents import CausalRetryAgent
 from pouring_env.dataset import TrialTask, load_dataset, map_trials
 from pouring_env.params import PourParams
+from pouring_env.records import RecordStore
 from pouring_env.seeding import derive_seed
 from pouring_env.sim import SimConfig
 from pouring_env.task import FailedTrial
@@ -51,14 +51,7 @@ def main(args: Args) -> dict[str, Any]:
     rows = spills.iloc[np.sort(pick)].to_dict("records")
     agent = CausalRetryAgent.load()
     records_path = args.out.with_suffix(".jsonl")
-    done = set()
-    if records_path.exists():
-        for line in records_path.read_text().splitlines():
-            try:
-                r = json.loads(line)
-                done.add((r["trial"], r["variable"], r["rep"]))
-            except json.JSONDecodeError:
-                continue
+    done = {(r["trial"], r["variable"], r["rep"]) for r in RecordStore(records_path).read()}
     tasks: list[TrialTask] = []
     meta: dict[int, tuple[int, str, int]] = {}
     proposals: dict[str, dict[int, float | None]] = {"rd": {}, "fu": {}}
@@ -76,14 +69,13 @@ def main(args: Args) -> dict[str, Any]:
                 seed = derive_seed(int(row["trial"]), rep, 17)
                 tasks.append(TrialTask(key, PourParams.from_mapping(prop.params), seed, SimConfig()))
                 meta[key] = (int(row["trial"]), v, rep)
-    with records_path.open("a") as sink:
+    with RecordStore(records_path) as store:
         for out in tqdm(map_trials(tasks, args.workers), total=len(tasks), desc="replications", unit="pour"):
             index, v, rep = meta[out["trial"]]
             ok = "invalid_reason" not in out and not out["spilled"]
-            sink.write(json.dumps({"trial": index, "variable": v, "rep": rep, "success": ok}) + "\n")
-            sink.flush()
+            store.append({"trial": index, "variable": v, "rep": rep, "success": ok})
     selected = {int(row["trial"]) for row in rows}
-    recs = [json.loads(x) for x in records_path.read_text().splitlines() if x.strip()]
+    recs = RecordStore(records_path).read()
     recs = [r for r in recs if r["trial"] in selected and r["rep"] < args.reps]  # this selection only
     result: dict[str, Any] = {
         "command": command_line(),

@@ -1,14 +1,14 @@
 """Does the task's reward rank retry policies as common sense does? Measured on training spills.
 
 The reward of every retry pour is ``1[no spill] - change_cost * D - pour_cost`` (D: summed
-normalized change from the first pour; ``pouring_env.task.RetryEpisode``). This script runs
-constant and model-based policies on spill trials of a design set (``data/train`` by default,
-never the test set) through the evaluation harness and reports each policy's mean episode
-return with a bootstrap interval over trials (seeds of a stochastic policy averaged inside a
-trial), its paired difference to a reference policy (same trials, same marble arrangements per
-(trial, attempt): common random numbers), and how the ranking moves when the costs do. The
-policies here never read the reward, so returns under other costs are recomputed exactly from
-the same pours.
+normalized change from the first pour; ``pouring_env.task.Reward``). This script runs constant
+and model-based policies on spill trials of a design set (``data/train`` by default, never the
+test set) through the evaluation harness and reports, with the package's analysis
+(``pouring_env.analysis``), each policy's mean episode return with a bootstrap interval over
+trials (seeds of a stochastic policy averaged inside a trial), its paired difference to a
+reference policy (same trials, same marble arrangements per (trial, attempt): common random
+numbers), and how the ranking moves when the costs do. The policies here never read the reward,
+so returns under other costs are recomputed exactly from the same pours.
 
 Run: ``python -m benchmarks.reward_check`` (resumes from ``out_dir/records.jsonl``).
 """
@@ -20,14 +20,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import tyro
 
 from benchmarks.common import command_line, machine, write_json
-from benchmarks.retry_policies import make_policy
-from causal_agent.agents import CausalRetryAgent
-from pouring_env.evaluation import Episode, bootstrap_mean_ci, run_episodes, spill_scenarios
-from pouring_env.task import DEFAULT_CHANGE_COST, DEFAULT_POUR_COST
+from causal_agent.policies import make_policy
+from pouring_env.analysis import analyse
+from pouring_env.evaluation import outcomes, run_episodes, spill_scenarios
+from pouring_env.task import TASK_REWARD, Reward
 
 
 @dataclass
@@ -63,18 +62,8 @@ class Args:
     out_dir: Path = Path("benchmarks/results/reward_check")
 
 
-def per_trial(episodes: list[Episode], name: str, fn: Any) -> dict[int, float]:
-    """``fn(episode)`` averaged over a policy's seeds, per trial."""
-    by_trial: dict[int, list[float]] = {}
-    for ep in episodes:
-        if ep.policy == name:
-            by_trial.setdefault(ep.trial, []).append(fn(ep))
-    return {t: float(np.mean(v)) for t, v in by_trial.items()}
-
-
 def run(args: Args) -> dict[str, Any]:
-    agent = CausalRetryAgent.load()
-    policies = {p.name: p for p in (make_policy(n, agent) for n in args.policies)}
+    policies = {p.name: p for p in (make_policy(n) for n in args.policies)}
     scenarios = spill_scenarios(args.dataset, args.n_trials, args.skip)
     args.out_dir.mkdir(parents=True, exist_ok=True)
     episodes = run_episodes(
@@ -85,47 +74,35 @@ def run(args: Args) -> dict[str, Any]:
         records=args.out_dir / "records.jsonl",
         workers=args.workers,
     )
-    rng = np.random.default_rng(0)
     trials = [sc.trial for sc in scenarios]
-    out: dict[str, Any] = {"policies": {}, "rankings": {}}
-    for name in policies:
-        success = per_trial(episodes, name, lambda ep: float(any(a["success"] for a in ep.attempts)))
-        first_d = per_trial(
-            episodes,
-            name,
-            lambda ep: ep.attempts[0]["change"] if ep.attempts and not ep.attempts[0]["declined"] else 0.0,
-        )
-        pours = per_trial(episodes, name, lambda ep: sum(not a["declined"] for a in ep.attempts))
-        s = np.array([success[t] for t in trials])
-        out["policies"][name] = {
-            "success_within_max_retries": {"rate": float(s.mean()), "ci": bootstrap_mean_ci(s, rng)},
-            "mean_first_retry_change_D": float(np.mean([first_d[t] for t in trials])),
-            "mean_pours": float(np.mean([pours[t] for t in trials])),
-            "returns": {},
-        }
+    names = list(policies)
+    out: dict[str, Any] = {"policies": {n: {"returns": {}} for n in names}, "rankings": {}}
     for change_cost, pour_cost in args.costs:
         key = f"change_cost={change_cost},pour_cost={pour_cost}"
-        returns = {
-            name: per_trial(episodes, name, lambda ep, c=change_cost, p=pour_cost: ep.return_under(c, p))
-            for name in policies
-        }
-        ref = np.array([returns[args.reference][t] for t in trials])
-        for name in policies:
-            r = np.array([returns[name][t] for t in trials])
-            out["policies"][name]["returns"][key] = {
-                "mean": float(r.mean()),
-                "ci": bootstrap_mean_ci(r, rng),
-                "paired_diff_vs_reference": float((r - ref).mean()),
-                "paired_diff_ci": bootstrap_mean_ci(r - ref, rng),
+        reward = Reward(change_cost, pour_cost)
+        table = outcomes(episodes)
+        table["episode_return"] = [ep.return_under(reward) for ep in episodes]
+        stats = analyse(table, names, trials, args.max_retries, reference=args.reference, resamples=2000)
+        for name in names:
+            s = stats[name]
+            row = out["policies"][name]
+            if f"success_within_{args.max_retries}" not in row:  # outcomes do not depend on the costs
+                row.update({k: v for k, v in s.items() if k not in ("paired", "mean_return", "return_ci")})
+            d = s["paired"].get(args.reference)  # None for the reference itself
+            row["returns"][key] = {
+                "mean": s["mean_return"],
+                "ci": s["return_ci"],
+                "paired_diff_vs_reference": None if d is None else d["mean"],
+                "paired_diff_ci": None if d is None else d["ci"],
             }
-        means = {n: out["policies"][n]["returns"][key]["mean"] for n in policies}
-        out["rankings"][key] = sorted(policies, key=lambda n: -means[n])
+        means = {n: float(stats[n]["mean_return"]) for n in names}
+        out["rankings"][key] = sorted(names, key=lambda n: -means[n])
     payload = {
         "command": command_line(),
         "machine": machine(),
         "args": {k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(args).items()},
         "trials": trials,
-        "default_costs": [DEFAULT_CHANGE_COST, DEFAULT_POUR_COST],
+        "default_costs": [TASK_REWARD.change_cost, TASK_REWARD.pour_cost],
         **out,
     }
     write_json(args.out_dir / "results.json", payload)
@@ -142,18 +119,23 @@ def markdown(p: dict[str, Any]) -> str:
         f"Reward check on {len(p['trials'])} spill trials of {p['args']['dataset']} "
         f"(`{p['command']}`), up to {p['args']['max_retries']} retries.",
         "",
-        f"| policy | success within {p['args']['max_retries']} (95% CI) | D of the first retry | pours "
+        f"| policy | success within {p['args']['max_retries']} (95% Wilson) | D of the first retry | pours "
         f"| mean return, {default} (95% CI) | paired difference vs {ref} (95% CI) |",
         "|---|---|---|---|---|---|",
     ]
     for name, m in p["policies"].items():
-        s, r = m["success_within_max_retries"], m["returns"][default]
+        s, r = m[f"success_within_{p['args']['max_retries']}"], m["returns"][default]
         lines.append(
             f"| {name} | {s['rate']:.2f} ({s['ci'][0]:.2f}-{s['ci'][1]:.2f}) | "
             f"{m['mean_first_retry_change_D']:.2f} | {m['mean_pours']:.2f} | "
             f"{r['mean']:+.3f} ({r['ci'][0]:+.3f} to {r['ci'][1]:+.3f}) | "
-            f"{r['paired_diff_vs_reference']:+.3f} "
-            f"({r['paired_diff_ci'][0]:+.3f} to {r['paired_diff_ci'][1]:+.3f}) |"
+            + (
+                "-"
+                if r["paired_diff_ci"] is None
+                else f"{r['paired_diff_vs_reference']:+.3f} "
+                f"({r['paired_diff_ci'][0]:+.3f} to {r['paired_diff_ci'][1]:+.3f})"
+            )
+            + " |"
         )
     lines += ["", "Ranking by mean return under other costs (best first):", ""]
     for key in keys:

@@ -22,12 +22,14 @@ from typing import Any
 
 import tyro
 
-from benchmarks.agent_v2 import DESIGN_SPILLS, MAX_RETRIES, OUT, VAL, analyse
 from benchmarks.common import command_line, machine, write_json
-from benchmarks.retry_policies import make_policy
-from benchmarks.rl_train import HYPERPARAMETERS, policy_name, run_dir, snapshot_path, train_command
-from causal_agent.agents import CausalRetryAgent
-from pouring_env.evaluation import run_episodes, spill_scenarios
+from causal_agent.policies import Context, make_policy
+from causal_agent.rl import HYPERPARAMETERS, policy_name, run_dir, snapshot_path, train_command
+from pouring_env.analysis import analyse
+from pouring_env.evaluation import outcomes, run_episodes
+from pouring_env.suites import SUITES
+
+SUITE = SUITES["val-design"]
 
 
 @dataclass
@@ -37,9 +39,10 @@ class Args:
     """the snapshot compared: the one kept at this many training pours"""
     tie: float = 0.01
     """a candidate replaces ``default`` only if its mean return is higher by more than this"""
-    n_trials: int = DESIGN_SPILLS
+    n_trials: int = 200
+    """the first n scenarios of the suite val-design (all 200)"""
     workers: int = 2
-    records: Path = OUT / "design" / "records.jsonl"
+    records: Path = Path("benchmarks/results/agent_v2/design/records.jsonl")
 
 
 def choose(returns: dict[str, float], tie: float) -> str:
@@ -60,25 +63,31 @@ def run(args: Args) -> dict[str, Any]:
     ]
     if missing:
         raise SystemExit("missing snapshots; train them first:\n  " + "\n  ".join(missing))
-    base = CausalRetryAgent.load()
+    context = Context(rl_dir=args.rl_dir)
     loaded = {
-        key: make_policy(f"{policy_name(key[0], 0, key[1])}@{args.pours}", base, rl_dir=args.rl_dir)
-        for key in candidates
+        key: make_policy(f"{policy_name(key[0], 0, key[1])}@{args.pours}", context) for key in candidates
     }
     # keyed by the policy's own name (run, seed and training pours, e.g. rl-ppo-s0-3102p), as
     # benchmarks.learning_curves does, so the shared records are found and nothing runs twice
     policies = {p.name: p for p in loaded.values()}
-    scenarios = spill_scenarios(VAL, args.n_trials)
+    scenarios = SUITE.scenarios(args.n_trials)
     episodes = run_episodes(
-        policies, scenarios, max_retries=MAX_RETRIES, seeds=1, records=args.records, workers=args.workers
+        policies,
+        scenarios,
+        max_retries=SUITE.max_retries,
+        seeds=1,
+        records=args.records,
+        workers=args.workers,
     )
     labels = list(policies)
-    stats = analyse(episodes, labels, labels[0], [sc.trial for sc in scenarios])
+    # 2,000 resamples, as when the choice was published
+    trials = [sc.trial for sc in scenarios]
+    stats = analyse(outcomes(episodes), labels, trials, SUITE.max_retries, resamples=2000)
     result: dict[str, Any] = {
         "command": command_line(),
         "machine": machine(),
         "rule": f"per algorithm the higher mean return; ties within {args.tie}: default",
-        "spill_trials": {"dataset": str(VAL), "n": len(scenarios), "seeds": 1},
+        "spill_trials": {"dataset": "data/val", "suite": SUITE.name, "n": len(scenarios), "seeds": 1},
         "rl_dir": str(args.rl_dir),
         "candidates": {},
         "chosen": {},

@@ -41,14 +41,19 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from tqdm.auto import tqdm
 
 import pouring_env  # noqa: F401  (registers PouringSpill-v0)
-from pouring_env.adapters import RLRetryPolicy
+from causal_agent.rl import (
+    HYPERPARAMETERS,
+    model_path,
+    run_dir,
+    snapshot_path,
+)
 from pouring_env.dataset import load_dataset
 from pouring_env.params import PARAM_NAMES
 from pouring_env.seeding import derive_seed
 from pouring_env.task import DEFAULT_CHANGE_COST, DEFAULT_MAX_RETRIES, DEFAULT_POUR_COST
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
-DEFAULT_DIR = Path("benchmarks/results/rl")
+DEFAULT_DIR = Path("benchmarks/results/rl-v2")
 
 
 @dataclass
@@ -120,29 +125,6 @@ def make_env(
 
 def _env_factory(scenarios: np.ndarray, seed: int, max_retries: int, change_cost: float, pour_cost: float):
     return lambda: make_env(scenarios, seed, max_retries, change_cost, pour_cost)
-
-
-HYPERPARAMETERS: dict[str, dict[str, dict[str, Any]]] = {
-    # "default": the settings of the first benchmark (small networks, short horizons: episodes
-    # last a few retries, so a discount of 0.9 and updates every few hundred steps)
-    "ppo": {
-        "default": {"n_steps": 64, "batch_size": 64, "n_epochs": 10, "learning_rate": 3e-4, "ent_coef": 0.0},
-        # candidate for the choice on data/val: more exploration, longer rollouts
-        "explore": {
-            "n_steps": 128,
-            "batch_size": 64,
-            "n_epochs": 10,
-            "learning_rate": 3e-4,
-            "ent_coef": 0.01,
-        },
-    },
-    "sac": {
-        "default": {"learning_starts": 128, "batch_size": 64, "learning_rate": 3e-4, "gradient_steps": -1},
-        # candidate: slower, steadier updates (the default's stochastic success fell while training)
-        "steady": {"learning_starts": 256, "batch_size": 256, "learning_rate": 1e-4, "gradient_steps": 1},
-    },
-}
-"""Named hyperparameter sets per algorithm; which one the benchmark uses is chosen on data/val."""
 
 
 def new_model(algo: str, env: VecEnv, seed: int, config: str = "default") -> BaseAlgorithm:
@@ -233,11 +215,6 @@ def _write_state(algo_dir: Path, state: dict[str, Any]) -> None:
     tmps = algo_dir / "state.tmp.json"
     tmps.write_text(json.dumps(state, indent=2) + "\n")
     os.replace(tmps, algo_dir / "state.json")
-
-
-def model_path(algo_dir: Path, state: dict[str, Any]) -> Path:
-    """The checkpoint ``state`` names (runs saved before per-chunk files: ``model.zip``)."""
-    return algo_dir / state.get("model_file", "model.zip")
 
 
 def train(args: Args) -> dict[str, Any]:
@@ -357,77 +334,6 @@ def plot_progress(out_dir: Path = DEFAULT_DIR) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
-
-
-def run_dir(out_dir: Path, algo: str, seed: int, config: str = "default") -> Path:
-    """Where one training run lives: ``out_dir/ppo-s0``, ``out_dir/ppo-explore-s0`` etc."""
-    return out_dir / (f"{algo}-s{seed}" if config == "default" else f"{algo}-{config}-s{seed}")
-
-
-def snapshot_path(algo_dir: Path, pours: int) -> Path:
-    """The copy of a run's model kept at ``pours`` (``Args.snapshots``); its state beside it."""
-    return algo_dir / f"model-{pours}p.zip"
-
-
-def snapshot_pours(path: Path) -> int | None:
-    """The pours of a snapshot file named by ``snapshot_path`` (None for any other file)."""
-    stem = path.name.removeprefix("model-").removesuffix("p.zip")
-    return int(stem) if path.name == f"model-{stem}p.zip" and stem.isdigit() else None
-
-
-def policy_name(algo: str, seed: int, config: str = "default") -> str:
-    """A run's name as a policy (``benchmarks.retry_policies.make_policy``): ``rl-ppo-s0``,
-    ``rl-ppo-explore-s0``; add ``-stochastic`` or ``@pours`` to pick its actions or a snapshot."""
-    return f"rl-{run_dir(Path(), algo, seed, config).name}"
-
-
-def train_command(algo: str, seed: int, config: str, budget: int, out_dir: Path) -> str:
-    """The command that trains (or continues) one run to ``budget`` pours."""
-    return (
-        f"python -m benchmarks.rl_train --algo {algo} --config {config} --seed {seed} "
-        f"--budget {budget} --out-dir {out_dir}"
-    )
-
-
-def load_policy(
-    algo: str,
-    seed: int = 0,
-    out_dir: Path = DEFAULT_DIR,
-    config: str = "default",
-    deterministic: bool = True,
-    snapshot: int | None = None,
-) -> RLRetryPolicy:
-    """The trained agent as a ``RetryPolicy``, named with its seed and the pours its training
-    used (``rl-ppo-s0-3012p``; ``rl-ppo-explore-s0-...`` for another hyperparameter set, and a
-    ``-stochastic`` suffix when its actions are sampled). ``snapshot``: the copy kept at that
-    many pours (``Args.snapshots``) instead of the latest checkpoint."""
-    if algo not in ALGOS:
-        raise ValueError(f"algo must be one of {list(ALGOS)}, got {algo!r}")
-    algo_dir = run_dir(out_dir, algo, seed, config)
-    if not (algo_dir / "state.json").exists():
-        raise FileNotFoundError(
-            f"no trained {algo} agent in {algo_dir}; train one: "
-            + train_command(algo, seed, config, Args.budget, out_dir)
-        )
-    if snapshot is None:
-        state = json.loads((algo_dir / "state.json").read_text())
-        path = model_path(algo_dir, state)
-    else:
-        path = snapshot_path(algo_dir, snapshot)
-        if not path.exists():
-            raise FileNotFoundError(f"no snapshot at {snapshot} pours in {algo_dir}")
-        state = json.loads(path.with_suffix(".json").read_text())
-    model = ALGOS[algo].load(path, device="cpu")
-    max_retries = int(state.get("args", {}).get("max_retries", 5))
-    return RLRetryPolicy(
-        model,
-        action_scaled=True,
-        max_retries=max_retries,
-        name=f"{policy_name(algo, seed, config)}-{state['pours']}p{'' if deterministic else '-stochastic'}",
-        training_pours=int(state["pours"]),
-        training_wall_s=float(state["wall_s"]),
-        deterministic=deterministic,
-    )
 
 
 if __name__ == "__main__":

@@ -30,10 +30,11 @@ import numpy as np
 import tyro
 from tqdm import tqdm
 
-from benchmarks.common import bootstrap_mean_ci, command_line, machine, wilson_interval, write_json
+from benchmarks.common import command_line, machine, write_json
 from benchmarks.sim_levers import LEVERS
+from pouring_env.analysis import bootstrap_mean_ci, wilson_interval
 from pouring_env.dataset import TrialTask, map_trials, trial_params
-from pouring_env.evaluation import read_jsonl
+from pouring_env.records import RecordStore
 from pouring_env.sim import SimConfig, reference_config
 
 CONFIGS: dict[str, SimConfig] = {"reference": reference_config(SimConfig()), **LEVERS}
@@ -76,12 +77,12 @@ KEEP = ("spilled", "spilled_fraction", "rv", "marble_count", "wall_time_s", "sim
 def simulate(name: str, config: SimConfig, args: Args) -> dict[int, dict[str, Any]]:
     """Outcomes of trials 0 .. n-1 under ``config``: stored ones are reused, the rest simulated."""
     path = store_path(args.out_dir, name, config)
-    done = {int(r["trial"]): r for r in read_jsonl(path)}
+    done = {int(r["trial"]): r for r in RecordStore(path).read()}
     todo = [i for i in range(args.n) if i not in done]
     path.parent.mkdir(parents=True, exist_ok=True)
     bar = tqdm(total=len(todo), desc=name, unit="pour")
     tasks = [TrialTask(i, *trial_params(args.seed, i), config) for i in todo]
-    with path.open("a") as sink:
+    with RecordStore(path) as store:
         for rec in map_trials(tasks, args.workers):  # streams, a bounded number in flight
             keep = {"trial": rec["trial"]}
             if "invalid_reason" in rec:
@@ -89,8 +90,7 @@ def simulate(name: str, config: SimConfig, args: Args) -> dict[int, dict[str, An
             else:
                 keep.update({k: rec[k] for k in KEEP})
             done[rec["trial"]] = keep
-            sink.write(json.dumps(keep) + "\n")
-            sink.flush()  # a kill loses at most the pours in flight
+            store.append(keep)  # a kill loses at most the pours in flight
             bar.update(1)
     bar.close()
     return done
@@ -173,7 +173,7 @@ def main(args: Args) -> dict[str, Any]:
     for name in args.configs:
         cfg = CONFIGS[name]
         outcomes[name] = (
-            {int(r["trial"]): r for r in read_jsonl(store_path(args.out_dir, name, cfg))}
+            {int(r["trial"]): r for r in RecordStore(store_path(args.out_dir, name, cfg)).read()}
             if args.report_only
             else simulate(name, cfg, args)
         )

@@ -32,7 +32,7 @@ from causal_agent.core.actual_causation import (
     select_alternative,
 )
 from causal_agent.core.mechanisms import Family, TrainConfig
-from causal_agent.core.model import CausalModel
+from causal_agent.core.model import CausalModel, QueryModel
 from causal_agent.pouring import NODE, POURING_VARIABLES, paper_dag, to_model_frame
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, RV_MAX, ParamName, normalized_changes
 from pouring_env.task import FailedTrial, Proposal
@@ -51,7 +51,8 @@ class CausalRetryAgent:
     """Wraps a causal model of the pour; decides actual causes and proposes retry parameters.
 
     Args:
-        model: A fitted ``CausalModel`` over RC, FU, RD, RV, S.
+        model: A fitted ``CausalModel`` over RC, FU, RD, RV, S, or any ``QueryModel`` (e.g. an
+            ensemble's mean, ``ModelEnsemble.mean_model``).
         variables: Variables it may change, in order of preference for ``propose``.
         threshold: Spill probability an alternative must stay below (paper: 0.1).
         selector: Picks among candidates (default: closest to the current value).
@@ -68,7 +69,7 @@ class CausalRetryAgent:
 
     def __init__(
         self,
-        model: CausalModel,
+        model: QueryModel,
         variables: Sequence[str] = ("rd", "fu", "rc"),
         threshold: float = 0.1,
         selector: Selector = closest_selector,
@@ -194,7 +195,7 @@ class CausalRetryAgent:
             )
             for e in found
         ]
-        best = min(candidates, key=lambda p: p.normalized_change(trial))
+        best = min(candidates, key=lambda p: p.step_change(trial))  # the paper's smallest step
         return dataclasses.replace(best, details={"explanations": explanations})
 
     def predict_spill(

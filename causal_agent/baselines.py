@@ -1,88 +1,30 @@
-"""Baseline retry policies, all implementing ``pouring_env.task.RetryPolicy``: random retry, the
-safe corner, repeating unchanged and giving up (no model), and the model-based ones without
-actual causation: greedy prediction, breadth-first search after Diehl et al., and
-``JointGreedy`` (the joint agent's search over every variable's whole range, the ablation of
-``causal_agent.agents.JointCausal``)."""
+"""Baseline retry policies, all implementing ``pouring_env.task.RetryPolicy``: the model-free
+ones (random retry, the safe corner, repeating unchanged and giving up: ``pouring_env.baselines``,
+re-exported here), and the model-based ones without actual causation: greedy prediction,
+breadth-first search after Diehl et al., and ``JointGreedy`` (the joint agent's search over every
+variable's whole range, the ablation of ``causal_agent.agents.JointCausal``)."""
 
 from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
-from typing import ClassVar
 
 import numpy as np
 
 from causal_agent.agents import CausalRetryAgent, JointCausal
+from pouring_env.baselines import GiveUp, RandomRetry, RepeatUnchanged, SafeCorner
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName
 from pouring_env.task import FailedTrial, Proposal
 
-
-class RandomRetry:
-    """Uniform in range on the same variable(s): the 'extreme opposite' of the paper's intro."""
-
-    def __init__(self, variables: Sequence[str] = ("rd",), name: str | None = None) -> None:
-        bad = [v for v in variables if v not in PARAM_NAMES]
-        if bad or not variables:
-            raise ValueError(
-                f"variables must be a non-empty subset of {list(PARAM_NAMES)}, got {list(variables)}"
-            )
-        self.variables = tuple(variables)
-        self.name = name or f"random-{'+'.join(self.variables)}"
-        self.stochastic = True  # the evaluation harness runs it once per seed
-        self.training_pours = 0  # no model: it learns nothing from simulated pours
-
-    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
-        new = {v: float(rng.uniform(*PARAM_RANGES[v])) for v in self.variables}  # type: ignore[index]
-        return Proposal.change(trial, reason="uniform random", **new)
-
-
-class SafeCorner:
-    """No model, no search: every corrected variable goes to the end of its range that physics
-    says is safest (largest target RC, emptiest source FU, widest rim RD). It shows what success
-    costs when the size of the change does not matter."""
-
-    SAFEST: ClassVar[dict[str, float]] = {
-        "rc": PARAM_RANGES["rc"][1],
-        "fu": PARAM_RANGES["fu"][0],
-        "rd": PARAM_RANGES["rd"][1],
-    }
-
-    def __init__(self, variables: Sequence[str] = PARAM_NAMES, name: str | None = None) -> None:
-        bad = [v for v in variables if v not in PARAM_NAMES]
-        if bad or not variables:
-            raise ValueError(
-                f"variables must be a non-empty subset of {list(PARAM_NAMES)}, got {list(variables)}"
-            )
-        self.variables = tuple(variables)
-        self.name = name or f"corner-{'+'.join(self.variables)}"
-        self.training_pours = 0  # a fixed rule: it learns nothing from simulated pours
-
-    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
-        return Proposal.change(trial, reason="safest corner", **{v: self.SAFEST[v] for v in self.variables})
-
-
-class RepeatUnchanged:
-    """No change at all: pour again with the same parameters. Marbles are chaotic, so a repeat
-    of a pour that spilled often succeeds; it is the zero-change end of the reward's trade-off."""
-
-    def __init__(self, name: str = "repeat") -> None:
-        self.name = name
-        self.training_pours = 0
-
-    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
-        return Proposal(trial.params(), (), "repeat unchanged")
-
-
-class GiveUp:
-    """Declines every retry: the episode ends after the first pour with return 0. A constant
-    policy any headline metric must rank below a policy that fixes spills."""
-
-    def __init__(self, name: str = "give-up") -> None:
-        self.name = name
-        self.training_pours = 0
-
-    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
-        return Proposal.none("gives up")
+__all__ = [
+    "BreadthFirstSearch",
+    "GiveUp",
+    "JointGreedy",
+    "PredictiveGreedy",
+    "RandomRetry",
+    "RepeatUnchanged",
+    "SafeCorner",
+]
 
 
 class PredictiveGreedy:

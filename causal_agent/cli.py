@@ -13,11 +13,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, NoReturn
 
 import numpy as np
-
-try:
-    import tyro
-except ImportError:  # the light install (the environment alone): main() says what to install
-    tyro = None  # type: ignore[assignment]
+import tyro
 
 from pouring_env.params import PourParams, sample_params
 from pouring_env.sim import SimConfig, SimulationError, result_record
@@ -145,7 +141,7 @@ def measure_nfull(seeds: int = 6) -> None:
     print(f"counts {counts}; mean {np.mean(counts):.1f}; shipped N_FULL = {N_FULL}")
 
 
-AgentChoice = Literal["v2", "joint", "auto", "per-variable"]
+AgentChoice = Literal["greedy-v2", "causal-v2", "joint", "auto", "per-variable"]
 EXPLAIN_TAG = 41
 """Seed tag of the replications ``explain`` runs (``pouring_env.seeding``)."""
 
@@ -232,21 +228,22 @@ def explain(
     rd: float,
     rv: float | None = None,
     seed: int = 0,
-    agent: AgentChoice = "v2",
+    agent: AgentChoice = "greedy-v2",
     threshold: float = 0.1,
     variables: tuple[Variable, ...] = ("rd", "fu", "rc"),
     weights: Path | None = None,
-    figures: Path = Path("figures"),
+    figures: Path = Path("runs/explain"),
     replications: int = 50,
     workers: int | None = None,
     animation: bool = True,
 ) -> None:
     """Explain a spill by actual causation, propose the retry, check it in the simulator.
 
-    Prints the paper's per-variable analysis (actual cause or not, the alternative), the
-    proposal of the chosen agent, and the original's and the retry's spill rates over
-    ``replications`` fresh pours each (95% Wilson intervals) next to the model's predictions;
-    writes the figures and a side-by-side animation of the spilling pour and the retry.
+    Prints the paper's per-variable analysis (actual cause or not, the alternative) on the
+    shipped ensemble (its members' mean), the proposal of the chosen agent, and the original's
+    and the retry's spill rates over ``replications`` fresh pours each (95% Wilson intervals)
+    next to the model's predictions; writes the figures and a side-by-side animation of the
+    spilling pour and the retry.
 
     Args:
         rc: Target/source capacity, in [0.5, 2.0].
@@ -254,18 +251,20 @@ def explain(
         rd: Target/source rim diameter, in [0.5, 1.5].
         rv: Observed RV; if unset the pour is simulated (seeds seed, seed+1, ... until one spills).
         seed: Seed of the simulated pour and of the replications.
-        agent: Who proposes the retry: "v2" (ExpectedReturnAgent, the agent v2: the expected
-            return of the rest of the episode under the shipped ensemble, within the actual
-            causes), "joint" (JointCausal at 0.05 then 0.1), "auto" (AutoCausal, same
-            thresholds) or "per-variable" (the paper's rule: the first of ``variables`` with an
-            alternative under ``threshold``).
+        agent: Who proposes the retry: "greedy-v2" (the default: the agent v2, the expected
+            return of the rest of the episode under the shipped ensemble, over every
+            parameter's whole range; the sealed benchmark's winner), "causal-v2" (the same within
+            the actual causes' raising regions), "joint" (JointCausal at 0.05 then 0.1), "auto"
+            (AutoCausal, same thresholds) or "per-variable" (the paper's rule: the first of
+            ``variables`` with an alternative under ``threshold``).
         threshold: Spill probability a per-variable alternative must stay below.
         variables: Variables of the per-variable analysis, in order of preference.
-        weights: Model file (default: the shipped weights).
+        weights: A single model file for the analysis and the v1 agents (default: the shipped
+            ensemble's mean).
         figures: Directory for the figures and the animation.
         replications: Pours of the original and of the retry each (0: none, no animation).
         workers: Processes for the replications (default: all cores).
-        animation: Write figures/pour_retry.gif (and its last frame, .png).
+        animation: Write <figures>/pour_retry.gif (and its last frame, .png).
     """
     from causal_agent.agents import AutoCausal, CausalRetryAgent, JointCausal
     from causal_agent.plots import actual_causation_figure, causal_probability_figure
@@ -288,15 +287,22 @@ def explain(
             )
             if spilled:
                 break
+    from causal_agent.expected_return import ExpectedReturnAgent, load_shipped_ensemble
+
+    ensemble = load_shipped_ensemble()
     try:
-        per_variable = CausalRetryAgent.load(weights, variables=variables, threshold=threshold)
+        if weights is not None:
+            per_variable = CausalRetryAgent.load(weights, variables=variables, threshold=threshold)
+        else:  # the analysis of the whole ensemble, not of one member
+            per_variable = CausalRetryAgent(ensemble.mean_model(), variables=variables, threshold=threshold)
     except ValueError as err:
         _fail(str(err))
     assert rv is not None
     trial = FailedTrial(
         rc=params.rc, fu=params.fu, rd=params.rd, rv=rv, spilled=True if spilled is None else spilled
     )
-    print("\nthe paper's per-variable analysis (probabilistic actual causation):")
+    source = weights or "the shipped ensemble (mean of its members)"
+    print(f"\nthe paper's per-variable analysis (probabilistic actual causation) on {source}:")
     explanations = per_variable.explain(trial)
     for name, exp in explanations.items():
         a, alt = exp.analysis, exp.alternative
@@ -314,10 +320,8 @@ def explain(
         if a.extrapolated:
             print("    warning: the trial lies outside the training data's range (extrapolation)")
     rng = np.random.default_rng(seed)
-    if agent == "v2":
-        from causal_agent.expected_return import ExpectedReturnAgent
-
-        policy: Any = ExpectedReturnAgent.load()
+    if agent in ("greedy-v2", "causal-v2"):
+        policy: Any = ExpectedReturnAgent(ensemble, actual_causation=agent == "causal-v2")
     elif agent == "joint":
         policy = JointCausal(per_variable, thresholds=(0.05, 0.1))
     elif agent == "auto":
@@ -342,14 +346,13 @@ def explain(
             pred = proposal.predicted_spill
             pred_s = f"{pred:.3f}" if pred is not None else "n/a"
             print(f"retry:    {_rate(retry_runs[0])}; model P(S | do) = {pred_s}")
-            from pouring_env.task import DEFAULT_CHANGE_COST, DEFAULT_POUR_COST, RetryEpisode
+            from pouring_env.task import TASK_REWARD as R
 
-            change = RetryEpisode(params, rv=rv, spilled=True, spilled_fraction=float("nan")).change(retry)
-            clean = 1.0 - float(np.mean(retry_runs[0])) if retry_runs[0] else float("nan")
+            change = R.change(retry.as_dict(), params.as_dict())
+            spill_rate = float(np.mean(retry_runs[0])) if retry_runs[0] else float("nan")
             print(
-                f"reward of the retry pour (1[no spill] - {DEFAULT_CHANGE_COST} D - {DEFAULT_POUR_COST}, "
-                f"D = {change:.2f}): {clean - DEFAULT_CHANGE_COST * change - DEFAULT_POUR_COST:+.3f} "
-                "on average over the replications"
+                f"reward of the retry pour (1[no spill] - {R.change_cost} D - {R.pour_cost}, "
+                f"D = {change:.2f}): {R.if_clean(change) - spill_rate:+.3f} on average over the replications"
             )
             if animation and orig_runs[0] and retry_runs[0]:
                 from pouring_env.render import RenderError
@@ -370,19 +373,19 @@ def explain(
 
 def fit(
     data: Path = Path("data/train"),
-    out: Path = Path("causal_agent/weights/pouring_nade.pt"),
+    out: Path = Path("runs/models/pouring_nade.pt"),
     dag: Literal["paper", "discovered"] = "paper",
     resamples: int = 1000,
     alpha: float = 0.01,
     family: Literal["gaussian", "mixture"] = "gaussian",
     seed: int = 0,
-    report: Path = Path("benchmarks/results/discovery.json"),
+    report: Path = Path("runs/discovery.json"),
 ) -> None:
     """Discover the DAG (bootstrap PC, DG-LRT, tiers) and fit the per-node estimators.
 
     Args:
-        data: Training dataset directory.
-        out: Model file to write.
+        data: Training dataset (a directory; ``data/train`` is the shipped one, from any directory).
+        out: Model file to write (the shipped weights are in the package: ``causal_agent/weights``).
         dag: Fit the paper's DAG, or the one bootstrap PC discovers.
         resamples: PC bootstrap resamples.
         alpha: PC significance level.
@@ -440,7 +443,7 @@ def fit(
 
 def fit_ensemble(
     data: Path = Path("data/train"),
-    out: Path = Path("causal_agent/weights/pouring_ensemble.pt"),
+    out: Path = Path("runs/models/pouring_ensemble.pt"),
     members: int = 8,
     rows: int | None = None,
     seed: int = 0,
@@ -449,7 +452,7 @@ def fit_ensemble(
     """Fit the agent v2's bootstrap ensemble (paper DAG) and its spill table, in one file.
 
     Args:
-        data: Training dataset directory.
+        data: Training dataset (a directory; ``data/train`` is the shipped one, from any directory).
         out: Ensemble file to write.
         members: Bootstrap members.
         rows: Fit on the first ``rows`` pours by trial index (default: all).
@@ -484,7 +487,107 @@ def fit_ensemble(
     print(f"{members} members fitted on {len(frame)} pours in {seconds:.1f} s; wrote {out}")
 
 
+SuiteName = Literal["val-design", "val-confirm", "sealed-v2"]
+
+
+def load_user_policy(spec: str) -> Any:
+    """A policy from ``module:attribute`` or ``path/to/file.py:attribute`` (an instance, or a
+    class or factory called with no arguments), else from a registered name
+    (``causal_agent.policies``, the agent extra). The current directory is importable, as with
+    ``python -m``."""
+    import importlib
+    import importlib.util
+
+    module_name, sep, attr = spec.partition(":")
+    if not sep:
+        try:
+            from causal_agent.policies import make_policy
+        except ImportError as err:
+            _fail(f"{spec!r} is not module:attribute, and policies by name need the agent extra ({err})")
+        try:
+            return make_policy(spec)
+        except (ValueError, FileNotFoundError, ImportError) as err:
+            _fail(str(err))
+    if module_name.endswith(".py"):
+        path = Path(module_name)
+        if not path.exists():
+            _fail(f"no file {path}")
+        loader = importlib.util.spec_from_file_location(path.stem, path)
+        assert loader is not None and loader.loader is not None
+        module = importlib.util.module_from_spec(loader)
+        sys.modules[path.stem] = module
+        loader.loader.exec_module(module)
+    else:
+        if "" not in sys.path and str(Path.cwd()) not in sys.path:
+            sys.path.insert(0, str(Path.cwd()))
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as err:
+            _fail(f"cannot import {module_name!r}: {err}")
+    try:
+        obj = getattr(module, attr)
+    except AttributeError:
+        _fail(f"{module_name} has no attribute {attr!r}")
+    if isinstance(obj, type) or (callable(obj) and not hasattr(obj, "propose")):
+        obj = obj()  # a class or a factory
+    policy = obj
+    if not callable(getattr(policy, "propose", None)):
+        _fail(f"{spec} is not a retry policy: it has no propose(trial, rng) method")
+    return policy
+
+
+def evaluate(
+    policies: tyro.conf.Positional[tuple[str, ...]],
+    suite: SuiteName = "val-design",
+    n_trials: int | None = None,
+    out: Path = Path("runs"),
+    workers: int | None = None,
+    against: str | None = None,
+) -> None:
+    """Evaluate retry policies on a suite, in the simulator, beside the suite's published rows.
+
+    Prints each policy's row inside the published table (mean return, first-retry success,
+    success within 5, D) with its paired difference to every published row (common random
+    numbers: the same marble arrangements). Resumable: the attempts are appended to
+    ``<out>/<suite>/records.jsonl`` as pours finish, and the same command continues a killed run.
+
+    Args:
+        policies: ``module:attribute`` (a RetryPolicy instance, class or factory; the current
+            directory is importable), ``file.py:attribute``, or a registered name (``greedy-v2``,
+            ``random-rc+fu+rd``: the agent extra).
+        suite: val-design (val spills 1-200), val-confirm (the rest of val), sealed-v2 (test
+            spills after the first 200: the published benchmark); 5 retries each.
+        n_trials: Only the suite's first n scenarios (a quick check; published rows recomputed
+            on those).
+        out: Output directory (records, results.json, results.md under ``<out>/<suite>/``).
+        workers: Simulation processes (default: all cores).
+        against: The policy whose differences the table shows (default: the first).
+    """
+    from pouring_env.evaluation import evaluate as run
+    from pouring_env.records import RecordsCorrupt
+
+    loaded = {}
+    for spec in policies:
+        policy = load_user_policy(spec)
+        name = str(getattr(policy, "name", spec))
+        loaded[name] = policy
+    folder = out / suite
+    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        result = run(loaded, suite, n_trials=n_trials, records=folder / "records.jsonl", workers=workers)
+    except (ValueError, RecordsCorrupt) as err:
+        _fail(str(err))
+    if against is not None and against not in result.stats:
+        _fail(f"--against must be one of {list(result.stats)}, got {against!r}")
+    (folder / "results.json").write_text(json.dumps(result.to_json(), indent=2, default=float) + "\n")
+    table = result.markdown(against)
+    (folder / "results.md").write_text(table)
+    print(table)
+    print(f"records, results.json and results.md in {folder}")
+
+
 COMMANDS: dict[str, Callable[..., Any]] = {
+    "evaluate": evaluate,
     "fit-ensemble": fit_ensemble,
     "pour": pour,
     "generate": generate,
@@ -497,8 +600,6 @@ COMMANDS: dict[str, Callable[..., Any]] = {
 
 def main(args: list[str] | None = None) -> None:
     """The ``pouring-spill`` entry point."""
-    if tyro is None:
-        _fail("pouring-spill needs the agent extra: pip install 'pouring-spill[agent]'")
     tyro.extras.subcommand_cli_from_dict(COMMANDS, prog="pouring-spill", description=__doc__, args=args)
 
 

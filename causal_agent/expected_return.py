@@ -49,17 +49,25 @@ import torch
 from causal_agent.agents import CausalRetryAgent
 from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.pouring import NODE, POURING_VARIABLES, paper_dag, to_model_frame
-from pouring_env.params import PARAM_NAMES, PARAM_RANGES, RV_MAX, ParamName, normalized_changes
+from pouring_env.params import PARAM_NAMES, PARAM_RANGES, RV_MAX, ParamName
 from pouring_env.task import (
-    DEFAULT_CHANGE_COST,
     DEFAULT_MAX_RETRIES,
-    DEFAULT_POUR_COST,
+    TASK_REWARD,
     FailedTrial,
+    PolicyInfo,
     Proposal,
+    Reward,
 )
 
 SHIPPED_ENSEMBLE = "pouring_ensemble.pt"
 SHIPPED_ENSEMBLE_PATH = Path(__file__).parent / "weights" / SHIPPED_ENSEMBLE
+
+
+def load_shipped_ensemble() -> ModelEnsemble:
+    """The shipped ensemble (8 members fitted on ``data/train``, with its spill table)."""
+    return ModelEnsemble.load(SHIPPED_ENSEMBLE_PATH, POURING_VARIABLES)
+
+
 """The shipped ensemble (8 members, all of ``data/train``: ``pouring-spill fit-ensemble``)."""
 
 
@@ -143,7 +151,7 @@ class ExpectedReturnAgent:
         actual_causation: Restrict each parameter to its actual-causation raising region.
         learn: Update the member weights from the episode's pours and look one update ahead;
             False: uniform weights always, value without updates (the ablation).
-        change_cost, pour_cost: The reward's costs (the task's defaults).
+        reward: The task's reward it plans on (``pouring_env.task.Reward``; the task's costs).
         max_retries: Retries assumed left when a trial does not say.
         points: Grid points per parameter of the spill table.
         shortlist: Candidates whose continuation is computed with the updated belief.
@@ -160,8 +168,7 @@ class ExpectedReturnAgent:
         *,
         actual_causation: bool = True,
         learn: bool = True,
-        change_cost: float = DEFAULT_CHANGE_COST,
-        pour_cost: float = DEFAULT_POUR_COST,
+        reward: Reward = TASK_REWARD,
         max_retries: int = DEFAULT_MAX_RETRIES,
         points: int = 25,
         shortlist: int = 32,
@@ -170,19 +177,16 @@ class ExpectedReturnAgent:
         table: SpillTable | None = None,
         name: str | None = None,
     ) -> None:
-        for label, value in (
-            ("change_cost", change_cost),
-            ("pour_cost", pour_cost),
-            ("pessimism", pessimism),
-        ):
-            if not np.isfinite(value) or value < 0:
-                raise ValueError(f"{label} must be finite and >= 0, got {value}")
+        if not isinstance(reward, Reward):
+            raise TypeError(f"reward must be a pouring_env.task.Reward, got {type(reward).__name__}")
+        if not np.isfinite(pessimism) or pessimism < 0:
+            raise ValueError(f"pessimism must be finite and >= 0, got {pessimism}")
         if max_retries < 1 or shortlist < 1:
             raise ValueError(f"max_retries and shortlist must be >= 1, got {max_retries} and {shortlist}")
         self.ensemble = ensemble
         self.actual_causation = actual_causation
         self.learn = learn
-        self.change_cost, self.pour_cost = change_cost, pour_cost
+        self.reward = reward
         self.max_retries = max_retries
         self.shortlist = shortlist
         self.continuation_top = continuation_top
@@ -190,7 +194,7 @@ class ExpectedReturnAgent:
         self.table = table if table is not None else SpillTable.cached(ensemble, points)
         self.explainer = CausalRetryAgent(ensemble.members[0])
         self.name = name or ("causal-v2" if actual_causation else "greedy-v2") + ("" if learn else "-static")
-        self.training_pours = int(ensemble.extra.get("rows", 0)) or None
+        self.info = PolicyInfo(training_pours=int(ensemble.extra.get("rows", 0)) or None)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -253,8 +257,8 @@ class ExpectedReturnAgent:
         mesh = np.meshgrid(*(axes[v] for v in PARAM_NAMES), indexing="ij")
         cand: dict[str, np.ndarray] = {v: m.ravel() for v, m in zip(PARAM_NAMES, mesh, strict=True)}
         original = trial.original or (trial.rc, trial.fu, trial.rd)
-        change = normalized_changes(cand, dict(zip(PARAM_NAMES, original, strict=True))).sum(0)
-        ok_reward = 1.0 - self.change_cost * change - self.pour_cost
+        change = self.reward.change(cand, dict(zip(PARAM_NAMES, original, strict=True)))
+        ok_reward = self.reward.if_clean(change)
         k = trial.retries_left if trial.retries_left is not None else self.max_retries
         k = max(1, k)
         w = self.weights(trial)

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from causal_agent.agents import VariableExplanation
-from causal_agent.core.model import CausalModel
+from causal_agent.core.model import QueryModel
 
 
 def _save(fig: plt.Figure, path: str | Path) -> Path:
@@ -25,7 +25,7 @@ def _save(fig: plt.Figure, path: str | Path) -> Path:
 
 
 def causal_probability_figure(
-    model: CausalModel, path: str | Path, n_mc: int = 4000, n_grid: int = 101
+    model: QueryModel, path: str | Path, n_mc: int = 4000, n_grid: int = 101
 ) -> Path:
     """P(S|do(RC)), P(S|do(FU)), P(S|do(FU,RV)) for RV = 0.25, 1, 1.5, P(S|do(RV)), P(S|do(RD))."""
     fig, axes = plt.subplots(1, 5, figsize=(18, 3.4), sharey=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName
-from pouring_env.task import DEFAULT_MAX_RETRIES, FailedTrial, Proposal, RetryPolicy
+from pouring_env.task import DEFAULT_MAX_RETRIES, FailedTrial, PolicyInfo, Proposal, RetryPolicy
 
 
 class RetryPolicyPredictor:
@@ -87,10 +87,10 @@ class RLRetryPolicy:
         self.action_scaled = action_scaled
         self.max_retries = max_retries
         self.name = name
-        self.training_pours = training_pours
-        self.training_wall_s = training_wall_s
         self.deterministic = deterministic
-        self.stochastic = not deterministic
+        self.info = PolicyInfo(
+            stochastic=not deterministic, training_pours=training_pours, training_wall_s=training_wall_s
+        )
 
     def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
         if not self.deterministic:

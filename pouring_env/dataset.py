@@ -34,6 +34,7 @@ import pyarrow.parquet as pq
 from tqdm.auto import tqdm
 
 from pouring_env.params import PourParams, sample_params
+from pouring_env.paths import dataset_dir
 from pouring_env.seeding import stream
 from pouring_env.sim import SimConfig, SimulationError, result_record, simulate_pour
 
@@ -333,10 +334,15 @@ def migrate_dataset(path: str | Path, n_full: int | None = None) -> int:
 def load_dataset(path: str | Path, verify: bool = True) -> pd.DataFrame:
     """Load every complete shard of a dataset into one DataFrame sorted by trial.
 
+    Args:
+        path: A dataset directory, or a shipped split by name (``"val"``, or ``"data/val"`` from
+            any directory: ``pouring_env.paths.dataset_dir``).
+        verify: Check every shard's checksum.
+
     Raises:
         DatasetError: a shard's checksum disagrees with its sidecar (corrupt file).
     """
-    path = Path(path)
+    path = dataset_dir(path)
     if not (path / MANIFEST).exists():
         raise DatasetError(f"{path} is not a dataset directory (no {MANIFEST})")
     _check_schema(path, json.loads((path / MANIFEST).read_text()))

@@ -1,100 +1,77 @@
-"""The evaluation harness: any ``RetryPolicy`` against the simulator on a set of spill trials.
+"""The evaluation harness: any ``RetryPolicy`` against the simulator on a suite of spill scenarios.
 
-Every retry is judged by running the simulator, never by a learned model. For each policy and
-seed, each spill trial is an episode whose rules are ``pouring_env.task.RetryEpisode`` (the same
-rules as ``PouringSpill-v0``): the policy proposes retry parameters from the failed trial, the
-pour is simulated, and on another spill the policy proposes again from the new outcome, up to
+Every retry is judged by running the simulator, never by a learned model. Each scenario of a
+suite (``pouring_env.suites``) is an episode whose rules are ``pouring_env.task.RetryEpisode``
+(the rules of ``PouringSpill-v0``): the policy proposes retry parameters from the failed pour,
+the pour is simulated, and on another spill the policy proposes again from the new outcome, up to
 ``max_retries``. The env cannot decline a step; here a policy that declines (a proposal without
-parameters) ends its episode as a failure, and a decline at the first retry counts against its
-coverage.
+parameters) ends its episode there.
 
-The simulator seed of a retry depends only on (trial, seed, attempt)
-(``pouring_env.seeding.derive_seed``): every policy faces the same marble arrangements (common
-random numbers). Stochastic policies (``stochastic = True``) run once per seed, the others once.
-With ``records`` given, every proposal and pour is appended to that JSONL file as it finishes,
-so a killed run continues where it stopped when called again with the same file.
+The simulator seed of a retry depends only on (trial, seed, attempt) (``retry_seed``): every
+policy faces the same marble arrangements (common random numbers), including the policies whose
+records ship with the package, so a new policy's row pairs with every published row without
+re-simulating them. A stochastic policy (``PolicyInfo(stochastic=True)``) runs once per seed,
+the others once. With ``records`` given, every attempt is appended to that file as it finishes
+(``pouring_env.records.RecordStore``), so a killed run continues where it stopped when called
+again with the same file. The rows are computed by ``pouring_env.analysis``, the benchmark's one
+analysis.
 
 Example::
 
+    from pouring_env.baselines import RepeatUnchanged
     from pouring_env.evaluation import evaluate
-    results = evaluate({"mine": MyPolicy()}, dataset="data/test", n_trials=20, max_retries=3)
-    print(results["mine"]["first_retry_success"])
+
+    result = evaluate({"repeat": RepeatUnchanged()}, suite="val-design", n_trials=20)
+    print(result.markdown())
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
-from collections.abc import Iterable, Mapping
+import zlib
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final
+from typing import Any
 
 import numpy as np
+import pandas as pd
 from tqdm.auto import tqdm
 
-from pouring_env.dataset import Backend, TrialTask, load_dataset, map_trials
+from pouring_env.analysis import (
+    RESAMPLES,
+    EpisodeOutcome,
+    analyse,
+    bootstrap_mean_ci,
+    outcomes_frame,
+    paired_against,
+    per_trial_returns,
+    policy_row,
+    table_markdown,
+    wilson_interval,
+)
+from pouring_env.dataset import Backend, TrialTask, map_trials
 from pouring_env.params import PourParams
+from pouring_env.records import SEED_SCHEME, AttemptRecord, RecordStore, read_attempts
 from pouring_env.seeding import RETRY_TAG, derive_seed, stream
 from pouring_env.sim import SimConfig
+from pouring_env.suites import Reference, Scenario, Suite, get_suite, spill_scenarios
 from pouring_env.task import (
     DEFAULT_MAX_RETRIES,
-    FailedTrial,
+    TASK_REWARD,
     Proposal,
     RetryEpisode,
     RetryPolicy,
+    Reward,
     Transition,
     is_stochastic,
 )
 
-SEED_SCHEME: Final = 2
-"""Version of the retry-seed derivation written into every record (1: before
-``pouring_env.seeding``, sha256 of "trial/seed/attempt"); records of another scheme are refused."""
 
-
-def wilson_interval(successes: float, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson score interval of a proportion (well behaved near 0 and 1); ``successes`` may
-    be fractional (a rate averaged over seeds, times ``n``)."""
-    if n == 0:
-        return (float("nan"), float("nan"))
-    p = successes / n
-    denom = 1 + z**2 / n
-    centre = (p + z**2 / (2 * n)) / denom
-    half = z * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denom
-    return (float(max(0.0, centre - half)), float(min(1.0, centre + half)))
-
-
-def bootstrap_mean_ci(
-    values: np.ndarray, rng: np.random.Generator, resamples: int = 2000
-) -> tuple[float, float]:
-    """95% percentile-bootstrap interval of the mean."""
-    values = np.asarray(values, dtype=float)
-    if values.size == 0:
-        return (float("nan"), float("nan"))
-    idx = rng.integers(0, values.size, size=(resamples, values.size))
-    means = values[idx].mean(axis=1)
-    return (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
-
-
-@dataclass(frozen=True, slots=True)
-class Scenario:
-    """A first pour that spilled: where an episode starts."""
-
-    trial: int
-    params: PourParams
-    rv: float
-    spilled_fraction: float
-
-
-def spill_scenarios(dataset: str | Path, n_trials: int, skip: int = 0) -> list[Scenario]:
-    """The spill trials of a dataset by trial index, ``skip`` first, then ``n_trials``."""
-    if n_trials < 1 or skip < 0:
-        raise ValueError(f"n_trials must be >= 1 and skip >= 0, got {n_trials} and {skip}")
-    df = load_dataset(Path(dataset))
-    spills = df[df["spilled"]].sort_values("trial").iloc[skip : skip + n_trials]
-    return [
-        Scenario(int(r.trial), PourParams(r.rc, r.fu, r.rd), float(r.rv), float(r.spilled_fraction))
-        for r in spills.itertuples()
-    ]
+def retry_seed(trial: int, seed: int, attempt: int) -> int:
+    """The simulator seed of a retry pour: the same for every policy (common random numbers)."""
+    return derive_seed(trial, seed, attempt, RETRY_TAG)
 
 
 @dataclass
@@ -105,10 +82,10 @@ class Episode:
     seed: int
     trial: int
     rules: RetryEpisode
-    attempts: list[dict[str, Any]] = field(default_factory=list)
+    attempts: list[AttemptRecord] = field(default_factory=list)
     declined: bool = False
-    first_trial: FailedTrial = field(init=False)
-    """the first pour as the policy saw it at the first retry"""
+    first_trial: Any = field(init=False)
+    """the first pour as the policy saw it at the first retry (a ``FailedTrial``)"""
 
     def __post_init__(self) -> None:
         self.first_trial = self.rules.failed_trial()
@@ -117,16 +94,38 @@ class Episode:
     def done(self) -> bool:
         return self.declined or self.rules.done
 
-    def apply(self, rec: dict[str, Any]) -> None:
-        """Account one attempt's record (a decline, or a pour and its outcome)."""
-        self.attempts.append(rec)
-        if rec["declined"]:
+    def apply(self, rec: AttemptRecord) -> AttemptRecord:
+        """Account one attempt (a decline, or a pour and its outcome); returns it with the reward
+        of this version's rules (not the file's)."""
+        if rec.declined:
             self.declined = True
-            return
-        rec["reward"] = _account(self.rules, rec).reward  # from this version's rules, not the file
+        else:
+            rec = dataclasses.replace(rec, reward=_account(self.rules, rec).reward)
+        self.attempts.append(rec)
+        return rec
 
-    def return_under(self, change_cost: float, pour_cost: float) -> float:
-        """The episode's return had the reward used other costs: its recorded pours replayed
+    @property
+    def episode_return(self) -> float:
+        return float(sum(a.reward for a in self.attempts))
+
+    def outcome(self) -> EpisodeOutcome:
+        """What the analysis needs of this episode."""
+        first = self.attempts[0] if self.attempts else None
+        return EpisodeOutcome(
+            policy=self.policy,
+            seed=self.seed,
+            trial=self.trial,
+            episode_return=self.episode_return,
+            first_clean=first is not None and first.clean,
+            fixed=any(a.clean for a in self.attempts),
+            first_change=float(first.change) if first is not None and not first.declined else 0.0,
+            pours=sum(a.poured for a in self.attempts),
+            declined_first=first is not None and first.declined,
+            attempted=first is not None,
+        )
+
+    def return_under(self, reward: Reward) -> float:
+        """The episode's return had the task used another reward: its recorded pours replayed
         through the same rules (exact for policies that do not read the reward)."""
         first = self.first_trial
         rules = RetryEpisode(
@@ -136,51 +135,93 @@ class Episode:
             spilled_fraction=first.spilled_fraction,
             max_retries=self.rules.max_retries,
             correct=self.rules.correct,
-            change_cost=change_cost,
-            pour_cost=pour_cost,
+            reward=reward,
         )
-        return sum(_account(rules, rec).reward for rec in self.attempts if not rec["declined"])
+        return sum(_account(rules, rec).reward for rec in self.attempts if not rec.declined)
 
 
-def _account(rules: RetryEpisode, rec: dict[str, Any]) -> Transition:
+def _account(rules: RetryEpisode, rec: AttemptRecord) -> Transition:
     """One retry pour's record through the episode rules."""
-    params = PourParams(rec["rc"], rec["fu"], rec["rd"])
-    if rec.get("invalid", False):  # a SimulationError ends the episode, as in the env
+    params = PourParams(rec.rc, rec.fu, rec.rd)
+    if rec.invalid:  # a SimulationError ends the episode, as in the env
         return rules.abort(params)
-    return rules.record(
-        params, spilled=not rec["success"], spilled_fraction=rec["spilled_fraction"], rv=rec["rv"]
-    )
+    return rules.record(params, spilled=rec.spilled, spilled_fraction=rec.spilled_fraction, rv=rec.rv)
 
 
-def retry_seed(trial: int, seed: int, attempt: int) -> int:
-    """The simulator seed of a retry pour: the same for every policy (common random numbers)."""
-    return derive_seed(trial, seed, attempt, RETRY_TAG)
+def new_episodes(
+    policies: Mapping[str, RetryPolicy],
+    scenarios: Sequence[Scenario],
+    max_retries: int,
+    seeds: int | Mapping[str, int],
+    reward: Reward = TASK_REWARD,
+) -> dict[tuple[str, int, int], Episode]:
+    """Every (policy, seed, trial) episode, not started: a stochastic policy gets ``seeds``
+    episodes per scenario (a mapping: per policy name), the others one."""
+    episodes: dict[tuple[str, int, int], Episode] = {}
+    for name, policy in policies.items():
+        k = seeds.get(name, 1) if isinstance(seeds, Mapping) else seeds
+        for seed in range(k if is_stochastic(policy) else 1):
+            for sc in scenarios:
+                rules = RetryEpisode(
+                    sc.params,
+                    rv=sc.rv,
+                    spilled=True,
+                    spilled_fraction=sc.spilled_fraction,
+                    max_retries=max_retries,
+                    reward=reward,
+                )
+                episodes[(name, seed, sc.trial)] = Episode(name, seed, sc.trial, rules)
+    return episodes
 
 
-def read_jsonl(path: Path) -> list[dict[str, Any]]:
-    """The records of a JSONL file appended to as work finishes (none if it does not exist); a
-    line cut by a kill is skipped, so its work is simply redone."""
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue
-    return out
+def resume(episodes: Mapping[tuple[str, int, int], Episode], records: Iterable[AttemptRecord]) -> int:
+    """Replay stored attempts into their episodes (in order; others ignored); returns how many."""
+    n = 0
+    for rec in records:
+        ep = episodes.get((rec.policy, rec.seed, rec.trial))
+        if ep is not None and not ep.done and rec.attempt == len(ep.attempts) + 1:
+            ep.apply(rec)
+            n += 1
+    return n
 
 
-def _load_records(path: Path) -> list[dict[str, Any]]:
-    out = read_jsonl(path)
-    for rec in out:
-        if rec.get("seed_scheme", 1) != SEED_SCHEME:
-            raise ValueError(
-                f"{path} holds records of seed scheme {rec.get('seed_scheme', 1)}, this version "
-                f"writes {SEED_SCHEME}: the marble arrangements differ, so they cannot be resumed; "
-                "use another records file (or out_dir)"
-            )
-    return out
+def episodes_from_records(
+    records: str | Path | Iterable[AttemptRecord],
+    scenarios: Sequence[Scenario],
+    max_retries: int,
+    names: Sequence[str] | None = None,
+) -> list[Episode]:
+    """The episodes a records file holds on ``scenarios`` (of ``names``, default all), rebuilt
+    without their policies: what the analysis of a finished run reads. Episodes in the order
+    of the policies' first records (or of ``names``), then seed, then scenario.
+
+    Raises:
+        ValueError: an episode of the file is unfinished (its run has not ended).
+    """
+    recs = list(read_attempts(RecordStore(records))) if isinstance(records, str | Path) else list(records)
+    by_trial = {sc.trial: sc for sc in scenarios}
+    order = list(names) if names is not None else list(dict.fromkeys(r.policy for r in recs))
+    seeds: dict[str, set[int]] = {}
+    for r in recs:
+        if r.policy in order and r.trial in by_trial:
+            seeds.setdefault(r.policy, set()).add(r.seed)
+    episodes: dict[tuple[str, int, int], Episode] = {}
+    for name in order:
+        for seed in sorted(seeds.get(name, ())):
+            for sc in scenarios:
+                rules = RetryEpisode(
+                    sc.params,
+                    rv=sc.rv,
+                    spilled=True,
+                    spilled_fraction=sc.spilled_fraction,
+                    max_retries=max_retries,
+                )
+                episodes[(name, seed, sc.trial)] = Episode(name, seed, sc.trial, rules)
+    resume(episodes, recs)
+    unfinished = [key for key, ep in episodes.items() if not ep.done]
+    if unfinished:
+        raise ValueError(f"{len(unfinished)} episodes are unfinished in the records (first: {unfinished[0]})")
+    return list(episodes.values())
 
 
 def run_episodes(
@@ -188,7 +229,7 @@ def run_episodes(
     scenarios: Iterable[Scenario],
     *,
     max_retries: int = DEFAULT_MAX_RETRIES,
-    seeds: int = 3,
+    seeds: int | Mapping[str, int] = 3,
     records: str | Path | None = None,
     workers: int | None = None,
     backend: Backend = "process",
@@ -199,165 +240,327 @@ def run_episodes(
 
     Args:
         policies: Name -> policy.
-        scenarios: Where episodes start (``spill_scenarios``).
+        scenarios: Where episodes start (``Suite.scenarios``, ``spill_scenarios``).
         max_retries: Retries per episode.
-        seeds: Episodes per scenario for a stochastic policy (deterministic ones run once).
-        records: JSONL file to append to and resume from (None: keep nothing).
+        seeds: Episodes per scenario of a stochastic policy (a mapping: per policy name, 1 for
+            the names it lacks); deterministic ones run once.
+        records: JSON-lines file to append to and resume from (None: keep nothing).
         workers, backend: As for dataset generation (``pouring_env.dataset.map_trials``).
         config: Simulator settings (default: the shipped ones).
+        progress: Show a progress bar per retry.
     """
     scenarios = list(scenarios)
     config = config or SimConfig()
-    episodes: dict[tuple[str, int, int], Episode] = {}
-    for name, policy in policies.items():
-        for seed in range(seeds if is_stochastic(policy) else 1):
-            for sc in scenarios:
-                rules = RetryEpisode(
-                    sc.params,
-                    rv=sc.rv,
-                    spilled=True,
-                    spilled_fraction=sc.spilled_fraction,
-                    max_retries=max_retries,
-                )
-                episodes[(name, seed, sc.trial)] = Episode(name, seed, sc.trial, rules)
-    path = Path(records) if records is not None else None
-    for rec in _load_records(path) if path is not None else []:  # resume
-        ep = episodes.get((rec["policy"], rec["seed"], rec["trial"]))
-        if ep is not None and not ep.done and rec["attempt"] == len(ep.attempts) + 1:
-            ep.apply(rec)
+    episodes = new_episodes(policies, scenarios, max_retries, seeds)
+    store = RecordStore(records) if records is not None else None
+    if store is not None:
+        resume(episodes, read_attempts(store))
+    todo = sum(not ep.done for ep in episodes.values())
+    if store is None or todo == 0:
+        return _run(policies, episodes, max_retries, None, workers, backend, config, progress)
+    with store:
+        return _run(policies, episodes, max_retries, store, workers, backend, config, progress)
 
-    sink = path.open("a") if path is not None else None
-    try:
-        for attempt in range(1, max_retries + 1):
-            active = [ep for ep in episodes.values() if not ep.done and len(ep.attempts) == attempt - 1]
-            if not active:
-                continue
-            tasks: list[TrialTask] = []
-            pending: dict[int, tuple[Episode, dict[str, Any], Proposal]] = {}
-            for ep in active:
-                trial = ep.rules.failed_trial()
-                prop: Proposal = policies[ep.policy].propose(trial, stream(ep.seed, ep.trial, attempt))
-                base = {
-                    "policy": ep.policy,
-                    "seed": ep.seed,
-                    "trial": ep.trial,
-                    "attempt": attempt,
-                    "seed_scheme": SEED_SCHEME,
-                }
-                if prop.params is None:
-                    rec = {**base, "declined": True, "success": False, "reason": prop.reason}
-                    ep.apply(rec)
-                    if sink:
-                        sink.write(json.dumps(rec) + "\n")
-                    continue
-                key = len(tasks)
-                params = ep.rules.retry_params(prop.params)
-                tasks.append(TrialTask(key, params, retry_seed(ep.trial, ep.seed, attempt), config))
-                pending[key] = (ep, base, prop)
-            if sink:
-                sink.flush()
-            bar = tqdm(total=len(tasks), desc=f"retry {attempt}", unit="pour", disable=not progress)
-            for out in map_trials(tasks, workers, backend):
-                ep, base, prop = pending[out["trial"]]
-                assert prop.params is not None
-                before = ep.rules.failed_trial()
-                valid = "invalid_reason" not in out
-                rec = {
-                    **base,
-                    "declined": False,
-                    "invalid": not valid,
-                    "success": bool(valid and not out["spilled"]),
-                    "rc": prop.params["rc"],
-                    "fu": prop.params["fu"],
-                    "rd": prop.params["rd"],
-                    "rv": float(out.get("rv", before.rv)),
-                    "spilled_fraction": float(out.get("spilled_fraction", float("nan"))),
-                    "wall_s": float(out.get("wall_time_s", float("nan"))),
-                    "changed": list(prop.changed),
-                    # D, the reward's change: summed over RC, FU, RD, against the episode's first pour
-                    "change": ep.rules.change(PourParams.from_mapping(prop.params)),
-                    "predicted_spill": prop.predicted_spill,
-                    "reason": prop.reason,
-                }
-                ep.apply(rec)
+
+def _run(
+    policies: Mapping[str, RetryPolicy],
+    episodes: dict[tuple[str, int, int], Episode],
+    max_retries: int,
+    sink: RecordStore | None,
+    workers: int | None,
+    backend: Backend,
+    config: SimConfig,
+    progress: bool,
+) -> list[Episode]:
+    for attempt in range(1, max_retries + 1):
+        active = [ep for ep in episodes.values() if not ep.done and len(ep.attempts) == attempt - 1]
+        if not active:
+            continue
+        tasks: list[TrialTask] = []
+        pending: dict[int, tuple[Episode, Proposal]] = {}
+        for ep in tqdm(active, desc=f"retry {attempt}: proposals", unit="episode", disable=not progress):
+            prop: Proposal = policies[ep.policy].propose(
+                ep.rules.failed_trial(), stream(ep.seed, ep.trial, attempt)
+            )
+            if prop.params is None:
+                rec = ep.apply(
+                    AttemptRecord(
+                        policy=ep.policy,
+                        seed=ep.seed,
+                        trial=ep.trial,
+                        attempt=attempt,
+                        declined=True,
+                        reason=prop.reason,
+                    )
+                )
                 if sink:
-                    sink.write(json.dumps(rec) + "\n")
-                    sink.flush()
-                bar.update(1)
-            bar.close()
-    finally:
-        if sink:
-            sink.close()
+                    sink.append(rec.to_json())
+                continue
+            key = len(tasks)
+            params = ep.rules.retry_params(prop.params)
+            tasks.append(TrialTask(key, params, retry_seed(ep.trial, ep.seed, attempt), config))
+            pending[key] = (ep, prop)
+        bar = tqdm(total=len(tasks), desc=f"retry {attempt}: pours", unit="pour", disable=not progress)
+        for out in map_trials(tasks, workers, backend):
+            ep, prop = pending[out["trial"]]
+            assert prop.params is not None
+            before = ep.rules.failed_trial()
+            valid = "invalid_reason" not in out
+            rec = ep.apply(
+                AttemptRecord(
+                    policy=ep.policy,
+                    seed=ep.seed,
+                    trial=ep.trial,
+                    attempt=attempt,
+                    declined=False,
+                    invalid=not valid,
+                    spilled=bool(valid and out["spilled"]),
+                    rc=prop.params["rc"],
+                    fu=prop.params["fu"],
+                    rd=prop.params["rd"],
+                    rv=float(out.get("rv", before.rv)),
+                    spilled_fraction=float(out.get("spilled_fraction", float("nan"))),
+                    wall_s=float(out.get("wall_time_s", float("nan"))),
+                    changed=tuple(prop.changed),
+                    change=ep.rules.change(PourParams.from_mapping(prop.params)),
+                    predicted_spill=prop.predicted_spill,
+                    reason=prop.reason,
+                )
+            )
+            if sink:
+                sink.append(rec.to_json())
+            bar.update(1)
+        bar.close()
     return list(episodes.values())
 
 
-def _measured(attempt: dict[str, Any]) -> bool:
-    return bool(np.isfinite(attempt.get("wall_s", np.nan)))
+def decision_calibration(episodes: Iterable[Episode]) -> dict[str, Any] | None:
+    """A policy's own predicted spill probability at the retries it chose, against the spills
+    observed there (a model is optimistic where its decisions put it: the optimizer's curse);
+    None when it predicts nothing."""
+    pours = [a for ep in episodes for a in ep.attempts if not a.declined and a.predicted_spill is not None]
+    if not pours:
+        return None
+    spilled = sum(not a.clean for a in pours)
+    n = len(pours)
+    return {
+        "pours": n,
+        "mean_predicted": float(np.mean([a.predicted_spill for a in pours])),
+        "observed": {
+            "rate": spilled / n,
+            "successes": spilled,
+            "n": n,
+            "trials": n,
+            "ci": wilson_interval(spilled, n),
+        },
+    }
 
 
-def summarize(
-    episodes: list[Episode], max_retries: int, names: Iterable[str] | None = None
-) -> dict[str, Any]:
-    """Metrics per policy: coverage, success within k, first-retry success (95% bootstrap
-    intervals), the mean normalized change of the first retry (sum over RC, FU, RD), the mean
-    episode return under the episode's reward, simulator calls and the pours' wall time."""
-    rng = np.random.default_rng(0)
-    names = list(names) if names is not None else list(dict.fromkeys(ep.policy for ep in episodes))
-    results: dict[str, Any] = {}
-    for name in names:
-        eps = [ep for ep in episodes if ep.policy == name]
-        if not eps:
-            continue
-        first = [ep.attempts[0] if ep.attempts else None for ep in eps]
-        covered = np.array([a is not None and not a["declined"] for a in first], dtype=float)
-        success_k = {}
-        for k in range(1, max_retries + 1):
-            s = np.array([any(a["success"] for a in ep.attempts[:k]) for ep in eps], dtype=float)
-            success_k[k] = {"rate": float(s.mean()), "ci": bootstrap_mean_ci(s, rng)}
-        first_ok = np.array([a is not None and a["success"] for a in first], dtype=float)
-        given = first_ok[covered == 1]
-        changes = np.array([a["change"] for a in first if a is not None and not a["declined"]])
-        poured = [a for ep in eps for a in ep.attempts if not a["declined"]]
-        returns = np.array([sum(a.get("reward", 0.0) for a in ep.attempts) for ep in eps])
-        results[name] = {
-            "episodes": len(eps),
-            "coverage": {"rate": float(covered.mean()), "ci": bootstrap_mean_ci(covered, rng)},
-            "first_retry_success": {"rate": float(first_ok.mean()), "ci": bootstrap_mean_ci(first_ok, rng)},
-            "first_retry_success_given_proposal": float(given.mean()) if given.size else None,
-            "success_within_k": success_k,
-            "mean_normalized_change": float(changes.mean()) if changes.size else None,
-            "mean_return": float(returns.mean()),
-            "simulator_calls_evaluation": len(poured),
-            "pours_wall_s": sum(a["wall_s"] for a in poured if _measured(a)),
-            "pours_unmeasured": sum(1 for a in poured if not _measured(a)),
-            "proposals": sum(len(ep.attempts) for ep in eps),
+def outcomes(episodes: Iterable[Episode]) -> pd.DataFrame:
+    """The episodes' outcomes as the analysis's table (``pouring_env.analysis.OUTCOME_COLUMNS``)."""
+    return outcomes_frame(ep.outcome() for ep in episodes)
+
+
+@dataclass
+class Evaluation:
+    """What ``evaluate`` measured, and how it compares with the suite's published rows.
+
+    Attributes:
+        suite: The suite run.
+        trials: The scenarios' trials (the suite's, or the first ``n_trials``).
+        episodes: Every episode, with its attempts.
+        stats: The evaluated policies' rows (``pouring_env.analysis.analyse``), with paired
+            differences between them.
+        published: The published policies' rows on the same trials (None when the suite ships
+            no reference).
+        versus_published: Evaluated policy -> published policy -> its paired difference (the
+            evaluated one minus the published one).
+    """
+
+    suite: Suite
+    trials: list[int]
+    episodes: list[Episode]
+    stats: dict[str, Any]
+    published: dict[str, Any] | None = None
+    versus_published: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @property
+    def names(self) -> list[str]:
+        return [n for n in self.stats if not n.startswith("_")]
+
+    def outcomes(self) -> pd.DataFrame:
+        return outcomes(self.episodes)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "suite": self.suite.name,
+            "max_retries": self.suite.max_retries,
+            "trials": len(self.trials),
+            "full_suite": self.published is not None and self.published.get("_full_suite", False),
+            "policies": self.stats,
+            "published": self.published,
+            "versus_published": self.versus_published,
         }
-    return results
+
+    def markdown(self, against: str | None = None) -> str:
+        """The evaluated rows inside the published table, best mean return first; the difference
+        column is ``against`` (default: the first evaluated policy) minus each row."""
+        k = self.suite.max_retries
+        mine = against or self.names[0]
+        rows: dict[str, Any] = {n: self.stats[n] for n in self.names}
+        diffs: dict[str, Any] = {n: d for n, d in self.stats[mine]["paired"].items()}
+        for n, s in (self.published or {}).items():
+            if n.startswith("_") or n in rows:
+                continue
+            rows[f"{n} (published)"] = s
+            if n in self.versus_published.get(mine, {}):
+                diffs[f"{n} (published)"] = self.versus_published[mine][n]
+        head = (
+            f"{self.suite.name}: {len(self.trials)} spill scenarios ({self.suite.description}), "
+            f"up to {k} retries\n\n"
+        )
+        return head + table_markdown(rows, k, mine, diffs)
+
+
+def published_rows(
+    reference: Reference, trials: Sequence[int], max_retries: int, resamples: int = RESAMPLES
+) -> dict[str, Any]:
+    """The published policies' rows on ``trials``: the published numbers themselves on the whole
+    suite, else recomputed from the published records on those trials (each return's bootstrap
+    with its own generator, seeded by the policy's name)."""
+    if list(trials) == list(reference.summary["trials"]):
+        rows = {
+            n: {k: v for k, v in s.items() if k != "paired"} for n, s in reference.summary["policies"].items()
+        }
+        return {**rows, "_full_suite": True}
+    table = reference.outcomes[reference.outcomes["trial"].isin(set(trials))]
+    out: dict[str, Any] = {"_full_suite": False}
+    for n in reference.names:
+        r = per_trial_returns(table, n, trials)
+        rng = np.random.default_rng([0, zlib.crc32(n.encode())])
+        rows_n = table[table["policy"] == n]
+        out[n] = {"mean_return": float(r.mean()), "return_ci": bootstrap_mean_ci(r, rng, resamples)}
+        out[n].update(policy_row(rows_n, max_retries))
+    return out
 
 
 def evaluate(
     policies: Mapping[str, RetryPolicy],
-    dataset: str | Path = "data/test",
-    n_trials: int = 100,
-    skip: int = 0,
-    max_retries: int = DEFAULT_MAX_RETRIES,
-    seeds: int = 3,
+    suite: str | Suite = "val-design",
+    *,
+    n_trials: int | None = None,
     records: str | Path | None = None,
     workers: int | None = None,
     backend: Backend = "process",
     progress: bool = True,
-) -> dict[str, Any]:
-    """Run the policies on the first ``n_trials`` spill trials of ``dataset`` (after ``skip``)
-    and return ``summarize``'s metrics per policy name."""
-    scenarios = spill_scenarios(dataset, n_trials, skip)
+    compare: bool = True,
+    resamples: int = RESAMPLES,
+) -> Evaluation:
+    """Run policies on a suite and analyse them as the benchmark does, beside its published rows.
+
+    Args:
+        policies: Name -> policy (``RetryPolicy``).
+        suite: A suite name (``pouring_env.suites.SUITES``) or a ``Suite``.
+        n_trials: Only the suite's first ``n_trials`` scenarios (a quick check; the published
+            rows are then recomputed on those too).
+        records: JSON-lines file of the attempts, appended to and resumed from.
+        workers, backend: Where the pours run (``pouring_env.dataset.map_trials``).
+        progress: Progress bars.
+        compare: Pair each policy with the suite's published rows (common random numbers).
+        resamples: Bootstrap resamples.
+
+    Raises:
+        ValueError: an unknown suite, or ``n_trials`` out of range.
+    """
+    if not policies:
+        raise ValueError("policies must name at least one policy")
+    suite = get_suite(suite)
+    scenarios = suite.scenarios(n_trials)
     episodes = run_episodes(
         policies,
         scenarios,
-        max_retries=max_retries,
-        seeds=seeds,
+        max_retries=suite.max_retries,
+        seeds=suite.seeds,
         records=records,
         workers=workers,
         backend=backend,
         progress=progress,
     )
-    return summarize(episodes, max_retries, policies)
+    trials = [sc.trial for sc in scenarios]
+    table = outcomes(episodes)
+    stats = analyse(table, list(policies), trials, suite.max_retries, resamples=resamples)
+    result = Evaluation(suite, trials, episodes, stats)
+    reference = suite.reference() if compare else None
+    if reference is not None:
+        result.published = published_rows(reference, trials, suite.max_retries, resamples)
+        result.versus_published = {
+            n: paired_against(table, n, reference.outcomes, reference.names, trials, resamples=resamples)
+            for n in policies
+        }
+    return result
+
+
+def build_reference(
+    suite: str | Suite,
+    records: str | Path,
+    names: Sequence[str] | None = None,
+    *,
+    out_dir: Path | None = None,
+    source: Mapping[str, Any] | None = None,
+    decisions: Sequence[str] = (),
+    families: Mapping[str, tuple[str, ...]] | None = None,
+    resamples: int = RESAMPLES,
+) -> Reference:
+    """Write a suite's reference (what ``Suite.reference`` loads) from a finished run's records:
+    the episode outcomes of ``names`` (default: every policy of the file) on the whole suite, and
+    their rows (``analyse``, seed 0, in ``names`` order: the same numbers as the run's own
+    results from the same records), with the decision rule for each agent of ``decisions``.
+
+    Raises:
+        ValueError: a policy's episodes are unfinished, or missing on some scenarios.
+    """
+    from pouring_env.analysis import decide
+    from pouring_env.paths import REFERENCE_DIR
+    from pouring_env.suites import load_reference, reference_paths
+
+    suite = get_suite(suite)
+    scenarios = suite.scenarios()
+    episodes = episodes_from_records(records, scenarios, suite.max_retries, names)
+    table = outcomes(episodes)
+    order = list(names) if names is not None else list(dict.fromkeys(table["policy"]))
+    trials = [sc.trial for sc in scenarios]
+    stats = analyse(table, order, trials, suite.max_retries, resamples=resamples)
+    summary: dict[str, Any] = {
+        "suite": suite.name,
+        "max_retries": suite.max_retries,
+        "trials": trials,
+        "resamples": resamples,
+        "source": dict(source or {}),
+        "policies": stats,
+        "decisions": {agent: decide(stats, agent, dict(families or {})) for agent in decisions},
+    }
+    folder = out_dir or REFERENCE_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    table_path, summary_path = reference_paths(suite.name, folder)
+    table.to_parquet(table_path, index=False)
+    summary_path.write_text(json.dumps(summary, indent=1, default=float) + "\n")
+    load_reference.cache_clear()
+    return Reference(suite.name, table, summary)
+
+
+__all__ = [
+    "SEED_SCHEME",
+    "Episode",
+    "Evaluation",
+    "Scenario",
+    "bootstrap_mean_ci",
+    "build_reference",
+    "decision_calibration",
+    "episodes_from_records",
+    "evaluate",
+    "outcomes",
+    "retry_seed",
+    "run_episodes",
+    "spill_scenarios",
+    "wilson_interval",
+]

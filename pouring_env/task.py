@@ -11,9 +11,12 @@ Users plug in their own by implementing it (a Protocol: no base class needed)::
         def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
             return Proposal.change(trial, rd=min(1.5, trial.rd + 0.2), reason="wider target")
 
-Optional attributes a policy may declare, read by the evaluation harness: ``stochastic``
-(bool, default False: run once per seed only when True), ``training_pours`` (simulator calls its
-training spent) and ``training_wall_s``.
+What a policy may declare about itself beyond ``propose`` lives in one typed place, a
+``PolicyInfo`` in its ``info`` attribute (whether it samples, what its training cost); a policy
+without one is deterministic with no training recorded.
+
+``Reward`` is the task's reward, the one definition of its costs and of D: the env, the
+evaluation harness and the agents that plan on it all read it.
 
 ``RetryEpisode`` holds the episode rules (which variables a retry may change, the reward,
 termination and truncation, the observation): ``PouringSpill-v0`` and the evaluation harness
@@ -36,6 +39,77 @@ DEFAULT_CHANGE_COST: Final = 0.5
 """Reward per unit of summed normalized change: changing a container or the fill costs something."""
 DEFAULT_POUR_COST: Final = 0.1
 """Reward lost by every retry pour, successful or not: pours take time."""
+
+
+@dataclass(frozen=True, slots=True)
+class Reward:
+    """The reward of every retry pour, and D, the change it charges for::
+
+        r = 1[no spill] - change_cost * D - pour_cost,   D = sum over RC, FU, RD of |new - original| / range
+
+    D is always taken against the episode's first pour (the original), so it lies in [0, 3].
+
+    Args:
+        change_cost: Reward lost per unit of D.
+        pour_cost: Reward lost by every retry pour, successful or not.
+    """
+
+    change_cost: float = DEFAULT_CHANGE_COST
+    pour_cost: float = DEFAULT_POUR_COST
+
+    def __post_init__(self) -> None:
+        for name in ("change_cost", "pour_cost"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be finite and >= 0, got {value}")
+
+    @staticmethod
+    def change(params: Mapping[Any, Any], original: Mapping[Any, Any]) -> Any:
+        """D of ``params`` against ``original`` (floats, or arrays of candidates: broadcast)."""
+        d = normalized_changes(params, original).sum(0)
+        return float(d) if np.ndim(d) == 0 else d
+
+    def if_clean(self, change: Any) -> Any:
+        """The reward of a pour with change D that does not spill (a spilling one earns 1 less)."""
+        return 1.0 - self.change_cost * change - self.pour_cost
+
+    def __call__(self, spilled: bool, change: float) -> float:
+        """The reward of one retry pour."""
+        return float(not spilled) - self.change_cost * change - self.pour_cost
+
+
+TASK_REWARD: Final = Reward()
+"""The task's reward with its default costs: what ``PouringSpill-v0`` and every benchmark use."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PolicyInfo:
+    """What a retry policy declares about itself (its ``info`` attribute; all optional).
+
+    Args:
+        stochastic: Its proposals depend on the rng: the harness runs it once per seed (else once).
+        training_pours: Simulator pours its training used (None: not recorded).
+        training_wall_s: Wall time of that training, in seconds.
+    """
+
+    stochastic: bool = False
+    training_pours: int | None = None
+    training_wall_s: float | None = None
+
+
+def policy_info(policy: object) -> PolicyInfo:
+    """A policy's ``PolicyInfo`` (the default one when it declares none).
+
+    Raises:
+        TypeError: its ``info`` is not a ``PolicyInfo``.
+    """
+    info = getattr(policy, "info", None)
+    if info is None:
+        return PolicyInfo()
+    if not isinstance(info, PolicyInfo):
+        raise TypeError(f"{type(policy).__name__}.info must be a PolicyInfo, got {type(info).__name__}")
+    return info
+
 
 OBSERVATION_FIELDS: Final = (
     "original_rc",
@@ -167,10 +241,20 @@ class Proposal:
         return cls(None, (), reason)
 
     def normalized_change(self, trial: FailedTrial) -> float:
-        """Sum over parameters of |new - old| / range (0 when there is no proposal)."""
+        """D of the proposal: against the episode's original pour (``trial.original``; the trial's
+        own parameters when it is the first pour), as the reward measures it; 0 without a proposal."""
         if self.params is None:
             return 0.0
-        return float(normalized_changes(self.params, trial.params()).sum())
+        original = dict(zip(PARAM_NAMES, trial.original or (trial.rc, trial.fu, trial.rd), strict=True))
+        return float(Reward.change(self.params, original))
+
+    def step_change(self, trial: FailedTrial) -> float:
+        """The size of the step from ``trial``'s own parameters (the last pour), summed over
+        RC, FU, RD: what the paper's per-variable agent minimises. Not the reward's D, which is
+        against the original (``normalized_change``); the two agree at the first retry."""
+        if self.params is None:
+            return 0.0
+        return float(Reward.change(self.params, trial.params()))
 
 
 @runtime_checkable
@@ -183,8 +267,8 @@ class RetryPolicy(Protocol):
 
 
 def is_stochastic(policy: object) -> bool:
-    """Whether a policy declares itself stochastic (``stochastic = True``); default False."""
-    return bool(getattr(policy, "stochastic", False))
+    """Whether a policy declares itself stochastic (``PolicyInfo.stochastic``); default False."""
+    return policy_info(policy).stochastic
 
 
 class Transition(NamedTuple):
@@ -201,22 +285,17 @@ class Transition(NamedTuple):
 class RetryEpisode:
     """The rules of one corrective episode, after its first pour.
 
-    Args:
-        original: The first pour's parameters.
-        rv, spilled, spilled_fraction: Its observed outcome.
-        max_retries: Retries allowed; truncated after that many.
-        correct: The variables a retry may change; the others keep their original values.
-        change_cost: Weight of the change penalty in the reward.
-        pour_cost: What every retry pour costs.
-
-    Reward of every retry pour (the task: the least change that prevents the spill, in few pours)::
-
-        r = 1[no spill] - change_cost * D - pour_cost,   D = sum over RC, FU, RD of |new - original| / range
-
-    D is taken against the episode's first pour, so it lies in [0, 3] (variables outside
-    ``correct`` keep their original values and add nothing). Terminated when a retry does not
-    spill; truncated when ``max_retries`` retries have failed. The episode return is the
-    retry benchmark's primary metric.
+       Args:
+           original: The first pour's parameters.
+           rv, spilled, spilled_fraction: Its observed outcome.
+           max_retries: Retries allowed; truncated after that many.
+           correct: The variables a retry may change; the others keep their original values.
+           reward: The reward of every retry pour (``Reward``: the least change that prevents the
+               spill, in few pours); D against the episode's first pour, so variables outside
+               ``correct`` keep their original values and add nothing.
+    Terminated when a retry does not
+       spill; truncated when ``max_retries`` retries have failed. The episode return is the
+       retry benchmark's primary metric.
     """
 
     original: PourParams
@@ -225,8 +304,7 @@ class RetryEpisode:
     spilled_fraction: float
     max_retries: int = DEFAULT_MAX_RETRIES
     correct: tuple[ParamName, ...] = PARAM_NAMES
-    change_cost: float = DEFAULT_CHANGE_COST
-    pour_cost: float = DEFAULT_POUR_COST
+    reward: Reward = TASK_REWARD
     last: PourParams = field(init=False)
     history: list[PastPour] = field(init=False, default_factory=list)
     """pours before ``last``, oldest first"""
@@ -242,10 +320,8 @@ class RetryEpisode:
             raise ValueError(
                 f"correct must be a non-empty subset of {list(PARAM_NAMES)}, got {list(self.correct)}"
             )
-        for name in ("change_cost", "pour_cost"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be finite and >= 0, got {value}")
+        if not isinstance(self.reward, Reward):
+            raise TypeError(f"reward must be a Reward, got {type(self.reward).__name__}")
         self.correct = tuple(n for n in PARAM_NAMES if n in self.correct)
         self.last = self.original
         self.retries_left = self.max_retries
@@ -265,8 +341,8 @@ class RetryEpisode:
         return PourParams.from_mapping(new)
 
     def change(self, params: PourParams) -> float:
-        """D: the sum over RC, FU, RD of |new - original| / range."""
-        return float(normalized_changes(params.as_dict(), self.original.as_dict()).sum())
+        """D: the sum over RC, FU, RD of |new - original| / range (``Reward.change``)."""
+        return float(self.reward.change(params.as_dict(), self.original.as_dict()))
 
     def record(self, params: PourParams, *, spilled: bool, spilled_fraction: float, rv: float) -> Transition:
         """Account one retry pour with ``params`` and its outcome."""
@@ -277,7 +353,7 @@ class RetryEpisode:
         self.spilled, self.spilled_fraction = spilled, spilled_fraction
         self.retries_left -= 1
         change = self.change(params)
-        reward = float(not spilled) - self.change_cost * change - self.pour_cost
+        reward = self.reward(spilled, change)
         self.terminated = not spilled
         self.truncated = not self.terminated and self.retries_left <= 0
         return Transition(reward, self.terminated, self.truncated, change)

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import networkx as nx
 import numpy as np
 
-from causal_agent.core.model import CausalModel
+from causal_agent.core.model import QueryModel
 
 Selector = Callable[[np.ndarray, np.ndarray, float], int | None]
 """(candidate values, their contrastive probabilities, current value) -> index or None."""
@@ -140,7 +140,7 @@ def default_path(dag: nx.DiGraph, cause: str, outcome: str) -> tuple[str, ...]:
 
 
 def analyse_path(
-    model: CausalModel,
+    model: QueryModel,
     actual: Mapping[str, float],
     cause: str,
     outcome: str,

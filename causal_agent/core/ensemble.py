@@ -107,6 +107,11 @@ class ModelEnsemble:
         """Per member and row, the log-likelihood of ``nodes`` given their parents, shape (M, rows)."""
         return np.stack([m.log_prob_rows(values, nodes) for m in self.members])
 
+    def mean_model(self) -> EnsembleMean:
+        """The ensemble as one model whose probabilities are the members' mean (a
+        ``QueryModel``): what the actual-causation analysis of the whole ensemble reads."""
+        return EnsembleMean(self)
+
     # ------------------------------------------------------------------ files
     def save(self, path: str | Path, extra: Mapping[str, Any] | None = None) -> Path:
         """One file with every member (each checksummed) and the metadata."""
@@ -133,3 +138,23 @@ class ModelEnsemble:
             for k, p in enumerate(payload["members"])
         ]
         return cls(members, payload.get("extra", {}))
+
+
+class EnsembleMean:
+    """A ``ModelEnsemble`` answering queries as one model: P(target | do) averaged over the
+    members (the posterior predictive under uniform weights); a value is extrapolated when it
+    lies outside any member's training range."""
+
+    def __init__(self, ensemble: ModelEnsemble) -> None:
+        self.ensemble = ensemble
+        first = ensemble.members[0]
+        self.dag = first.dag
+        self.variables = first.variables
+        self.order = first.order
+
+    def prob(self, target: str, do: Mapping[str, Any], n_mc: int = 500, seed: int = 0) -> np.ndarray:
+        return self.ensemble.prob(target, do, n_mc, seed).mean(0)
+
+    def extrapolation(self, do: Mapping[str, Any]) -> dict[str, bool]:
+        flags = [m.extrapolation(do) for m in self.ensemble.members]
+        return {k: any(f[k] for f in flags) for k in flags[0]}

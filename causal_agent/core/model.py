@@ -15,7 +15,7 @@ import io
 from collections.abc import Mapping
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import networkx as nx
 import numpy as np
@@ -38,6 +38,25 @@ def _package_version() -> str:
         return version("pouring-spill")
     except PackageNotFoundError:  # running from a source tree that was not installed
         return "unknown"
+
+
+@runtime_checkable
+class QueryModel(Protocol):
+    """What interventional queries and the actual-causation analysis read of a model: a
+    ``CausalModel``, or the mean of an ensemble's members (``ModelEnsemble.mean_model``)."""
+
+    @property
+    def dag(self) -> nx.DiGraph: ...
+
+    @property
+    def variables(self) -> Mapping[str, Variable]: ...
+
+    @property
+    def order(self) -> list[str]: ...
+
+    def prob(self, target: str, do: Mapping[str, Any], n_mc: int = 500, seed: int = 0) -> np.ndarray: ...
+
+    def extrapolation(self, do: Mapping[str, Any]) -> dict[str, bool]: ...
 
 
 class CausalModel:

@@ -20,6 +20,7 @@ from pouring_env.task import (
     DEFAULT_MAX_RETRIES,
     DEFAULT_POUR_COST,
     RetryEpisode,
+    Reward,
     observation_bounds,
 )
 
@@ -153,7 +154,8 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
         width: int = 480,
         height: int = 360,
     ) -> None:
-        # the episode rules validate max_retries, correct and the costs
+        self.reward = Reward(change_cost, pour_cost)  # validates the costs
+        # the episode rules validate max_retries and correct
         probe = RetryEpisode(
             PourParams(1.0, 0.7, 1.0),
             rv=0.0,
@@ -161,8 +163,7 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
             spilled_fraction=0.0,
             max_retries=max_retries,
             correct=tuple(correct),
-            change_cost=change_cost,
-            pour_cost=pour_cost,
+            reward=self.reward,
         )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None")
@@ -178,7 +179,7 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"width must be in [1, 640] and height in [1, 480], got {width} x {height}")
         self.max_retries = max_retries
         self.correct: tuple[ParamName, ...] = probe.correct
-        self.change_cost = change_cost
+        self.change_cost = change_cost  # read-only copies of self.reward's, for users of 0.2
         self.pour_cost = pour_cost
         self.only_spill = only_spill
         self.sim_config = sim_config or SimConfig()
@@ -292,8 +293,7 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
             spilled_fraction=out.spilled_fraction,
             max_retries=self.max_retries,
             correct=self.correct,
-            change_cost=self.change_cost,
-            pour_cost=self.pour_cost,
+            reward=self.reward,
         )
         info = self._info(action_clipped=False, clipped_variables=[], sim_errors=len(sim_errors))
         return self._episode.observation(), info

@@ -1,0 +1,327 @@
+"""Retry policies by name: a registry of typed factories, one per kind, and the parser of the
+names the benchmarks and the CLI use.
+
+A name is parsed once, at the edge (``parse_policy_name``), into a ``PolicySpec``; ``build``
+turns a spec into a policy and loads only the model that policy uses (none for the model-free
+ones, the single NADE model for the v1 agents and the search baselines, the ensemble for the
+agent v2, an SB3 checkpoint for RL: the ``rl`` extra).
+
+The grammar, ``kind[-variables][@thresholds][~rows]``:
+
+* ``causal-v2``, ``greedy-v2`` (the agent v2 without the actual-causation restriction: the
+  default of ``pouring-spill explain``), ``causal-v2-static``, ``greedy-v2-static`` (without
+  learning from the episode's pours); ``@k``: pessimism k; ``~n``: the ensemble fitted on the first
+  n training pours;
+* ``causal-rd`` / ``-fu`` / ``-rc`` (the paper's per-variable agent), ``causal-auto``,
+  ``causal-joint``, ``greedy-joint``; ``@0.05,0.1``: thresholds (a margin first, then the plain
+  one); ``~n``: the model fitted on the first n training pours;
+* ``greedy-<vars>``, ``bfs-<vars>`` (search on the shipped model), ``random-<vars>``,
+  ``corner-<vars>`` (``<vars>``: ``rc+fu+rd`` or a subset), ``repeat``, ``give-up``;
+* ``rl-<algo>[-<config>][-s<seed>][-stochastic][@pours]``: a run of ``benchmarks/rl_train.py``
+  (``causal_agent.rl``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+from typing import TYPE_CHECKING, Final, Literal
+
+from pouring_env.baselines import GiveUp, RandomRetry, RepeatUnchanged, SafeCorner
+from pouring_env.params import PARAM_NAMES, ParamName
+from pouring_env.task import RetryPolicy
+
+if TYPE_CHECKING:  # torch-backed types, imported by the factories that need them
+    from causal_agent.agents import CausalRetryAgent
+    from causal_agent.core.ensemble import ModelEnsemble
+
+Kind = Literal[
+    "causal-v2",
+    "greedy-v2",
+    "causal-v2-static",
+    "greedy-v2-static",
+    "causal",
+    "causal-auto",
+    "causal-joint",
+    "greedy-joint",
+    "greedy",
+    "bfs",
+    "random",
+    "corner",
+    "repeat",
+    "give-up",
+    "rl",
+]
+V2_KINDS: Final = {
+    "causal-v2": (True, True),
+    "greedy-v2": (False, True),
+    "causal-v2-static": (True, False),
+    "greedy-v2-static": (False, False),
+}
+"""agent v2 kinds -> (actual_causation, learn)"""
+DEFAULT_AGENT: Final = "greedy-v2"
+"""The agent the sealed decision rule does not beat (``benchmarks/results/sealed/results.json``,
+``default_agent``): the default of ``pouring-spill explain``."""
+DEFAULT_MODELS_DIR: Final = Path("runs/models")
+"""Where models fitted on a training budget (``~n``) are cached, under the cwd."""
+
+
+@dataclass(frozen=True, slots=True)
+class RLSpec:
+    """Which RL run, and how it acts."""
+
+    algo: str
+    seed: int = 0
+    config: str = "default"
+    stochastic: bool = False
+    snapshot: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class PolicySpec:
+    """A policy as its name describes it (``parse_policy_name``)."""
+
+    name: str
+    kind: Kind
+    variables: tuple[ParamName, ...] = ("rd",)
+    thresholds: tuple[float, ...] = ()
+    rows: int | None = None
+    """training pours of its model (None: the shipped model)"""
+    pessimism: float = 0.0
+    rl: RLSpec | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Context:
+    """Where policies find what they load.
+
+    Args:
+        rl_dir: RL training runs (default: the published ones, ``causal_agent.rl.DEFAULT_RL_DIR``).
+        models_dir: Cache of models fitted on a training budget (``~n``).
+        train_data: The training dataset those are fitted on.
+    """
+
+    rl_dir: Path | None = None
+    models_dir: Path = DEFAULT_MODELS_DIR
+    train_data: str | Path = "train"
+
+
+def _variables(text: str, name: str) -> tuple[ParamName, ...]:
+    parts = tuple(text.split("+")) if text else ("rd",)
+    bad = [v for v in parts if v not in PARAM_NAMES]
+    if bad:
+        raise ValueError(f"unknown variables {bad} in policy {name!r}; valid {list(PARAM_NAMES)}")
+    return parts  # type: ignore[return-value]
+
+
+def parse_policy_name(name: str) -> PolicySpec:
+    """The spec a policy name describes (module docstring).
+
+    Raises:
+        ValueError: a name outside the grammar.
+    """
+    base, _, rows_text = name.partition("~")
+    spec, _, at = base.partition("@")
+    rows = int(rows_text) if rows_text else None
+    if rows is not None and rows < 2:
+        raise ValueError(f"training rows must be >= 2 in {name!r}")
+    if spec in V2_KINDS:
+        return PolicySpec(name, spec, PARAM_NAMES, rows=rows, pessimism=float(at) if at else 0.0)  # type: ignore[arg-type]
+    if spec in ("repeat", "give-up"):
+        return PolicySpec(name, spec)  # type: ignore[arg-type]
+    thresholds = tuple(float(t) for t in at.split(",")) if at else ()
+    if spec.startswith("rl-"):
+        parts = spec.split("-")[1:]
+        stochastic = parts[-1] == "stochastic"
+        parts = parts[:-1] if stochastic else parts
+        seeds = [int(x[1:]) for x in parts[1:] if x[:1] == "s" and x[1:].isdigit()]
+        configs = [x for x in parts[1:] if not (x[:1] == "s" and x[1:].isdigit())]
+        rl = RLSpec(
+            parts[0],
+            seeds[0] if seeds else 0,
+            configs[0] if configs else "default",
+            stochastic,
+            int(at) if at else None,
+        )
+        return PolicySpec(name, "rl", PARAM_NAMES, rl=rl)
+    if spec in ("causal-auto", "causal-joint", "greedy-joint"):
+        return PolicySpec(name, spec, PARAM_NAMES, thresholds, rows)  # type: ignore[arg-type]
+    kind, _, variables = spec.partition("-")
+    if kind in ("causal", "greedy", "bfs", "random", "corner"):
+        return PolicySpec(name, kind, _variables(variables, name), thresholds, rows)  # type: ignore[arg-type]
+    raise ValueError(f"unknown policy {name!r}; kinds: {sorted(FACTORIES)}")
+
+
+# ---------------------------------------------------------------------- models, loaded on first use
+@cache
+def _shipped_agent() -> CausalRetryAgent:
+    from causal_agent.agents import CausalRetryAgent
+
+    return CausalRetryAgent.load()
+
+
+@cache
+def _shipped_ensemble() -> ModelEnsemble:
+    from causal_agent.expected_return import load_shipped_ensemble
+
+    return load_shipped_ensemble()
+
+
+def budget_agent(rows: int, context: Context = Context()) -> CausalRetryAgent:
+    """The causal agent refitted on the first ``rows`` pours of the training set (by trial index;
+    seed 0, the paper's DAG), cached in ``context.models_dir``.
+
+    Raises:
+        ValueError: ``rows`` outside [2, the training pours].
+    """
+    from causal_agent.agents import CausalRetryAgent
+    from causal_agent.core.model import CausalModel
+    from pouring_env.dataset import load_dataset
+
+    path = context.models_dir / f"pouring_nade_{rows}rows.pt"
+    if not path.exists():
+        df = load_dataset(context.train_data).sort_values("trial")
+        if not 2 <= rows <= len(df):
+            raise ValueError(f"rows must be in [2, {len(df)}] (the training pours), got {rows}")
+        model = CausalRetryAgent.fit(df.head(rows), seed=0).model
+        assert isinstance(model, CausalModel)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        model.save(path, extra={"data": str(context.train_data), "rows": rows, "dag": "paper", "seed": 0})
+    return CausalRetryAgent.load(path)
+
+
+def budget_ensemble(rows: int, context: Context = Context(), members: int = 8) -> ModelEnsemble:
+    """The agent v2's ensemble fitted on the first ``rows`` training pours (seed 0, the paper's
+    DAG, with its spill table), cached in ``context.models_dir``.
+
+    Raises:
+        ValueError: ``rows`` outside [2, the training pours].
+    """
+    from causal_agent.core.ensemble import ModelEnsemble
+    from causal_agent.expected_return import SpillTable
+    from causal_agent.pouring import POURING_VARIABLES, paper_dag, to_model_frame
+    from pouring_env.dataset import load_dataset
+
+    path = context.models_dir / f"pouring_ensemble_{rows}rows.pt"
+    if not path.exists():
+        df = load_dataset(context.train_data).sort_values("trial")
+        if not 2 <= rows <= len(df):
+            raise ValueError(f"rows must be in [2, {len(df)}] (the training pours), got {rows}")
+        ensemble = ModelEnsemble.fit(
+            paper_dag(), POURING_VARIABLES, to_model_frame(df.head(rows)), members=members, seed=0
+        )
+        SpillTable.compute(ensemble).store(ensemble)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        ensemble.save(path, extra={"data": str(context.train_data), "dag": "paper"})
+    return ModelEnsemble.load(path, POURING_VARIABLES)
+
+
+def _agent(spec: PolicySpec, context: Context) -> tuple[CausalRetryAgent, float]:
+    """The v1 agent at the spec's budget and threshold."""
+    from causal_agent.agents import CausalRetryAgent
+
+    agent = budget_agent(spec.rows, context) if spec.rows else _shipped_agent()
+    threshold = spec.thresholds[-1] if spec.thresholds else agent.threshold
+    return CausalRetryAgent(agent.model, threshold=threshold), threshold
+
+
+# ---------------------------------------------------------------------- factories, one per kind
+def _v2(spec: PolicySpec, context: Context) -> RetryPolicy:
+    from causal_agent.expected_return import ExpectedReturnAgent
+
+    ac, learn = V2_KINDS[spec.kind]
+    ensemble = budget_ensemble(spec.rows, context) if spec.rows else _shipped_ensemble()
+    return ExpectedReturnAgent(
+        ensemble, actual_causation=ac, learn=learn, pessimism=spec.pessimism, name=spec.name
+    )
+
+
+def _causal(spec: PolicySpec, context: Context) -> RetryPolicy:
+    from causal_agent.agents import CausalRetryAgent
+
+    agent, threshold = _agent(spec, context)
+    return CausalRetryAgent(agent.model, variables=spec.variables, threshold=threshold, name=spec.name)
+
+
+def _auto(spec: PolicySpec, context: Context) -> RetryPolicy:
+    from causal_agent.agents import AutoCausal
+
+    agent, _ = _agent(spec, context)
+    return AutoCausal(agent, name=spec.name, thresholds=spec.thresholds or (agent.threshold,))
+
+
+def _joint(spec: PolicySpec, context: Context) -> RetryPolicy:
+    from causal_agent.agents import JointCausal
+
+    agent, _ = _agent(spec, context)
+    return JointCausal(agent, name=spec.name, thresholds=spec.thresholds or (agent.threshold,))
+
+
+def _greedy_joint(spec: PolicySpec, context: Context) -> RetryPolicy:
+    from causal_agent.baselines import JointGreedy
+
+    agent, _ = _agent(spec, context)
+    return JointGreedy(agent, name=spec.name, thresholds=spec.thresholds or (agent.threshold,))
+
+
+def _greedy(spec: PolicySpec, context: Context) -> RetryPolicy:
+    from causal_agent.baselines import PredictiveGreedy
+
+    agent, threshold = _agent(spec, context)
+    return PredictiveGreedy(agent, spec.variables, threshold=threshold, name=spec.name)
+
+
+def _bfs(spec: PolicySpec, context: Context) -> RetryPolicy:
+    from causal_agent.baselines import BreadthFirstSearch
+
+    agent, threshold = _agent(spec, context)
+    return BreadthFirstSearch(agent, spec.variables, threshold=threshold, name=spec.name)
+
+
+def _rl(spec: PolicySpec, context: Context) -> RetryPolicy:
+    from causal_agent.rl import DEFAULT_RL_DIR, load_policy
+
+    assert spec.rl is not None
+    r = spec.rl
+    return load_policy(
+        r.algo,
+        r.seed,
+        context.rl_dir or DEFAULT_RL_DIR,
+        config=r.config,
+        deterministic=not r.stochastic,
+        snapshot=r.snapshot,
+    )
+
+
+Factory = Callable[[PolicySpec, Context], RetryPolicy]
+FACTORIES: Final[dict[str, Factory]] = {
+    **dict.fromkeys(V2_KINDS, _v2),
+    "causal": _causal,
+    "causal-auto": _auto,
+    "causal-joint": _joint,
+    "greedy-joint": _greedy_joint,
+    "greedy": _greedy,
+    "bfs": _bfs,
+    "random": lambda spec, _: RandomRetry(spec.variables, name=spec.name),
+    "corner": lambda spec, _: SafeCorner(spec.variables, name=spec.name),
+    "repeat": lambda spec, _: RepeatUnchanged(spec.name),
+    "give-up": lambda spec, _: GiveUp(spec.name),
+    "rl": _rl,
+}
+
+
+def build(spec: PolicySpec, context: Context = Context()) -> RetryPolicy:
+    """The policy a spec describes, loading only the model it uses."""
+    return FACTORIES[spec.kind](spec, context)
+
+
+def make_policy(name: str, context: Context = Context()) -> RetryPolicy:
+    """The policy a name describes (module docstring). An RL run's policy is named with its
+    training pours (``rl-sac-s0-10210p``), the others by ``name``.
+
+    Raises:
+        ValueError: an unknown name.
+    """
+    return build(parse_policy_name(name), context)
