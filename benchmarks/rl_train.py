@@ -246,6 +246,12 @@ def train(args: Args) -> dict[str, Any]:
         _env_factory(scenarios, args.seed * 1000 + i, args.max_retries, args.change_cost, args.pour_cost)
         for i in range(args.n_envs)
     ]
+    if state_path.exists() and state["pours"] < args.budget and not model_path(algo_dir, state).exists():
+        raise SystemExit(
+            f"{algo_dir} has no checkpoint {state.get('model_file')} to continue from (the repository keeps "
+            "only the final snapshots of published runs, not their checkpoints or replay buffers): "
+            "train into another --out-dir"
+        )
     venv: VecEnv = SubprocVecEnv(fns) if args.n_envs > 1 else DummyVecEnv(fns)
     cls = ALGOS[args.algo]
     if state_path.exists() and model_path(algo_dir, state).exists():

@@ -119,6 +119,12 @@ def load_policy(
     if snapshot is None:
         state = json.loads((algo_dir / "state.json").read_text())
         path = model_path(algo_dir, state)
+        if not path.exists():
+            kept = sorted(p.name for p in algo_dir.glob("model-*p.zip"))
+            raise FileNotFoundError(
+                f"{algo_dir} keeps no latest checkpoint ({path.name}); name a snapshot with @pours, "
+                f"one of {kept}"
+            )
     else:
         path = snapshot_path(algo_dir, snapshot)
         if not path.exists():
