@@ -232,6 +232,7 @@ def explain(
     threshold: float = 0.1,
     variables: tuple[Variable, ...] = ("rd", "fu", "rc"),
     weights: Path | None = None,
+    single_model: bool = False,
     figures: Path = Path("runs/explain"),
     replications: int = 50,
     workers: int | None = None,
@@ -261,6 +262,8 @@ def explain(
         variables: Variables of the per-variable analysis, in order of preference.
         weights: A single model file for the analysis and the v1 agents (default: the shipped
             ensemble's mean).
+        single_model: Analyse with the shipped single model (``pouring_nade.pt``, the paper's one
+            NADE model) instead of the shipped ensemble's mean.
         figures: Directory for the figures and the animation.
         replications: Pours of the original and of the retry each (0: none, no animation).
         workers: Processes for the replications (default: all cores).
@@ -291,7 +294,7 @@ def explain(
 
     ensemble = load_shipped_ensemble()
     try:
-        if weights is not None:
+        if weights is not None or single_model:
             per_variable = CausalRetryAgent.load(weights, variables=variables, threshold=threshold)
         else:  # the analysis of the whole ensemble, not of one member
             per_variable = CausalRetryAgent(ensemble.mean_model(), variables=variables, threshold=threshold)
@@ -301,7 +304,9 @@ def explain(
     trial = FailedTrial(
         rc=params.rc, fu=params.fu, rd=params.rd, rv=rv, spilled=True if spilled is None else spilled
     )
-    source = weights or "the shipped ensemble (mean of its members)"
+    source = weights or (
+        "the shipped single model" if single_model else "the shipped ensemble (mean of its members)"
+    )
     print(f"\nthe paper's per-variable analysis (probabilistic actual causation) on {source}:")
     explanations = per_variable.explain(trial)
     for name, exp in explanations.items():
@@ -490,22 +495,22 @@ def fit_ensemble(
 SuiteName = Literal["val-design", "val-confirm", "sealed-v2"]
 
 
-def load_user_policy(spec: str) -> Any:
+def load_user_policy(spec: str, rl_dir: Path | None = None) -> Any:
     """A policy from ``module:attribute`` or ``path/to/file.py:attribute`` (an instance, or a
     class or factory called with no arguments), else from a registered name
     (``causal_agent.policies``, the agent extra). The current directory is importable, as with
-    ``python -m``."""
+    ``python -m``. ``rl_dir``: where RL runs named ``rl-...`` are (default: the published ones)."""
     import importlib
     import importlib.util
 
     module_name, sep, attr = spec.partition(":")
     if not sep:
         try:
-            from causal_agent.policies import make_policy
+            from causal_agent.policies import Context, make_policy
         except ImportError as err:
             _fail(f"{spec!r} is not module:attribute, and policies by name need the agent extra ({err})")
         try:
-            return make_policy(spec)
+            return make_policy(spec, Context(rl_dir=rl_dir))
         except (ValueError, FileNotFoundError, ImportError) as err:
             _fail(str(err))
     if module_name.endswith(".py"):
@@ -543,6 +548,7 @@ def evaluate(
     out: Path = Path("runs"),
     workers: int | None = None,
     against: str | None = None,
+    rl_dir: Path | None = None,
 ) -> None:
     """Evaluate retry policies on a suite, in the simulator, beside the suite's published rows.
 
@@ -562,13 +568,14 @@ def evaluate(
         out: Output directory (records, results.json, results.md under ``<out>/<suite>/``).
         workers: Simulation processes (default: all cores).
         against: The policy whose differences the table shows (default: the first).
+        rl_dir: Where RL runs named ``rl-...`` live (default: the published runs).
     """
     from pouring_env.evaluation import evaluate as run
     from pouring_env.records import RecordsCorrupt
 
     loaded = {}
     for spec in policies:
-        policy = load_user_policy(spec)
+        policy = load_user_policy(spec, rl_dir)
         name = str(getattr(policy, "name", spec))
         loaded[name] = policy
     folder = out / suite

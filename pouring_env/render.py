@@ -117,7 +117,9 @@ class PourRenderer:
                 self._gl = mujoco.GLContext(self.width, self.height)
                 self._gl.make_current()
                 self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
-            except (mujoco.FatalError, RuntimeError, AttributeError) as err:
+            # any failure: each GL backend raises its own types (PyOpenGL's NullFunctionError when
+            # the OSMesa library is missing), and every one means the same thing here
+            except Exception as err:
                 self._gl = None
                 gl = os.environ.get("MUJOCO_GL", "unset")
                 raise RenderError(

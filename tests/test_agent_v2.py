@@ -223,16 +223,14 @@ def test_fit_ensemble_cli_writes_a_loadable_agent(tmp_path: Path) -> None:
 
 
 def test_policy_names_build_the_agent_v2_variants() -> None:
-    from benchmarks.retry_policies import make_policy
-    from causal_agent.agents import CausalRetryAgent
+    from causal_agent.policies import make_policy
 
-    base = CausalRetryAgent.load()
-    made = {n: make_policy(n, base) for n in ("causal-v2", "greedy-v2@0.5", "causal-v2-static")}
-    assert isinstance(made["causal-v2"], ExpectedReturnAgent)
-    assert made["causal-v2"].actual_causation and made["causal-v2"].learn
-    assert not made["greedy-v2@0.5"].actual_causation and made["greedy-v2@0.5"].pessimism == 0.5
-    assert not made["causal-v2-static"].learn
-    with pytest.raises(ValueError, match="unknown agent v2 variant"):
-        from benchmarks.retry_policies import make_v2
-
-        make_v2("causal-v3")
+    made = {n: make_policy(n) for n in ("causal-v2", "greedy-v2@0.5", "causal-v2-static")}
+    v2, greedy, static = made["causal-v2"], made["greedy-v2@0.5"], made["causal-v2-static"]
+    assert isinstance(v2, ExpectedReturnAgent) and isinstance(greedy, ExpectedReturnAgent)
+    assert isinstance(static, ExpectedReturnAgent)
+    assert v2.actual_causation and v2.learn and v2.name == "causal-v2"
+    assert not greedy.actual_causation and greedy.pessimism == 0.5
+    assert not static.learn
+    with pytest.raises(ValueError, match="unknown variables \\['v3'\\] in policy 'causal-v3'"):
+        make_policy("causal-v3")

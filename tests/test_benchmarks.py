@@ -9,38 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from benchmarks import calibration, oracle_ablation, retry_policies, sim_speed
-
-
-@pytest.mark.slow
-def test_retry_benchmark_quick(tmp_path: Path) -> None:
-    out = retry_policies.run(
-        retry_policies.Args(quick=True, out_dir=tmp_path, policies=("causal-rd", "random-rd"))
-    )
-    assert set(out["policies"]) == {"causal-rd", "random-rd"}
-    for r in out["policies"].values():
-        assert r["episodes"] == 4 and 0 <= r["first_retry_success"]["rate"] <= 1
-    assert (tmp_path / "results-quick.md").exists() and (tmp_path / "results-quick.png").exists()
-    # resuming finds every record and runs no pour
-    lines = (tmp_path / "records-quick.jsonl").read_text().splitlines()
-    again = retry_policies.run(
-        retry_policies.Args(quick=True, out_dir=tmp_path, policies=("causal-rd", "random-rd"))
-    )
-    assert (tmp_path / "records-quick.jsonl").read_text().splitlines() == lines
-    timed = ("proposal_ms", "wall_s_evaluation")  # proposal latency is timed again
-    first, resumed = out["policies"]["causal-rd"], again["policies"]["causal-rd"]
-    assert {k: v for k, v in resumed.items() if k not in timed} == {
-        k: v for k, v in first.items() if k not in timed
-    }
-    assert first["proposal_ms"] > 0
-    # wall times: every pour measured; proposal compute adds a little on a resumed run too
-    pours_s = sum(json.loads(x).get("wall_s", 0.0) for x in lines if '"policy": "causal-rd"' in x)
-    assert first["wall_s_evaluation_estimated_pours"] == 0
-    assert pours_s > 0 and first["wall_s_evaluation"] == pytest.approx(pours_s, rel=0.5)
-    assert resumed["wall_s_evaluation"] > pours_s
-    # training: the shipped model's 6000 training pours (about 1 s each) and none for random
-    assert 3000 < first["wall_s_training"] < 20000
-    assert out["policies"]["random-rd"]["wall_s_training"] == 0
+from benchmarks import calibration, oracle_ablation, sim_speed
 
 
 @pytest.mark.slow
@@ -101,9 +70,9 @@ def test_sim_levers_pairs_on_one_core(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_sim_speed_quick(tmp_path: Path) -> None:
     res = sim_speed.main(sim_speed.Args(quick=True, out=tmp_path / "speed.json"))
-    assert res["speed_one_core"]["trials"] == 3 and res["speed_one_core"]["pours_per_s"] > 0
+    assert res["speed_one_core"]["trials"] == 2 and res["speed_one_core"]["pours_per_s"] > 0
     assert res["naive_vs_shipped"]["median_wall_ratio"] > 0
-    assert res["convergence"]["trials"] == 4
+    assert "convergence" not in res  # one convergence check: benchmarks/sim_convergence.py
 
 
 @pytest.mark.slow
@@ -111,6 +80,9 @@ def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> No
     import torch
 
     from benchmarks import rl_train
+    from causal_agent.rl import load_policy
+    from pouring_env.evaluation import evaluate
+    from pouring_env.task import policy_info
 
     threads = torch.get_num_threads()
     args = rl_train.Args(algo="sac", budget=1, chunk=2, n_envs=1, out_dir=tmp_path, snapshots=(3,))
@@ -131,20 +103,21 @@ def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> No
     with pytest.raises(ValueError, match="n_envs must stay 1"):
         rl_train.train(rl_train.Args(algo="sac", budget=10**6, n_envs=2, out_dir=tmp_path))
     # the trained agent is a RetryPolicy; the retry benchmark reports its training budget
-    snap = rl_train.load_policy("sac", 0, tmp_path, snapshot=3)  # the copy kept at >= 3 pours
-    assert 3 <= snap.training_pours < more["pours"] and (tmp_path / "sac-s0" / "model-3p.zip").exists()
-    with pytest.raises(FileNotFoundError, match="no snapshot"):
-        rl_train.load_policy("sac", 0, tmp_path, snapshot=99)
-    with pytest.raises(FileNotFoundError, match=f"--seed 4 --budget 3000 --out-dir {tmp_path}$"):
-        rl_train.load_policy("sac", 4, tmp_path)  # names the command that trains it there
-    policy = rl_train.load_policy("sac", 0, tmp_path)
-    assert policy.name == f"rl-sac-s0-{more['pours']}p" and policy.training_pours == more["pours"]
-    out = retry_policies.run(
-        retry_policies.Args(quick=True, out_dir=tmp_path, policies=()), extra_policies={policy.name: policy}
+    snap = load_policy("sac", 0, tmp_path, snapshot=3)  # the copy kept at >= 3 pours
+    pours = policy_info(snap).training_pours
+    assert (
+        pours is not None and 3 <= pours < more["pours"] and (tmp_path / "sac-s0" / "model-3p.zip").exists()
     )
-    assert out["policies"][policy.name]["simulator_calls_training"] == more["pours"]
-    assert out["policies"][policy.name]["wall_s_training"] == pytest.approx(more["wall_s"])
-    assert out["policies"][policy.name]["coverage"]["rate"] == 1.0
+    with pytest.raises(FileNotFoundError, match="no snapshot"):
+        load_policy("sac", 0, tmp_path, snapshot=99)
+    with pytest.raises(FileNotFoundError, match=f"--seed 4 --budget 10000 --out-dir {tmp_path}$"):
+        load_policy("sac", 4, tmp_path)  # names the command that trains it there
+    policy = load_policy("sac", 0, tmp_path)
+    info = policy_info(policy)
+    assert policy.name == f"rl-sac-s0-{more['pours']}p" and info.training_pours == more["pours"]
+    assert info.training_wall_s == pytest.approx(more["wall_s"]) and not info.stochastic
+    res = evaluate({policy.name: policy}, "val-design", n_trials=1, workers=1, progress=False, compare=False)
+    assert res.stats[policy.name]["declined_first"] == 0 and res.stats[policy.name]["mean_pours"] >= 1
 
 
 @pytest.mark.slow
@@ -268,35 +241,25 @@ def test_training_episodes_start_from_a_spill() -> None:
 
 
 def test_proportions_of_seeded_episodes_are_not_narrower_than_one_seed() -> None:
-    from benchmarks.agent_v2 import _episode_proportion, _first_ok
-    from pouring_env.evaluation import Episode, wilson_interval
-    from pouring_env.params import PourParams
-    from pouring_env.task import RetryEpisode
+    from pouring_env.analysis import EpisodeOutcome, outcomes_frame, policy_row, wilson_interval
 
-    def episodes(outcomes: list[int], seeds: int) -> list[Episode]:
-        out = []
-        for trial, ok in enumerate(outcomes):
-            for seed in range(seeds):  # every seed of a trial agrees: no more information
-                rules = RetryEpisode(
-                    PourParams(rc=1.0, fu=0.7, rd=1.0), rv=0.5, spilled=True, spilled_fraction=0.1
-                )
-                ep = Episode("random-rd", seed, trial, rules)
-                ep.attempts.append({"declined": False, "success": bool(ok)})
-                out.append(ep)
-        return out
+    def table(outcomes: list[int], seeds: int):  # every seed of a trial agrees: no more information
+        return outcomes_frame(
+            EpisodeOutcome("random-rd", seed, trial, 0.0, bool(ok), bool(ok), 0.1, 1, False, True)
+            for trial, ok in enumerate(outcomes)
+            for seed in range(seeds)
+        )
 
     one = [1, 0, 1, 1, 0, 1, 1, 1, 0, 1]
-    p1, p3 = (
-        _episode_proportion(episodes(one, 1), _first_ok),
-        _episode_proportion(episodes(one, 3), _first_ok),
-    )
+    p1 = policy_row(table(one, 1), 5)["first_retry_success"]
+    p3 = policy_row(table(one, 3), 5)["first_retry_success"]
     assert p3["n"] == 30 and p3["trials"] == 10 and p3["successes"] == 21
     assert p3["ci"] == pytest.approx(p1["ci"]) and p1["ci"] == pytest.approx(wilson_interval(7, 10))
     assert p3["ci"][1] - p3["ci"][0] > wilson_interval(21, 30)[1] - wilson_interval(21, 30)[0]
 
 
 def test_sealed_decision_rule() -> None:
-    from benchmarks.sealed import decide
+    from pouring_env.analysis import FAMILIES, decide
 
     def paired(lo: float, hi: float) -> dict:
         return {"mean": (lo + hi) / 2, "ci": [lo, hi]}
@@ -306,29 +269,33 @@ def test_sealed_decision_rule() -> None:
             "paired": {"bfs-rc+fu+rd": paired(0.01, 0.04), "random-rc+fu+rd": paired(0.5, 0.7)},
         }
     }
-    d = decide(stats)
+    d = decide(stats, "causal-v2", FAMILIES)
     assert d["verdict"] == "wins" and d["against"] == {"bfs-rc+fu+rd": "wins", "random-rc+fu+rd": "wins"}
     stats["causal-v2"]["paired"]["rl-ppo-s0-10000p"] = paired(-0.02, 0.01)
-    d = decide(stats)
+    d = decide(stats, "causal-v2", FAMILIES)
     assert d["verdict"] == "ties with rl-ppo-s0-10000p" and d["by_family"]["search"] == "wins"
     stats["causal-v2"]["paired"]["greedy-v2"] = paired(-0.03, -0.01)
-    d = decide(stats)
+    d = decide(stats, "causal-v2", FAMILIES)
     assert d["verdict"] == "loses to greedy-v2" and d["by_family"]["RL"] == "ties with rl-ppo-s0-10000p"
 
 
 @pytest.mark.slow
 def test_sealed_benchmark_quick_mode_stays_off_the_sealed_set(tmp_path: Path) -> None:
     from benchmarks import sealed
-    from pouring_env.evaluation import read_jsonl
+    from pouring_env.records import RecordStore
 
     res = sealed.run(sealed.Args(quick=True, out_dir=tmp_path, workers=1))
-    assert res["dataset"] == "data/val" and res["spill_trials"] == 3
+    assert res["dataset"] == "data/val" and res["spill_trials"] == 3 and res["suite"] == "val-design"
     against = set(res["decision"]["against"])
-    (rl,) = against - {"bfs-rc+fu+rd", "random-rc+fu+rd"}  # named with its snapshot's pours
+    (rl,) = against - {"greedy-v2", "random-rc+fu+rd"}  # named with its snapshot's pours
+    assert (
+        res["default_agent"]["name"] == "greedy-v2"
+        and "causal-v2" in res["default_agent"]["decision"]["against"]
+    )
     assert rl.startswith("rl-ppo-explore-s0-") and rl.endswith("p-stochastic")
     # random runs `seeds` (2) episodes per scenario, RL with sampled actions `rl_sample_seeds` (1)
     episodes = {
-        (r["policy"], r["seed"], r["trial"]) for r in read_jsonl(tmp_path / "quick" / "records.jsonl")
+        (r["policy"], r["seed"], r["trial"]) for r in RecordStore(tmp_path / "quick" / "records.jsonl").read()
     }
     assert {s for p, s, _ in episodes if p == "random-rc+fu+rd"} == {0, 1}
     assert {s for p, s, _ in episodes if p == rl} == {0}
@@ -358,42 +325,11 @@ def test_sealed_run_adds_the_chosen_rl_runs_only_when_they_are_finished(tmp_path
     assert "rl-sac-s2-stochastic@10000" in names
 
 
-def test_sealed_prefill_runs_finished_runs_only_and_yields_to_the_final_run(tmp_path: Path) -> None:
-    import fcntl
-    import json
-
-    from benchmarks import sealed, sealed_prefill
-
-    (tmp_path / "selection.json").write_text(json.dumps({"chosen": {"ppo": "explore", "sac": "default"}}))
-    args = sealed.Args(rl_dir=tmp_path, out_dir=tmp_path / "sealed")
-    runs = ("ppo-explore-s0", "sac-s1", "ppo-explore-s1", "ppo-explore-s2", "sac-s0", "sac-s2")
-    for i, run in enumerate(runs):
-        (tmp_path / run).mkdir()
-        (tmp_path / run / "model-10000p.zip").write_bytes(b"")
-        if i == 1:  # two runs finished: their names, in the sealed run's order
-            assert sealed_prefill.finished_policies(args) == [
-                "rl-ppo-explore-s0@10000",
-                "rl-ppo-explore-s0-stochastic@10000",
-                "rl-sac-s1@10000",
-                "rl-sac-s1-stochastic@10000",
-            ]
-            stop = tmp_path / "stop"
-            stop.write_text("")
-            assert sealed_prefill.run(sealed_prefill.Args(stop_file=stop), args) == []
-    assert sealed_prefill.finished_policies(args) == list(sealed.rl_policies(tmp_path, 10_000))
-    # every snapshot exists: the final sealed run owns the records, so nothing runs
-    assert sealed_prefill.run(sealed_prefill.Args(stop_file=tmp_path / "absent"), args) == []
-    with (tmp_path / "sealed" / "records.lock").open("w") as held:  # as continue_sealed.sh's flock
-        fcntl.flock(held, fcntl.LOCK_EX)
-        with pytest.raises(SystemExit, match="is held"):
-            sealed_prefill.run(sealed_prefill.Args(stop_file=tmp_path / "absent"), args)
-    assert not (tmp_path / "sealed" / "records.jsonl").exists()
-
-
 def test_paper_table_uses_the_papers_definitions() -> None:
-    from benchmarks.sealed import paper_table
     from causal_agent.agents import CausalRetryAgent
+    from causal_agent.paper import paper_table
     from pouring_env.evaluation import Episode, spill_scenarios
+    from pouring_env.records import AttemptRecord
     from pouring_env.task import RetryEpisode
 
     scenarios = spill_scenarios("data/val", 4)
@@ -407,8 +343,18 @@ def test_paper_table_uses_the_papers_definitions() -> None:
                 RetryEpisode(sc.params, rv=sc.rv, spilled=True, spilled_fraction=0.1),
             )
             # trial 0: a repeat (not an alternative); the others change the variable, odd ones succeed
-            changed = [] if k == 0 else [v]
-            ep.attempts.append({"declined": False, "success": k % 2 == 1, "changed": changed})
+            changed = () if k == 0 else (v,)
+            ep.attempts.append(
+                AttemptRecord(
+                    policy=ep.policy,
+                    seed=0,
+                    trial=sc.trial,
+                    attempt=1,
+                    declined=False,
+                    spilled=k % 2 == 0,
+                    changed=changed,
+                )
+            )
             episodes.append(ep)
     table = paper_table(episodes, CausalRetryAgent.load(), scenarios)
     for v in ("rc", "fu", "rd"):

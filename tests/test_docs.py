@@ -21,7 +21,6 @@ BLOCK = re.compile(r"^```(\w*)\n(.*?)^```", re.M | re.S)
 
 # Small-n variants: the same calls on one trial, one retry, a few steps.
 SMALL = [
-    (r"n_trials=\d+, max_retries=3\b", "n_trials=1, max_retries=1, seeds=1"),
     (r"n_trials=\d+", "n_trials=1"),
     (r"n_eval_episodes=\d+", "n_eval_episodes=1"),
     (r"total_timesteps=\d+", "total_timesteps=8"),
@@ -33,10 +32,6 @@ SMALL = [
     (
         r'SAC\.load\("my_sac\.zip"\)',
         'SAC("MlpPolicy", gym.wrappers.RescaleAction(gym.make("PouringSpill-v0"), -1.0, 1.0))',
-    ),
-    (
-        r"evaluate\(\{policy\.name: policy\}, n_trials=1\)",
-        "evaluate({policy.name: policy}, n_trials=1, seeds=1)",
     ),
 ]
 
@@ -54,7 +49,7 @@ def small(code: str) -> str:
 @pytest.mark.slow
 @pytest.mark.parametrize("path", [p for p in DOCS if blocks(p, "python")], ids=lambda p: p.name)
 def test_python_blocks_run(path: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.chdir(ROOT)  # the docs use the repository's data/ paths
+    monkeypatch.chdir(tmp_path)  # every documented block works from any directory
     namespace: dict[str, Any] = {"OUT": tmp_path / "out", "__name__": "__docs__"}
     for code in blocks(path, "python"):  # one namespace per file, as a reader runs them in order
         exec(compile(small(code), f"{path.name} block", "exec"), namespace)
@@ -102,7 +97,8 @@ def test_shell_commands_parse(doc: str, words: list[str], monkeypatch: pytest.Mo
 
 def test_the_docs_have_commands_to_check() -> None:
     names = {" ".join(c[:3]) for _, c in COMMANDS}
-    assert "pouring-spill explain --rc" in names and "python -m benchmarks.retry_policies" in names
+    assert "pouring-spill explain --rc" in names and "pouring-spill evaluate mypolicy:Widen" in names
+    assert "python -m benchmarks.sealed" in names
 
 
 def test_parallel_examples_use_the_id_that_works_in_fresh_workers() -> None:

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from benchmarks.rl_select import Args, choose, run
-from benchmarks.rl_train import policy_name
+from causal_agent.rl import policy_name
 
 
 def test_default_kept_on_a_tie_and_replaced_only_by_a_clear_win() -> None:
