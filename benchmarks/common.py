@@ -3,6 +3,7 @@ The analysis (intervals, rows, decision rule) is the package's: ``pouring_env.an
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import platform
@@ -15,6 +16,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from pouring_env.sim import SimConfig
 from pouring_env.task import FailedTrial, RetryPolicy
 
 
@@ -79,3 +81,67 @@ MODELS_DIR = Path("benchmarks/results/models")
 """The committed models fitted on training budgets (``causal_agent.policies``' ``~n`` names)."""
 BUDGETS = (100, 300, 1000, 3000, 6000)
 """Training pours of the data-efficiency and learning-curve points."""
+
+
+_S = SimConfig()
+_fast = {"trapped_exit": True, "tolerance": 1e-3}
+LEVERS: dict[str, SimConfig] = {
+    "shipped": _S,
+    "iter10": dataclasses.replace(_S, iterations=10),
+    "iter15": dataclasses.replace(_S, iterations=15),
+    "tol1e-4": dataclasses.replace(_S, tolerance=1e-4),
+    "sleep": dataclasses.replace(_S, sleep=True),
+    "trapped": dataclasses.replace(_S, trapped_exit=True),
+    "pyramidal": dataclasses.replace(_S, cone="pyramidal"),
+    "dt5": dataclasses.replace(_S, timestep_s=0.005, solref=(0.01, 1.0)),
+    "check20": dataclasses.replace(_S, check_every=20),
+    "ls10": dataclasses.replace(_S, ls_iterations=10),
+    "lstol0.1": dataclasses.replace(_S, ls_tolerance=0.1),
+    "ls5+lstol0.1": dataclasses.replace(_S, ls_iterations=5, ls_tolerance=0.1),
+    "dt6": dataclasses.replace(_S, timestep_s=0.006, solref=(0.012, 1.0)),
+    "tol1e-3": dataclasses.replace(_S, tolerance=1e-3),
+    "fast6": dataclasses.replace(
+        _S,
+        timestep_s=0.006,
+        solref=(0.012, 1.0),
+        trapped_exit=True,
+        tolerance=1e-3,
+        fallback_timestep_s=0.003,
+    ),
+    "fast5": dataclasses.replace(
+        _S,
+        timestep_s=0.005,
+        solref=(0.01, 1.0),
+        trapped_exit=True,
+        tolerance=1e-3,
+        fallback_timestep_s=0.0025,
+    ),
+    "fast6i10": dataclasses.replace(
+        _S,
+        timestep_s=0.006,
+        solref=(0.012, 1.0),
+        trapped_exit=True,
+        tolerance=1e-3,
+        iterations=10,
+        fallback_timestep_s=0.003,
+    ),
+    "stiff-fast": dataclasses.replace(_S, trapped_exit=True, tolerance=1e-3),
+    "stiff-fast-i15": dataclasses.replace(_S, trapped_exit=True, tolerance=1e-3, iterations=15),
+    "dt8": dataclasses.replace(_S, timestep_s=0.008, solref=(0.016, 1.0), fallback_timestep_s=0.004),
+    "fast8": dataclasses.replace(
+        _S,
+        timestep_s=0.008,
+        solref=(0.016, 1.0),
+        trapped_exit=True,
+        tolerance=1e-3,
+        fallback_timestep_s=0.004,
+    ),
+    "trapped+iter10": dataclasses.replace(_S, trapped_exit=True, iterations=10),
+    "trapped+iter10+sleep": dataclasses.replace(_S, trapped_exit=True, iterations=10, sleep=True),
+    "trapped+dt5": dataclasses.replace(_S, trapped_exit=True, timestep_s=0.005, solref=(0.01, 1.0)),
+    "trapped+iter10+dt5": dataclasses.replace(
+        _S, trapped_exit=True, iterations=10, timestep_s=0.005, solref=(0.01, 1.0)
+    ),
+}
+"""The simulator levers measured by ``benchmarks.sim_levers`` and checked by
+``benchmarks.sim_convergence``."""

@@ -30,9 +30,8 @@ import tyro
 from benchmarks.common import BUDGETS, MODELS_DIR, command_line, machine, write_json
 from causal_agent.policies import Context, make_policy
 from causal_agent.rl import snapshot_pours
-from pouring_env.analysis import analyse
 from pouring_env.dataset import load_dataset
-from pouring_env.evaluation import outcomes, run_episodes
+from pouring_env.evaluation import evaluate
 from pouring_env.suites import SUITES
 from pouring_env.task import RetryPolicy, policy_info
 
@@ -80,25 +79,23 @@ def run(args: Args) -> dict[str, Any]:
         policy = make_policy(name, context)
         policies[policy.name] = policy
         curves.setdefault(f"rl-{run_name}", []).append((policy_info(policy).training_pours or 0, policy.name))
-    scenarios = SUITE.scenarios(args.n_trials)
     args.out_dir.mkdir(parents=True, exist_ok=True)
-    episodes = run_episodes(
+    # every policy here is deterministic (one episode per scenario); 2,000 resamples, as when
+    # these curves were published
+    evaluation = evaluate(
         policies,
-        scenarios,
-        max_retries=SUITE.max_retries,
-        seeds=1,
+        SUITE,
+        n_trials=args.n_trials,
         records=args.records,
         workers=args.workers,
+        compare=False,
+        resamples=2000,
     )
-    names = list(policies)
-    # 2,000 resamples, as when these curves were published
-    stats = analyse(
-        outcomes(episodes), names, [sc.trial for sc in scenarios], SUITE.max_retries, resamples=2000
-    )
+    stats = evaluation.stats
     result = {
         "command": command_line(),
         "machine": machine(),
-        "spill_trials": {"dataset": "data/val", "suite": SUITE.name, "n": len(scenarios)},
+        "spill_trials": {"dataset": "data/val", "suite": SUITE.name, "n": len(evaluation.trials)},
         "curves": {
             label: [
                 {

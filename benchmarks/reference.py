@@ -7,6 +7,7 @@ Run: ``python -m benchmarks.reference --suite sealed-v2`` (see Args).
 
 from __future__ import annotations
 
+import json
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,9 @@ RECORDS = {
     "val-confirm": Path("benchmarks/results/agent_v2/confirm/records.jsonl"),
 }
 """Where each suite's published records are (the sealed run, the agent v2's design and confirm runs)."""
+RESULTS = {"sealed-v2": Path("benchmarks/results/sealed/results.json")}
+"""A suite's published results: its rows are re-derived in their order (the bootstrap draws
+policy by policy, so the order fixes the intervals), the others in the records' order."""
 DECISIONS = {"sealed-v2": ("causal-v2", "greedy-v2")}
 """The agents each suite's decision rule is applied to: the protocol's, then the default agent."""
 
@@ -41,9 +45,14 @@ def main(args: Args) -> None:
     commit = subprocess.run(
         ["git", "log", "-1", "--format=%H", "--", str(records)], capture_output=True, text=True, check=False
     ).stdout.strip()
+    published = RESULTS.get(args.suite)
+    names = None
+    if published is not None and args.records is None:
+        names = [n for n in json.loads(published.read_text())["policies"] if not n.startswith("_")]
     ref = build_reference(
         args.suite,
         records,
+        names,
         out_dir=args.out_dir,
         source={"records": records.as_posix(), "commit": commit or None},
         decisions=DECISIONS.get(args.suite, ()),

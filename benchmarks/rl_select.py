@@ -25,8 +25,7 @@ import tyro
 from benchmarks.common import command_line, machine, write_json
 from causal_agent.policies import Context, make_policy
 from causal_agent.rl import HYPERPARAMETERS, policy_name, run_dir, snapshot_path, train_command
-from pouring_env.analysis import analyse
-from pouring_env.evaluation import outcomes, run_episodes
+from pouring_env.evaluation import evaluate
 from pouring_env.suites import SUITES
 
 SUITE = SUITES["val-design"]
@@ -70,24 +69,22 @@ def run(args: Args) -> dict[str, Any]:
     # keyed by the policy's own name (run, seed and training pours, e.g. rl-ppo-s0-3102p), as
     # benchmarks.learning_curves does, so the shared records are found and nothing runs twice
     policies = {p.name: p for p in loaded.values()}
-    scenarios = SUITE.scenarios(args.n_trials)
-    episodes = run_episodes(
+    # deterministic actions: one episode per scenario; 2,000 resamples, as when the choice was published
+    evaluation = evaluate(
         policies,
-        scenarios,
-        max_retries=SUITE.max_retries,
-        seeds=1,
+        SUITE,
+        n_trials=args.n_trials,
         records=args.records,
         workers=args.workers,
+        compare=False,
+        resamples=2000,
     )
-    labels = list(policies)
-    # 2,000 resamples, as when the choice was published
-    trials = [sc.trial for sc in scenarios]
-    stats = analyse(outcomes(episodes), labels, trials, SUITE.max_retries, resamples=2000)
+    stats = evaluation.stats
     result: dict[str, Any] = {
         "command": command_line(),
         "machine": machine(),
         "rule": f"per algorithm the higher mean return; ties within {args.tie}: default",
-        "spill_trials": {"dataset": "data/val", "suite": SUITE.name, "n": len(scenarios), "seeds": 1},
+        "spill_trials": {"dataset": "data/val", "suite": SUITE.name, "n": len(evaluation.trials), "seeds": 1},
         "rl_dir": str(args.rl_dir),
         "candidates": {},
         "chosen": {},

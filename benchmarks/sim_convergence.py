@@ -30,8 +30,7 @@ import numpy as np
 import tyro
 from tqdm import tqdm
 
-from benchmarks.common import command_line, machine, write_json
-from benchmarks.sim_levers import LEVERS
+from benchmarks.common import LEVERS, command_line, machine, write_json
 from pouring_env.analysis import bootstrap_mean_ci, wilson_interval
 from pouring_env.dataset import TrialTask, map_trials, trial_params
 from pouring_env.records import RecordStore

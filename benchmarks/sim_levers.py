@@ -19,54 +19,9 @@ from typing import Any
 
 import tyro
 
-from benchmarks.common import command_line, machine, write_json
+from benchmarks.common import LEVERS, command_line, machine, write_json
 from pouring_env.dataset import trial_params
-from pouring_env.sim import SimConfig, SimulationError, simulate_pour
-
-S = SimConfig()
-LEVERS: dict[str, SimConfig] = {
-    "shipped": S,
-    "iter10": dataclasses.replace(S, iterations=10),
-    "iter15": dataclasses.replace(S, iterations=15),
-    "tol1e-4": dataclasses.replace(S, tolerance=1e-4),
-    "sleep": dataclasses.replace(S, sleep=True),
-    "trapped": dataclasses.replace(S, trapped_exit=True),
-    "pyramidal": dataclasses.replace(S, cone="pyramidal"),
-    "dt5": dataclasses.replace(S, timestep_s=0.005, solref=(0.01, 1.0)),
-    "check20": dataclasses.replace(S, check_every=20),
-    "ls10": dataclasses.replace(S, ls_iterations=10),
-    "lstol0.1": dataclasses.replace(S, ls_tolerance=0.1),
-    "ls5+lstol0.1": dataclasses.replace(S, ls_iterations=5, ls_tolerance=0.1),
-    "dt6": dataclasses.replace(S, timestep_s=0.006, solref=(0.012, 1.0)),
-    "tol1e-3": dataclasses.replace(S, tolerance=1e-3),
-    "fast6": dataclasses.replace(
-        S, timestep_s=0.006, solref=(0.012, 1.0), trapped_exit=True, tolerance=1e-3, fallback_timestep_s=0.003
-    ),
-    "fast5": dataclasses.replace(
-        S, timestep_s=0.005, solref=(0.01, 1.0), trapped_exit=True, tolerance=1e-3, fallback_timestep_s=0.0025
-    ),
-    "fast6i10": dataclasses.replace(
-        S,
-        timestep_s=0.006,
-        solref=(0.012, 1.0),
-        trapped_exit=True,
-        tolerance=1e-3,
-        iterations=10,
-        fallback_timestep_s=0.003,
-    ),
-    "stiff-fast": dataclasses.replace(S, trapped_exit=True, tolerance=1e-3),
-    "stiff-fast-i15": dataclasses.replace(S, trapped_exit=True, tolerance=1e-3, iterations=15),
-    "dt8": dataclasses.replace(S, timestep_s=0.008, solref=(0.016, 1.0), fallback_timestep_s=0.004),
-    "fast8": dataclasses.replace(
-        S, timestep_s=0.008, solref=(0.016, 1.0), trapped_exit=True, tolerance=1e-3, fallback_timestep_s=0.004
-    ),
-    "trapped+iter10": dataclasses.replace(S, trapped_exit=True, iterations=10),
-    "trapped+iter10+sleep": dataclasses.replace(S, trapped_exit=True, iterations=10, sleep=True),
-    "trapped+dt5": dataclasses.replace(S, trapped_exit=True, timestep_s=0.005, solref=(0.01, 1.0)),
-    "trapped+iter10+dt5": dataclasses.replace(
-        S, trapped_exit=True, iterations=10, timestep_s=0.005, solref=(0.01, 1.0)
-    ),
-}
+from pouring_env.sim import SimulationError, simulate_pour
 
 
 @dataclass

@@ -16,16 +16,6 @@ from pouring_env.baselines import GiveUp, RandomRetry, RepeatUnchanged, SafeCorn
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName
 from pouring_env.task import FailedTrial, Proposal
 
-__all__ = [
-    "BreadthFirstSearch",
-    "GiveUp",
-    "JointGreedy",
-    "PredictiveGreedy",
-    "RandomRetry",
-    "RepeatUnchanged",
-    "SafeCorner",
-]
-
 
 class PredictiveGreedy:
     """Ablation: the same learned model, without actual causation. Over a grid of each variable

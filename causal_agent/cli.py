@@ -147,23 +147,35 @@ EXPLAIN_TAG = 41
 
 
 def _replicate(
-    params: PourParams, n: int, seed: int, which: int, workers: int | None, desc: str
+    params: PourParams, n: int, seed: int, which: int, workers: int | None, desc: str, records: Path
 ) -> tuple[list[bool], list[int]]:
     """Spilled or not in ``n`` pours of ``params`` (marble arrangements seeded by
-    ``derive_seed(seed, which, k, EXPLAIN_TAG)``), and those seeds; unstable pours are dropped."""
+    ``derive_seed(seed, which, k, EXPLAIN_TAG)``), and those seeds; unstable pours are dropped.
+    Every pour is appended to ``records`` as it finishes and reused from there when the same
+    command runs again (a killed run resumes)."""
     from tqdm import tqdm
 
     from pouring_env.dataset import TrialTask, map_trials
+    from pouring_env.records import RecordStore
     from pouring_env.seeding import derive_seed
 
     seeds = [derive_seed(seed, which, k, EXPLAIN_TAG) for k in range(n)]
-    tasks = [TrialTask(k, params, s, SimConfig()) for k, s in enumerate(seeds)]
-    spilled: dict[int, bool] = {}
-    for rec in tqdm(map_trials(tasks, workers), total=n, desc=desc, unit="pour"):
-        if "invalid_reason" not in rec:
-            spilled[rec["trial"]] = bool(rec["spilled"])
-    keys = sorted(spilled)
-    return [spilled[k] for k in keys], [seeds[k] for k in keys]
+    store = RecordStore(records)
+    key = params.as_dict()
+    done = {
+        r["sim_seed"]: r
+        for r in store.read()
+        if r.get("which") == which and all(r.get(v) == key[v] for v in key) and r.get("sim_seed") in seeds
+    }
+    tasks = [TrialTask(k, params, s, SimConfig()) for k, s in enumerate(seeds) if s not in done]
+    with store:
+        for rec in tqdm(map_trials(tasks, workers), total=len(tasks), desc=desc, unit="pour"):
+            row = {"which": which, **key, "sim_seed": seeds[rec["trial"]]}
+            row["spilled"] = None if "invalid_reason" in rec else bool(rec["spilled"])
+            store.append(row)
+            done[row["sim_seed"]] = row
+    kept = [s for s in seeds if done[s]["spilled"] is not None]
+    return [bool(done[s]["spilled"]) for s in kept], kept
 
 
 def _rate(spilled: list[bool]) -> str:
@@ -264,7 +276,8 @@ def explain(
             ensemble's mean).
         single_model: Analyse with the shipped single model (``pouring_nade.pt``, the paper's one
             NADE model) instead of the shipped ensemble's mean.
-        figures: Directory for the figures and the animation.
+        figures: Output directory: the figures, the animation and the replications' records
+            (``replications.jsonl``: the same command resumes from them).
         replications: Pours of the original and of the retry each (0: none, no animation).
         workers: Processes for the replications (default: all cores).
         animation: Write <figures>/pour_retry.gif (and its last frame, .png).
@@ -342,12 +355,13 @@ def explain(
         p = proposal.params
         print(f"retry with RC={p['rc']:.3f} FU={p['fu']:.3f} RD={p['rd']:.3f} ({proposal.reason})")
     if replications:
-        orig_runs = _replicate(params, replications, seed, 0, workers, "original")
+        records = figures / "replications.jsonl"
+        orig_runs = _replicate(params, replications, seed, 0, workers, "original", records)
         print(f"\nchecked in the simulator, {replications} fresh marble arrangements each:")
         print(f"original: {_rate(orig_runs[0])}; model P(S | do) = {predicted:.3f}")
         if proposal.params is not None:
             retry = PourParams.from_mapping(proposal.params)
-            retry_runs = _replicate(retry, replications, seed, 1, workers, "retry")
+            retry_runs = _replicate(retry, replications, seed, 1, workers, "retry", records)
             pred = proposal.predicted_spill
             pred_s = f"{pred:.3f}" if pred is not None else "n/a"
             print(f"retry:    {_rate(retry_runs[0])}; model P(S | do) = {pred_s}")

@@ -29,6 +29,8 @@ from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Final, Literal
 
+import pandas as pd
+
 from pouring_env.baselines import GiveUp, RandomRetry, RepeatUnchanged, SafeCorner
 from pouring_env.params import PARAM_NAMES, ParamName
 from pouring_env.task import RetryPolicy
@@ -169,6 +171,20 @@ def _shipped_ensemble() -> ModelEnsemble:
     return load_shipped_ensemble()
 
 
+def training_pours(rows: int, context: Context = Context()) -> pd.DataFrame:
+    """The first ``rows`` pours of the training set, by trial index.
+
+    Raises:
+        ValueError: ``rows`` outside [2, the training pours].
+    """
+    from pouring_env.dataset import load_dataset
+
+    df = load_dataset(context.train_data).sort_values("trial")
+    if not 2 <= rows <= len(df):
+        raise ValueError(f"rows must be in [2, {len(df)}] (the training pours), got {rows}")
+    return df.head(rows)
+
+
 def budget_agent(rows: int, context: Context = Context()) -> CausalRetryAgent:
     """The causal agent refitted on the first ``rows`` pours of the training set (by trial index;
     seed 0, the paper's DAG), cached in ``context.models_dir``.
@@ -178,14 +194,10 @@ def budget_agent(rows: int, context: Context = Context()) -> CausalRetryAgent:
     """
     from causal_agent.agents import CausalRetryAgent
     from causal_agent.core.model import CausalModel
-    from pouring_env.dataset import load_dataset
 
     path = context.models_dir / f"pouring_nade_{rows}rows.pt"
     if not path.exists():
-        df = load_dataset(context.train_data).sort_values("trial")
-        if not 2 <= rows <= len(df):
-            raise ValueError(f"rows must be in [2, {len(df)}] (the training pours), got {rows}")
-        model = CausalRetryAgent.fit(df.head(rows), seed=0).model
+        model = CausalRetryAgent.fit(training_pours(rows, context), seed=0).model
         assert isinstance(model, CausalModel)
         path.parent.mkdir(parents=True, exist_ok=True)
         model.save(path, extra={"data": str(context.train_data), "rows": rows, "dag": "paper", "seed": 0})
@@ -202,16 +214,11 @@ def budget_ensemble(rows: int, context: Context = Context(), members: int = 8) -
     from causal_agent.core.ensemble import ModelEnsemble
     from causal_agent.expected_return import SpillTable
     from causal_agent.pouring import POURING_VARIABLES, paper_dag, to_model_frame
-    from pouring_env.dataset import load_dataset
 
     path = context.models_dir / f"pouring_ensemble_{rows}rows.pt"
     if not path.exists():
-        df = load_dataset(context.train_data).sort_values("trial")
-        if not 2 <= rows <= len(df):
-            raise ValueError(f"rows must be in [2, {len(df)}] (the training pours), got {rows}")
-        ensemble = ModelEnsemble.fit(
-            paper_dag(), POURING_VARIABLES, to_model_frame(df.head(rows)), members=members, seed=0
-        )
+        frame = to_model_frame(training_pours(rows, context))
+        ensemble = ModelEnsemble.fit(paper_dag(), POURING_VARIABLES, frame, members=members, seed=0)
         SpillTable.compute(ensemble).store(ensemble)
         path.parent.mkdir(parents=True, exist_ok=True)
         ensemble.save(path, extra={"data": str(context.train_data), "dag": "paper"})

@@ -13,16 +13,20 @@ from pouring_env.params import PARAM_NAMES, PARAM_RANGES
 from pouring_env.task import FailedTrial, PolicyInfo, Proposal
 
 
+def _variables(variables: Sequence[str]) -> tuple[str, ...]:
+    bad = [v for v in variables if v not in PARAM_NAMES]
+    if bad or not variables:
+        raise ValueError(
+            f"variables must be a non-empty subset of {list(PARAM_NAMES)}, got {list(variables)}"
+        )
+    return tuple(variables)
+
+
 class RandomRetry:
     """Uniform in range on the same variable(s): the 'extreme opposite' of the paper's intro."""
 
     def __init__(self, variables: Sequence[str] = ("rd",), name: str | None = None) -> None:
-        bad = [v for v in variables if v not in PARAM_NAMES]
-        if bad or not variables:
-            raise ValueError(
-                f"variables must be a non-empty subset of {list(PARAM_NAMES)}, got {list(variables)}"
-            )
-        self.variables = tuple(variables)
+        self.variables = _variables(variables)
         self.name = name or f"random-{'+'.join(self.variables)}"
         # stochastic: the evaluation harness runs it once per seed; no model, no training pours
         self.info = PolicyInfo(stochastic=True, training_pours=0)
@@ -44,12 +48,7 @@ class SafeCorner:
     }
 
     def __init__(self, variables: Sequence[str] = PARAM_NAMES, name: str | None = None) -> None:
-        bad = [v for v in variables if v not in PARAM_NAMES]
-        if bad or not variables:
-            raise ValueError(
-                f"variables must be a non-empty subset of {list(PARAM_NAMES)}, got {list(variables)}"
-            )
-        self.variables = tuple(variables)
+        self.variables = _variables(variables)
         self.name = name or f"corner-{'+'.join(self.variables)}"
         self.info = PolicyInfo(training_pours=0)  # a fixed rule: it learns nothing from pours
 

@@ -148,6 +148,21 @@ def _account(rules: RetryEpisode, rec: AttemptRecord) -> Transition:
     return rules.record(params, spilled=rec.spilled, spilled_fraction=rec.spilled_fraction, rv=rec.rv)
 
 
+def start_episode(
+    policy: str, seed: int, scenario: Scenario, max_retries: int, reward: Reward = TASK_REWARD
+) -> Episode:
+    """A policy's episode from a scenario (its first pour spilled), before any retry."""
+    rules = RetryEpisode(
+        scenario.params,
+        rv=scenario.rv,
+        spilled=True,
+        spilled_fraction=scenario.spilled_fraction,
+        max_retries=max_retries,
+        reward=reward,
+    )
+    return Episode(policy, seed, scenario.trial, rules)
+
+
 def new_episodes(
     policies: Mapping[str, RetryPolicy],
     scenarios: Sequence[Scenario],
@@ -162,15 +177,7 @@ def new_episodes(
         k = seeds.get(name, 1) if isinstance(seeds, Mapping) else seeds
         for seed in range(k if is_stochastic(policy) else 1):
             for sc in scenarios:
-                rules = RetryEpisode(
-                    sc.params,
-                    rv=sc.rv,
-                    spilled=True,
-                    spilled_fraction=sc.spilled_fraction,
-                    max_retries=max_retries,
-                    reward=reward,
-                )
-                episodes[(name, seed, sc.trial)] = Episode(name, seed, sc.trial, rules)
+                episodes[(name, seed, sc.trial)] = start_episode(name, seed, sc, max_retries, reward)
     return episodes
 
 
@@ -209,14 +216,7 @@ def episodes_from_records(
     for name in order:
         for seed in sorted(seeds.get(name, ())):
             for sc in scenarios:
-                rules = RetryEpisode(
-                    sc.params,
-                    rv=sc.rv,
-                    spilled=True,
-                    spilled_fraction=sc.spilled_fraction,
-                    max_retries=max_retries,
-                )
-                episodes[(name, seed, sc.trial)] = Episode(name, seed, sc.trial, rules)
+                episodes[(name, seed, sc.trial)] = start_episode(name, seed, sc, max_retries)
     resume(episodes, recs)
     unfinished = [key for key, ep in episodes.items() if not ep.done]
     if unfinished:
