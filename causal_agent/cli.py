@@ -621,7 +621,11 @@ COMMANDS: dict[str, Callable[..., Any]] = {
 
 def main(args: list[str] | None = None) -> None:
     """The ``pouring-spill`` entry point."""
-    tyro.extras.subcommand_cli_from_dict(COMMANDS, prog="pouring-spill", description=__doc__, args=args)
+    try:
+        tyro.extras.subcommand_cli_from_dict(COMMANDS, prog="pouring-spill", description=__doc__, args=args)
+    except ImportError as err:  # the light install: a command that needs an extra says which
+        extra = {"stable_baselines3": "rl", "imageio": "video"}.get((err.name or "").split(".")[0], "agent")
+        _fail(f"this command needs the {extra} extra ({err}): pip install 'pouring-spill[{extra}]'")
 
 
 if __name__ == "__main__":  # pragma: no cover

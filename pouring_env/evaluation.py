@@ -416,8 +416,8 @@ class Evaluation:
             if n in self.versus_published.get(mine, {}):
                 diffs[f"{n} (published)"] = self.versus_published[mine][n]
         head = (
-            f"{self.suite.name}: {len(self.trials)} spill scenarios ({self.suite.description}), "
-            f"up to {k} retries\n\n"
+            f"{self.suite.name}: {len(self.trials)} spill scenarios, up to {k} retries "
+            f"(the suite: {self.suite.description})\n\n"
         )
         return head + table_markdown(rows, k, mine, diffs)
 

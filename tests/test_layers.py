@@ -149,7 +149,6 @@ def test_the_environment_alone_installs_light() -> None:
         "scipy",
         "stable-baselines3",
         "matplotlib",
-        "tyro",
     }
     for path in sorted((ROOT / "pouring_env").rglob("*.py")):
         module_level, nested = _imports(path)
@@ -164,16 +163,18 @@ def test_extras_hold_the_stacks() -> None:
     extras = {k: {_dist(r) for r in v} for k, v in _project()["optional-dependencies"].items()}
     assert {"torch", "causal-learn", "networkx", "scipy"} <= extras["agent"]
     assert "pouring-spill" in extras["agent"]  # with the bench extra: the CLI and its figures
-    assert {"matplotlib", "tyro"} <= extras["bench"]
+    assert "matplotlib" in extras["bench"]
+    assert "tyro" in {_dist(r) for r in _project()["dependencies"]}  # the CLI runs on the light install
     assert "stable-baselines3" in extras["rl"]
     assert "pouring-spill" in extras["dev"]
 
 
 def test_cli_without_its_extra_says_what_to_install() -> None:
     code = (
-        "import sys; sys.modules['tyro'] = None\n"  # makes `import tyro` fail, as when not installed
+        "import sys; sys.modules['torch'] = None\n"  # makes `import torch` fail, as when not installed
         "from causal_agent.cli import main\n"
-        "main(['pour'])\n"
+        "main(['explain', '--rc', '0.7', '--fu', '0.5', '--rd', '0.7', '--rv', '0.7',"
+        " '--replications', '0'])\n"
     )
     result = _run([sys.executable, "-c", code], ROOT)
     assert result.returncode == 2
