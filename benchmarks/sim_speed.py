@@ -26,6 +26,7 @@ import tyro
 
 from benchmarks.common import command_line, machine, write_json
 from pouring_env.dataset import trial_params
+from pouring_env.params import PourParams
 from pouring_env.sim import NAIVE_CONFIG, SimConfig, simulate_pour
 
 
@@ -49,6 +50,8 @@ def main(args: Args) -> dict[str, Any]:
         args = dataclasses.replace(args, n_speed=2, n_naive=1)
     shipped = SimConfig()
     trials = [trial_params(args.seed, i) for i in range(args.n_speed)]
+    if args.quick:  # the same code on one small load (few marbles: the naive solver is slow)
+        trials = [(PourParams(rc=1.5, fu=0.3, rd=1.2), sim_seed) for _, sim_seed in trials]
 
     walls, sims, marbles = [], [], []
     pairs = []

@@ -96,7 +96,7 @@ def map_trials(
     if backend == "ray":
         yield from _map_ray(tasks)
         return
-    if workers == 1:
+    if workers == 1 or len(tasks) <= 1:  # a pool's start-up costs more than one pour
         for task in tasks:
             yield run_trial(task)
         return

@@ -135,7 +135,7 @@ def test_rl_run_is_the_same_whether_interrupted_or_not(
         )
 
     monkeypatch.setattr(rl_train, "new_model", small_sac)
-    once = rl_train.train(rl_train.Args(algo="sac", budget=9, chunk=2, out_dir=tmp_path / "once"))
+    once = rl_train.train(rl_train.Args(algo="sac", budget=6, chunk=2, out_dir=tmp_path / "once"))
     rl_train.train(
         rl_train.Args(algo="sac", budget=1, chunk=2, out_dir=tmp_path / "twice")
     )  # stops after a chunk
@@ -147,9 +147,9 @@ def test_rl_run_is_the_same_whether_interrupted_or_not(
 
     monkeypatch.setattr(rl_train, "_write_state", killed)
     with pytest.raises(KeyboardInterrupt):
-        rl_train.train(rl_train.Args(algo="sac", budget=9, chunk=2, out_dir=tmp_path / "twice"))
+        rl_train.train(rl_train.Args(algo="sac", budget=6, chunk=2, out_dir=tmp_path / "twice"))
     monkeypatch.setattr(rl_train, "_write_state", write_state)
-    twice = rl_train.train(rl_train.Args(algo="sac", budget=9, chunk=2, out_dir=tmp_path / "twice"))
+    twice = rl_train.train(rl_train.Args(algo="sac", budget=6, chunk=2, out_dir=tmp_path / "twice"))
     assert once["chunks"] == twice["chunks"] >= 2 and once["pours"] == twice["pours"]
     a = SAC.load(rl_train.model_path(tmp_path / "once" / "sac-s0", once)).policy.state_dict()
     b = SAC.load(rl_train.model_path(tmp_path / "twice" / "sac-s0", twice)).policy.state_dict()

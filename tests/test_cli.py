@@ -1,5 +1,6 @@
-"""The main job, `pouring-spill explain`, end to end in small: analysis, the agent v2's
-proposal, replications with intervals next to the predictions, the figures and the animation."""
+"""The main job, `pouring-spill explain`, end to end in small: analysis on the ensemble, the
+default agent's proposal, replications with intervals next to the predictions, the figures and
+the animation."""
 
 from __future__ import annotations
 
@@ -20,8 +21,9 @@ def test_explain_replicates_and_animates(tmp_path: Path, capsys: pytest.CaptureF
         ]
     )  # fmt: skip
     out = capsys.readouterr().out
-    assert "per-variable analysis" in out and "RD: path RD -> S" in out
-    assert "proposal (v2 agent): retry with" in out and "expected return" in out
+    assert "per-variable analysis (probabilistic actual causation) on the shipped ensemble" in out
+    assert "RD: path RD -> S" in out
+    assert "proposal (greedy-v2 agent): retry with" in out and "expected return" in out
     assert out.count("95% Wilson") == 2 and "model P(S | do)" in out and "reward of the retry pour" in out
     for name in ("actual_causation.png", "causal_probabilities.png", "pour_retry.gif", "pour_retry.png"):
         assert (tmp_path / name).stat().st_size > 1000, name
@@ -49,13 +51,19 @@ def test_explain_without_opengl_skips_only_the_animation(
         raise render.RenderError("no OpenGL context (test)")
 
     monkeypatch.setattr(render.PourRenderer, "_context", no_gl)
-    cli.main(
-        [
-            "explain",
-            "--rc", "0.70", "--fu", "0.51", "--rd", "0.70", "--rv", "0.728",
-            "--replications", "1", "--workers", "1", "--figures", str(tmp_path),
-        ]
-    )  # fmt: skip
+    args = [
+        "explain",
+        "--rc", "0.70", "--fu", "0.51", "--rd", "0.70", "--rv", "0.728",
+        "--replications", "1", "--workers", "1", "--figures", str(tmp_path),
+    ]  # fmt: skip
+    cli.main(args)
     captured = capsys.readouterr()
     assert "animation skipped: no OpenGL context (test)" in captured.err
     assert (tmp_path / "actual_causation.png").exists() and not (tmp_path / "pour_retry.gif").exists()
+    # the replications are records: the same command reuses them and prints the same
+    records = (tmp_path / "replications.jsonl").read_text()
+    assert records.count("\n") == 2  # one pour of the original, one of the retry
+    cli.main(args)
+    assert (
+        capsys.readouterr().out == captured.out and (tmp_path / "replications.jsonl").read_text() == records
+    )

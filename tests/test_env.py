@@ -7,8 +7,12 @@ from gymnasium.utils.env_checker import check_env
 
 import pouring_env  # noqa: F401  (registers PouringSpill-v0)
 from pouring_env.envs import PouringSpillEnv
+from pouring_env.sim import SimConfig
 
 CHEAP = {"rc": 1.5, "fu": 0.3, "rd": 1.2}  # few marbles: fast pours
+FAST_SIM = SimConfig(max_sim_time_s=0.4)
+"""A pour cut short before anything pours (about 0.25 s instead of 1 s): for the checkers, which
+need pours but not their physics."""
 
 
 def test_registered_and_reachable_by_module_path() -> None:
@@ -25,7 +29,7 @@ NORMALIZED_BOX_ADVICE = r".*(symmetric and normalized|normalized action space).*
 
 
 def test_gymnasium_check_env_without_warnings() -> None:
-    env = PouringSpillEnv(correct=("rd",), only_spill=False)
+    env = PouringSpillEnv(correct=("rd",), only_spill=False, sim_config=FAST_SIM)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         warnings.filterwarnings("ignore", message=NORMALIZED_BOX_ADVICE)
@@ -35,7 +39,7 @@ def test_gymnasium_check_env_without_warnings() -> None:
 def test_stable_baselines3_check_env() -> None:
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-    env = PouringSpillEnv(only_spill=False)
+    env = PouringSpillEnv(only_spill=False, sim_config=FAST_SIM)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         warnings.filterwarnings("ignore", message=NORMALIZED_BOX_ADVICE)

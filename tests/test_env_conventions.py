@@ -159,7 +159,8 @@ def test_human_render_without_a_display_raises_a_catchable_error(env_vars: dict[
             gym.make("PouringSpill-v0", render_mode="human")
         except DependencyNotInstalled as err:
             print("make:", err)
-        env = gym.make("PouringSpill-v0", only_spill=False)
+        from pouring_env.sim import SimConfig
+        env = gym.make("PouringSpill-v0", only_spill=False, sim_config=SimConfig(max_sim_time_s=0.4))
         try:
             check_env(env.unwrapped)  # the default render check makes a human env too
         except DependencyNotInstalled:

@@ -93,15 +93,25 @@ def test_a_policy_pairs_exactly_with_its_published_records() -> None:
     assert "greedy-v2 (published)" not in result.markdown()  # the evaluated row stands for it
 
 
+NOT_INSTALLED = """
+import sys
+
+
+class NotInstalled:  # as on the light install: torch and stable-baselines3 are not there
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("torch", "stable_baselines3"):
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return None
+
+
+sys.meta_path.insert(0, NotInstalled())
+"""
+
+
 def _cli(args: list[str], cwd: Path, block_torch: bool) -> subprocess.CompletedProcess[str]:
     """``pouring-spill`` in a fresh process run from ``cwd``; with ``block_torch``, as on the light
     install: torch and stable-baselines3 cannot be imported."""
-    guard = (
-        "import sys; sys.modules['torch'] = None; sys.modules['stable_baselines3'] = None; "
-        if block_torch
-        else ""
-    )
-    code = f"{guard}from causal_agent.cli import main; main({args!r})"
+    code = (NOT_INSTALLED if block_torch else "") + f"from causal_agent.cli import main; main({args!r})"
     env = {**os.environ, "PYTHONPATH": ""}
     return subprocess.run(
         [sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True, env=env, timeout=600
