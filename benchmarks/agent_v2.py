@@ -138,7 +138,7 @@ def episodes(
 
     Args:
         split: design (spills 1-200 of data/val) or confirm (the rest).
-        policies: Policy names (``benchmarks.retry_policies.make_policy``).
+        policies: Policy names (``causal_agent.policies``).
         reference: Paired differences are reported against this one in the table.
         n_trials: At most this many spill trials of the split (default: all of it).
         workers: Simulation processes.

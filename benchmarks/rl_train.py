@@ -13,7 +13,7 @@ episodes, success rate of the chunk's episodes). A killed run continues from the
 the same command; a larger ``--budget`` continues a finished one. Every chunk is seeded from
 (seed, chunk index) and starts from a reset (``start_chunk``), so the agent a command produces
 does not depend on how many times it was interrupted. The trained agent is evaluated
-by the retry benchmark: ``python -m benchmarks.retry_policies --policies rl-ppo rl-sac ...``.
+by name: ``pouring-spill evaluate rl-ppo-s0@3000 --rl-dir <out-dir> --suite val-design``.
 
 Run: ``python -m benchmarks.rl_train --algo ppo --budget 3000`` (see Args).
 """

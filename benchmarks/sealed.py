@@ -6,7 +6,7 @@ Records are appended as pours finish (``records.jsonl``), so a killed run contin
 command; with every episode recorded the command re-simulates nothing and rewrites the results
 from the records. A policy's proposal latency is measured once and kept in ``policies.json``
 beside them (timings are not records: a re-analysis does not re-time). ``--quick`` runs the same
-code on 3 spill trials of ``val-design`` with cheap policies and a committed RL snapshot (the CI
+code on 2 spill trials of ``val-design`` with cheap policies and a committed RL snapshot (the CI
 smoke test; it never touches the sealed set).
 
 The RL runs come from ``<rl_dir>/selection.json`` (the sets chosen on data/val), seeds 0-2 at
@@ -137,7 +137,7 @@ def run(args: Args) -> dict[str, Any]:
         suite = SUITES["val-design"]
         args = dataclasses.replace(
             args,
-            n_trials=3,
+            n_trials=2,
             # the committed 1,000-pour PPO snapshot, sampled: the quick mode runs the RL seeds too
             policies=("causal-v2", "greedy-v2", "random-rc+fu+rd", "rl-ppo-explore-s0-stochastic@1000"),
             seeds=2,

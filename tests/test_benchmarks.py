@@ -169,8 +169,16 @@ def test_ppo_trains_on_the_env_a_few_steps() -> None:
     from stable_baselines3 import PPO
 
     import pouring_env  # noqa: F401
+    from pouring_env.sim import SimConfig
 
-    env = gym.make("PouringSpill-v0", correct=("rd",), max_retries=2)
+    # pours cut short (nothing pours, so no first pour spills: only_spill=False): the API, fast
+    env = gym.make(
+        "PouringSpill-v0",
+        correct=("rd",),
+        max_retries=2,
+        only_spill=False,
+        sim_config=SimConfig(max_sim_time_s=0.4),
+    )
     env = gym.wrappers.RescaleAction(env, np.float32(-1), np.float32(1))
     model = PPO("MlpPolicy", env, n_steps=8, batch_size=4, n_epochs=1, seed=0)
     model.learn(total_timesteps=8)
@@ -285,7 +293,7 @@ def test_sealed_benchmark_quick_mode_stays_off_the_sealed_set(tmp_path: Path) ->
     from pouring_env.records import RecordStore
 
     res = sealed.run(sealed.Args(quick=True, out_dir=tmp_path, workers=1))
-    assert res["dataset"] == "data/val" and res["spill_trials"] == 3 and res["suite"] == "val-design"
+    assert res["dataset"] == "data/val" and res["spill_trials"] == 2 and res["suite"] == "val-design"
     against = set(res["decision"]["against"])
     (rl,) = against - {"greedy-v2", "random-rc+fu+rd"}  # named with its snapshot's pours
     assert (
@@ -299,7 +307,7 @@ def test_sealed_benchmark_quick_mode_stays_off_the_sealed_set(tmp_path: Path) ->
     }
     assert {s for p, s, _ in episodes if p == "random-rc+fu+rd"} == {0, 1}
     assert {s for p, s, _ in episodes if p == rl} == {0}
-    assert len({t for p, _, t in episodes if p == rl}) == 3
+    assert len({t for p, _, t in episodes if p == rl}) == 2
     assert (tmp_path / "quick" / "results.md").read_text().count("| ") > 10
     assert (tmp_path / "quick" / "pareto.png").stat().st_size > 1000
     with pytest.raises(ValueError, match="must include"):

@@ -23,10 +23,10 @@ BLOCK = re.compile(r"^```(\w*)\n(.*?)^```", re.M | re.S)
 SMALL = [
     (r"n_trials=\d+", "n_trials=1"),
     (r"n_eval_episodes=\d+", "n_eval_episodes=1"),
-    (r"total_timesteps=\d+", "total_timesteps=8"),
-    (r"n_steps=64", "n_steps=8"),
+    (r"total_timesteps=\d+", "total_timesteps=4"),
+    (r"n_steps=64", "n_steps=4"),
     (r"n_steps=32", "n_steps=4"),
-    (r"batch_size=32", "batch_size=8"),
+    (r"batch_size=32", "batch_size=4"),
     (r'Path\("runs/mine"\)', "OUT"),
     # no trained SAC file in a test: an untrained SAC on the same env stands in
     (

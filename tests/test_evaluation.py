@@ -137,14 +137,26 @@ def test_a_hand_written_policy_evaluates_outside_the_clone_without_torch(tmp_pat
 
 
 @pytest.mark.slow
-def test_a_registered_policy_on_a_slice_of_the_sealed_suite(tmp_path: Path) -> None:
-    run = _cli(
-        ["evaluate", "greedy-v2", "--suite", "sealed-v2", "--n-trials", "1", "--workers", "1"],
-        tmp_path,
-        False,
-    )
+def test_a_hand_written_and_a_registered_policy_on_a_slice_of_the_sealed_suite(tmp_path: Path) -> None:
+    """With the agent extra: the hand-written policy and a policy by name, paired in one run with
+    each other and with every published row of the sealed benchmark."""
+    (tmp_path / "mypolicy.py").write_text(USER_POLICY)
+    args = [
+        "evaluate",
+        "mypolicy:Widen",
+        "greedy-v2",
+        "--suite",
+        "sealed-v2",
+        "--n-trials",
+        "1",
+        "--workers",
+        "1",
+    ]
+    run = _cli(args, tmp_path, block_torch=False)
     assert run.returncode == 0, run.stderr[-2000:]
-    assert "sealed-v2: 1 spill scenarios" in run.stdout
+    assert "sealed-v2: 1 spill scenarios" in run.stdout and "| widen |" in run.stdout
     assert "| rl-sac-s0-10210p (published) |" in run.stdout and "| give-up (published) |" in run.stdout
     result = json.loads((tmp_path / "runs" / "sealed-v2" / "results.json").read_text())
     assert result["versus_published"]["greedy-v2"]["greedy-v2"]["mean"] == 0.0  # its own records
+    assert len(result["versus_published"]["widen"]) == 24
+    assert "greedy-v2" in result["policies"]["widen"]["paired"]
