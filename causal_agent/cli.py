@@ -591,15 +591,17 @@ def evaluate(
     for spec in policies:
         policy = load_user_policy(spec, rl_dir)
         name = str(getattr(policy, "name", spec))
+        if name in loaded:
+            _fail(f"two policies are named {name!r}: names key the records, so they must differ")
         loaded[name] = policy
+    if against is not None and against not in loaded:
+        _fail(f"--against must be one of the evaluated policies {list(loaded)}, got {against!r}")
     folder = out / suite
     folder.mkdir(parents=True, exist_ok=True)
     try:
         result = run(loaded, suite, n_trials=n_trials, records=folder / "records.jsonl", workers=workers)
     except (ValueError, RecordsCorrupt) as err:
         _fail(str(err))
-    if against is not None and against not in result.stats:
-        _fail(f"--against must be one of {list(result.stats)}, got {against!r}")
     (folder / "results.json").write_text(json.dumps(result.to_json(), indent=2, default=float) + "\n")
     table = result.markdown(against)
     (folder / "results.md").write_text(table)

@@ -404,9 +404,15 @@ class Evaluation:
 
     def markdown(self, against: str | None = None) -> str:
         """The evaluated rows inside the published table, best mean return first; the difference
-        column is ``against`` (default: the first evaluated policy) minus each row."""
+        column is ``against`` (default: the first evaluated policy) minus each row.
+
+        Raises:
+            ValueError: ``against`` is not an evaluated policy.
+        """
         k = self.suite.max_retries
         mine = against or self.names[0]
+        if mine not in self.names:
+            raise ValueError(f"against must be one of the evaluated policies {self.names}, got {mine!r}")
         rows: dict[str, Any] = {n: self.stats[n] for n in self.names}
         diffs: dict[str, Any] = {n: d for n, d in self.stats[mine]["paired"].items()}
         for n, s in (self.published or {}).items():
