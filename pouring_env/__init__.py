@@ -1,7 +1,7 @@
-"""PouringSpill: a MuJoCo robot-pouring simulator and the ``PouringSpill-v0`` Gymnasium env.
+"""PouringSpill: a MuJoCo robot-pouring simulator and the ``PouringSpill-v0`` / ``-v1`` Gymnasium envs.
 
-Importing this package registers ``PouringSpill-v0``; it is also reachable without an import as
-``gymnasium.make("pouring_env:PouringSpill-v0")``, the form that works in fresh worker processes
+Importing this package registers both; they are also reachable without an import as
+``gymnasium.make("pouring_env:PouringSpill-v1")``, the form that works in fresh worker processes
 (SB3's ``SubprocVecEnv``, ``gymnasium.make_vec(..., vectorization_mode="async")`` where workers
 are spawned), which import nothing of this package.
 """
@@ -30,6 +30,8 @@ if "PouringSpill-v0" not in registry:
     # No max_episode_steps: the env truncates after exactly max_retries retries itself, so a
     # TimeLimit here would cut any other max_retries short.
     register(id="PouringSpill-v0", entry_point="pouring_env.envs.pouring_spill_v0:PouringSpillEnv")
+if "PouringSpill-v1" not in registry:
+    register(id="PouringSpill-v1", entry_point="pouring_env.envs.pouring_spill_v1:PouringSpillV1Env")
 
 __all__ = [
     "FailedTrial",

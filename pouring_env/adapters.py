@@ -22,12 +22,21 @@ class RetryPolicyPredictor:
         policy: Any ``RetryPolicy``.
         correct: The env's ``correct`` variables (its action covers these, in rc, fu, rd order).
         seed: Seeds the policy's generator.
+        normalized: Act in [-1, 1] (``PouringSpill-v1``'s action space) instead of physical units
+            (``PouringSpill-v0``'s).
 
     With no proposal the action repeats the last attempted parameters.
     """
 
-    def __init__(self, policy: RetryPolicy, correct: tuple[ParamName, ...] = PARAM_NAMES, seed: int = 0):
+    def __init__(
+        self,
+        policy: RetryPolicy,
+        correct: tuple[ParamName, ...] = PARAM_NAMES,
+        seed: int = 0,
+        normalized: bool = False,
+    ):
         self.policy = policy
+        self.normalized = normalized
         self.correct = tuple(n for n in PARAM_NAMES if n in correct)
         self.rng = np.random.default_rng(seed)
         self.last_proposal: Proposal | None = None
@@ -48,7 +57,13 @@ class RetryPolicyPredictor:
             proposal = self.policy.propose(trial, self.rng)
             self.last_proposal = proposal
             params = proposal.params or trial.params()
-            actions.append([params[n] for n in self.correct])
+            values = [params[n] for n in self.correct]
+            if self.normalized:  # the inverse of PouringSpill-v1's affine map
+                values = [
+                    2 * (v - PARAM_RANGES[n][0]) / (PARAM_RANGES[n][1] - PARAM_RANGES[n][0]) - 1
+                    for n, v in zip(self.correct, values, strict=True)
+                ]
+            actions.append(values)
         act = np.asarray(actions, dtype=np.float32)
         return (act if batched else act[0]), state
 

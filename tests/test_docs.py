@@ -31,7 +31,7 @@ SMALL = [
     # no trained SAC file in a test: an untrained SAC on the same env stands in
     (
         r'SAC\.load\("my_sac\.zip"\)',
-        'SAC("MlpPolicy", gym.wrappers.RescaleAction(gym.make("PouringSpill-v0"), -1.0, 1.0))',
+        'SAC("MlpPolicy", gym.make("PouringSpill-v1"))',
     ),
 ]
 
@@ -105,5 +105,6 @@ def test_parallel_examples_use_the_id_that_works_in_fresh_workers() -> None:
     """Spawned and forkserver workers import only what the id names (tests/test_env_conventions)."""
     for path in DOCS:
         for line in path.read_text().splitlines():
-            if re.search(r"make_vec(_env)?\(", line) and "PouringSpill-v0" in line:
-                assert "pouring_env:PouringSpill-v0" in line, f"{path.name}: {line.strip()}"
+            match = re.search(r"PouringSpill-v\d", line)
+            if re.search(r"make_vec(_env)?\(", line) and match:
+                assert f"pouring_env:{match.group(0)}" in line, f"{path.name}: {line.strip()}"

@@ -132,6 +132,8 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
     the plain ``"PouringSpill-v0"`` works only where ``pouring_env`` is imported.
 
     ## Version History
+    - v1 (package 0.3): normalized actions and resets from recorded spills, a separate env
+      (``PouringSpillV1Env``); v0 below is unchanged.
     - v0 (package 0.2): reward ``1[no spill] - 0.5 D - 0.1`` with D summed over RC, FU, RD;
       ``only_spill=True`` by default; episode length owned by the env (no registered
       ``TimeLimit``); ``info["is_success"]``; failed simulations truncate instead of raising;
@@ -210,9 +212,11 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
         if self.render_mode == "human":
             self._show(pour)
 
-    def _pour(self, params: PourParams) -> PourResult:
-        """One simulation; raises SimulationError (the callers decide what it means)."""
-        seed = int(self.np_random.integers(0, 2**31 - 1))
+    def _pour(self, params: PourParams, seed: int | None = None) -> PourResult:
+        """One simulation (marble seed drawn from the env's generator unless given); raises
+        SimulationError (the callers decide what it means)."""
+        if seed is None:
+            seed = int(self.np_random.integers(0, 2**31 - 1))
         self.pour_count += 1
         on_check = None
         if self.render_mode is not None:

@@ -1,0 +1,289 @@
+"""``PouringSpill-v1``: ``PouringSpill-v0`` for RL researchers: normalized actions, and resets that
+draw a recorded spill instead of simulating one."""
+
+from __future__ import annotations
+
+import functools
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+import pandas as pd
+from gymnasium import spaces
+
+from pouring_env.dataset import MANIFEST, load_dataset
+from pouring_env.envs.pouring_spill_v0 import PouringSpillEnv, human_render_problem
+from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName, PourParams
+from pouring_env.paths import dataset_dir
+from pouring_env.sim import SimConfig, SimulationError
+from pouring_env.task import DEFAULT_CHANGE_COST, DEFAULT_MAX_RETRIES, DEFAULT_POUR_COST, RetryEpisode
+
+GIVEN_PARAMS_DRAWS: Final = 10
+"""Pours a reset with given parameters may simulate looking for a spill before it gives up."""
+
+
+class ScenarioBank:
+    """Recorded first pours that spilled, to start episodes from without simulating them.
+
+    Each row is a dataset row (``pouring_env.dataset``): the parameters, the marble seed and the
+    outcome of one simulated pour, which ``simulate_pour(params, seed, config)`` reproduces bit
+    for bit under the configuration it was recorded with.
+
+    Args:
+        rows: Dataset rows, all of them spills.
+        config_hash: The configuration they were simulated with (``SimConfig.config_hash``; a
+            dataset's manifest records it).
+
+    Raises:
+        ValueError: empty, or a row that did not spill.
+    """
+
+    def __init__(self, rows: pd.DataFrame, config_hash: str) -> None:
+        if len(rows) == 0:
+            raise ValueError("a scenario bank needs at least one spill")
+        if not rows["spilled"].all():
+            raise ValueError("every scenario of a bank must be a first pour that spilled")
+        self.rows = rows.reset_index(drop=True)
+        self.config_hash = config_hash
+
+    @classmethod
+    def from_dataset(cls, dataset: str | Path = "train") -> ScenarioBank:
+        """The spills of a dataset (default: the 2,574 of ``data/train``, the training pours);
+        loaded once per process (vector envs make many envs from one bank)."""
+        return _bank(str(dataset_dir(dataset).resolve()))
+
+    @classmethod
+    def _load(cls, dataset: str | Path) -> ScenarioBank:
+        df = load_dataset(dataset)
+        manifest = json.loads((dataset_dir(dataset) / MANIFEST).read_text())
+        return cls(df[df["spilled"]].sort_values("trial"), str(manifest["config_hash"]))
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def record(self, index: int) -> dict[str, Any]:
+        """Scenario ``index`` as its dataset row."""
+        return {k: (v.item() if isinstance(v, np.generic) else v) for k, v in self.rows.iloc[index].items()}
+
+
+@functools.cache
+def _bank(path: str) -> ScenarioBank:
+    return ScenarioBank._load(path)
+
+
+class PouringSpillV1Env(PouringSpillEnv):
+    """``PouringSpill-v0``'s task (the same episode rules, reward and observation), with an action
+    space and resets made for RL training.
+
+    ## Action Space
+    ``Box(-1, 1, (k,), float32)`` for the ``correct`` variables in the order rc, fu, rd, mapped
+    affinely onto their ranges (-1 the low end, +1 the high end: RC [0.5, 2.0], FU [0.3, 1.0], RD
+    [0.5, 1.5]), so an untrained policy's mean action (0) is the middle of every range and no
+    ``RescaleAction`` wrapper is needed. Values outside [-1, 1] are clipped and reported in
+    ``info["action_clipped"]``; ``info["retry_params"]`` holds the physical values poured.
+
+    ## Starting State
+    A scenario drawn uniformly from a bank of recorded first pours that spilled
+    (``ScenarioBank``; default: the 2,574 spills of ``data/train``, the pours the causal agent
+    learned from, drawn from the paper's distribution): its parameters, marble seed and outcome.
+    A reset simulates nothing (``info["reset_pours"]`` is 0); ``info["scenario"]`` names the
+    record. ``options={"scenario": i}`` picks one. ``simulated_resets=True`` draws and simulates
+    first pours as ``PouringSpill-v0`` does (``info["reset_pours"]`` counts them), and so does
+    ``options={"params": {...}}``, which gives up after 10 pours without a spill (with
+    ``only_spill=True``) rather than pouring for minutes.
+
+    ## Episode End
+    As ``PouringSpill-v0``; a ``step`` after the episode ended raises before simulating.
+
+    ## Arguments
+    As ``PouringSpill-v0``, plus ``scenarios`` (a ``ScenarioBank`` or a dataset: its spills;
+    default ``"train"``) and ``simulated_resets`` (bool, False). ``only_spill`` applies to
+    simulated resets only. On a machine where ``render_mode="human"`` cannot open a window, it is
+    left out of ``metadata["render_modes"]``, so Gymnasium's ``check_env(env)`` passes there.
+
+    ## Version History
+    - v1 (package 0.3): actions in [-1, 1]; resets from a scenario bank at no pour; ``step``
+      after the end raises before pouring; reset options type-checked; given parameters that
+      rarely spill fail fast; ``info["reset_pours"]``, ``info["scenario"]``,
+      ``info["retry_params"]``.
+    - v0: see ``PouringSpillEnv``; unchanged, for the published results.
+    """
+
+    def __init__(
+        self,
+        max_retries: int = DEFAULT_MAX_RETRIES,
+        correct: Sequence[ParamName] = PARAM_NAMES,
+        change_cost: float = DEFAULT_CHANGE_COST,
+        pour_cost: float = DEFAULT_POUR_COST,
+        only_spill: bool = True,
+        scenarios: ScenarioBank | str | Path = "train",
+        simulated_resets: bool = False,
+        sim_config: SimConfig | None = None,
+        render_mode: str | None = None,
+        width: int = 480,
+        height: int = 360,
+    ) -> None:
+        for name, flag in (("only_spill", only_spill), ("simulated_resets", simulated_resets)):
+            if not isinstance(flag, bool):
+                raise TypeError(f"{name} must be a bool, got {flag!r}")
+        super().__init__(
+            max_retries, correct, change_cost, pour_cost, only_spill, sim_config, render_mode, width, height
+        )
+        self.simulated_resets = simulated_resets
+        self.bank: ScenarioBank | None = None
+        if not simulated_resets:
+            self.bank = (
+                scenarios if isinstance(scenarios, ScenarioBank) else ScenarioBank.from_dataset(scenarios)
+            )
+            if self.bank.config_hash != self.sim_config.config_hash():
+                raise ValueError(
+                    f"the scenarios were recorded under configuration {self.bank.config_hash}, this env "
+                    f"simulates {self.sim_config.config_hash()}: their outcomes would not be this env's "
+                    "(pass scenarios recorded with this sim_config, or simulated_resets=True)"
+                )
+        k = len(self.correct)
+        self.action_space = spaces.Box(-1.0, 1.0, (k,), dtype=np.float32)
+        self._low = np.array([PARAM_RANGES[n][0] for n in self.correct])
+        self._high = np.array([PARAM_RANGES[n][1] for n in self.correct])
+        if human_render_problem() is not None:  # no window here: check_env must not try one
+            self.metadata = {**self.metadata, "render_modes": ["rgb_array"]}
+        self._first_record: dict[str, Any] | None = None
+
+    # ------------------------------------------------------------------ actions
+    def physical(self, action: Any) -> dict[str, float]:
+        """The physical values of a normalized action (clipped to [-1, 1])."""
+        values, _ = self._parse_action(action)
+        return {n: float(v) for n, v in zip(self.correct, values, strict=True)}
+
+    def _parse_action(self, action: Any) -> tuple[np.ndarray, list[ParamName]]:
+        arr = np.asarray(action, dtype=np.float64)
+        if arr.shape != self.action_space.shape:
+            raise ValueError(
+                f"action must have shape {self.action_space.shape} (values in [-1, 1] of "
+                f"{list(self.correct)}), got shape {arr.shape}"
+            )
+        if not np.isfinite(arr).all():
+            raise ValueError(f"action values must be finite, in [-1, 1], got {arr.tolist()}")
+        clipped = np.clip(arr, -1.0, 1.0)
+        names = [n for n, a, c in zip(self.correct, arr, clipped, strict=True) if a != c]
+        return self._low + (clipped + 1.0) / 2.0 * (self._high - self._low), names
+
+    # ------------------------------------------------------------------ API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        options = dict(options or {})
+        unknown = set(options) - {"params", "only_spill", "scenario"}
+        if unknown:
+            raise ValueError(
+                f"unknown reset options {sorted(unknown)}; valid: 'params', 'only_spill', 'scenario'"
+            )
+        only_spill = options.get("only_spill", self.only_spill)
+        if not isinstance(only_spill, bool):
+            raise TypeError(f"options['only_spill'] must be a bool, got {only_spill!r}")
+        scenario = options.get("scenario")
+        if scenario is not None and (
+            not isinstance(scenario, int | np.integer) or isinstance(scenario, bool)
+        ):
+            raise TypeError(f"options['scenario'] must be an int, got {scenario!r}")
+        if "params" in options or self.simulated_resets:
+            if scenario is not None:
+                raise ValueError("options['scenario'] and options['params'] exclude each other")
+            return self._simulated_reset(seed, options, only_spill)
+        assert self.bank is not None
+        super(PouringSpillEnv, self).reset(seed=seed)  # gymnasium.Env.reset: seeds self.np_random
+        index = int(self.np_random.integers(len(self.bank))) if scenario is None else int(scenario)
+        if not 0 <= index < len(self.bank):
+            raise ValueError(f"options['scenario'] must be in [0, {len(self.bank) - 1}], got {index}")
+        row = self.bank.record(index)
+        original = PourParams(row["rc"], row["fu"], row["rd"])
+        self._last = self._last_pour = None
+        self._first_record = row
+        self._episode = RetryEpisode(
+            original,
+            rv=float(row["rv"]),
+            spilled=True,
+            spilled_fraction=float(row["spilled_fraction"]),
+            max_retries=self.max_retries,
+            correct=self.correct,
+            reward=self.reward,
+        )
+        info = {k: v for k, v in row.items() if k not in ("trial", "wall_time_s")}
+        info.update(
+            is_success=False,
+            original_params=original.as_dict(),
+            retries_left=self._episode.retries_left,
+            action_clipped=False,
+            clipped_variables=[],
+            sim_errors=0,
+            reset_pours=0,
+            scenario={"index": index, "trial": int(row["trial"]), "seed": int(row["seed"])},
+        )
+        return self._episode.observation(), info
+
+    def _simulated_reset(
+        self, seed: int | None, options: dict[str, Any], only_spill: bool
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        given = options.get("params")
+        if given is not None:
+            if not isinstance(given, dict) or set(given) != set(PARAM_NAMES):
+                raise TypeError(f"options['params'] must be a dict with keys rc, fu, rd in {PARAM_RANGES}")
+            PourParams.from_mapping(given)  # validates the ranges before any pour
+        before = self.pour_count
+        self._first_record = None
+        if given is not None and only_spill:
+            # v0 would redraw up to 100 pours of parameters that may almost never spill
+            super(PouringSpillEnv, self).reset(seed=seed)
+            for _ in range(GIVEN_PARAMS_DRAWS):
+                try:
+                    result = self._pour(PourParams.from_mapping(given))
+                except SimulationError:
+                    continue
+                if result.outcome.spilled:
+                    break
+            else:
+                raise RuntimeError(
+                    f"params {given} did not spill in {GIVEN_PARAMS_DRAWS} pours: with only_spill=True an "
+                    "episode needs a first pour that spills; pass other params, or "
+                    "options={'only_spill': False}"
+                )
+            obs, info = self._start_from(result)
+        else:
+            obs, info = PouringSpillEnv.reset(self, seed=seed, options={**options, "only_spill": only_spill})
+        info["reset_pours"] = self.pour_count - before
+        return obs, info
+
+    def _start_from(self, result: Any) -> tuple[np.ndarray, dict[str, Any]]:
+        out = result.outcome
+        self._episode = RetryEpisode(
+            result.params,
+            rv=out.rv,
+            spilled=out.spilled,
+            spilled_fraction=out.spilled_fraction,
+            max_retries=self.max_retries,
+            correct=self.correct,
+            reward=self.reward,
+        )
+        return self._episode.observation(), self._info(
+            action_clipped=False, clipped_variables=[], sim_errors=0
+        )
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._episode is None:
+            raise RuntimeError("call reset() before step()")
+        if self._episode.done:
+            raise RuntimeError("the episode is over (terminated or truncated): call reset() before step()")
+        params = self._episode.retry_params(list(self.physical(action).values()))
+        obs, reward, terminated, truncated, info = super().step(action)
+        info["retry_params"] = params.as_dict()  # what was poured, in physical units
+        return obs, reward, terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        """As ``PouringSpill-v0``; after a reset from the bank, the recorded first pour is simulated
+        again (bit for bit, one pour) to be shown."""
+        if self.render_mode is not None and self._last_pour is None and self._first_record is not None:
+            row = self._first_record
+            self._pour(PourParams(row["rc"], row["fu"], row["rd"]), seed=int(row["seed"]))
+        return super().render()
