@@ -40,6 +40,8 @@ class Args:
     rounds: int = 3
     steps_per_round: int = 10
     """vector steps per configuration and round (each is n_envs env steps)"""
+    configs: tuple[str, ...] = tuple(CONFIGS)
+    """which of ``CONFIGS`` to measure (the ratios need the v1 ones)"""
     out: Path = Path("benchmarks/results/rl_throughput.json")
 
 
@@ -49,7 +51,10 @@ def _make(env_id: str, n_envs: int) -> VecEnv:
 
 
 def main(args: Args) -> dict[str, Any]:
-    envs = {name: _make(env_id, n) for name, (env_id, n) in CONFIGS.items()}
+    unknown = set(args.configs) - set(CONFIGS)
+    if unknown:
+        raise ValueError(f"configs must be among {list(CONFIGS)}, got {sorted(unknown)}")
+    envs = {name: _make(*CONFIGS[name]) for name in args.configs}
     rng = np.random.default_rng(0)
     wall = dict.fromkeys(envs, 0.0)
     steps = dict.fromkeys(envs, 0)
@@ -81,27 +86,20 @@ def main(args: Args) -> dict[str, Any]:
         }
         for name in envs
     }
-    one, two, four = (
-        rows[f"v1, {k}"] for k in ("1 worker", "2 workers (SubprocVecEnv)", "4 workers (SubprocVecEnv)")
-    )
-    result = {
-        "command": command_line(),
-        "machine": machine(),
-        "rows": rows,
-        "two_workers_over_one_pours_per_s": two["pours_per_s"] / one["pours_per_s"],
-        "four_workers_over_one_pours_per_s": four["pours_per_s"] / one["pours_per_s"],
-        "v1_over_v0_env_steps_per_s": one["env_steps_per_s"] / rows["v0, 1 worker"]["env_steps_per_s"],
-    }
+    result: dict[str, Any] = {"command": command_line(), "machine": machine(), "rows": rows}
+    one = rows.get("v1, 1 worker")
+    for key, name in (("two", "v1, 2 workers (SubprocVecEnv)"), ("four", "v1, 4 workers (SubprocVecEnv)")):
+        if one is not None and name in rows:
+            result[f"{key}_workers_over_one_pours_per_s"] = rows[name]["pours_per_s"] / one["pours_per_s"]
     write_json(args.out, result)
     for name, row in rows.items():
         print(
             f"{name:>32}: {row['pours_per_env_step']:.2f} pours per env step, "
             f"{row['pours_per_s']:.2f} pours/s, {row['env_steps_per_s']:.2f} env steps/s"
         )
-    print(
-        f"pours/s over 1 worker: 2 workers {result['two_workers_over_one_pours_per_s']:.2f}x, "
-        f"4 workers {result['four_workers_over_one_pours_per_s']:.2f}x"
-    )
+    for key in ("two", "four"):
+        if f"{key}_workers_over_one_pours_per_s" in result:
+            print(f"pours/s, {key} workers over one: {result[f'{key}_workers_over_one_pours_per_s']:.2f}x")
     return result
 
 

@@ -418,10 +418,12 @@ def test_pareto_plot_legend_ranks_policies_by_return(tmp_path: Path) -> None:
 def test_rl_throughput_counts_pours_per_env_step(tmp_path: Path) -> None:
     from benchmarks import rl_throughput
 
-    res = rl_throughput.main(rl_throughput.Args(rounds=1, steps_per_round=1, out=tmp_path / "t.json"))
-    rows = res["rows"]
-    assert rows["v0, 1 worker"]["pours_per_env_step"] >= 1.0  # its resets pour too
-    for name in ("v1, 1 worker", "v1, 2 workers (SubprocVecEnv)", "v1, 4 workers (SubprocVecEnv)"):
-        assert rows[name]["pours_per_env_step"] == 1.0  # resets from the bank cost no pour
-    assert rows["v1, 4 workers (SubprocVecEnv)"]["env_steps"] == 4
-    assert json.loads((tmp_path / "t.json").read_text())["rows"].keys() == rows.keys()
+    configs = ("v0, 1 worker", "v1, 1 worker")  # SubprocVecEnv on v1: test_env_conventions
+    args = rl_throughput.Args(rounds=1, steps_per_round=2, configs=configs, out=tmp_path / "t.json")
+    rows = rl_throughput.main(args)["rows"]
+    assert rows["v0, 1 worker"]["pours_per_env_step"] >= 1.0  # its autoresets pour too
+    assert rows["v1, 1 worker"]["pours_per_env_step"] == 1.0  # resets from the bank cost no pour
+    assert rows["v1, 1 worker"]["env_steps"] == 2
+    assert json.loads((tmp_path / "t.json").read_text())["rows"].keys() == set(configs)
+    with pytest.raises(ValueError, match="configs must be among"):
+        rl_throughput.main(rl_throughput.Args(configs=("v2",), out=tmp_path / "x.json"))

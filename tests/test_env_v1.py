@@ -22,13 +22,16 @@ SAFE = np.array([1.0, -1.0, 1.0], dtype=np.float32)  # the safe corner: RC 2, FU
 
 
 def test_checkers_pass_with_default_arguments_and_no_warning() -> None:
-    """Gymnasium's check_env as a new user calls it (render check included, headless) and SB3's."""
+    """Gymnasium's check_env with its default arguments (render check included, headless) and
+    SB3's; on pours cut short (a bank declared for that configuration): the API, not physics."""
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
+    fast = SimConfig(max_sim_time_s=0.4)
+    bank = ScenarioBank(ScenarioBank.from_dataset("train").rows, fast.config_hash())
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(gym.make("PouringSpill-v1").unwrapped)
-        sb3_check_env(gym.make("PouringSpill-v1").unwrapped, warn=True)
+        check_env(gym.make("PouringSpill-v1", sim_config=fast, scenarios=bank).unwrapped)
+        sb3_check_env(gym.make("PouringSpill-v1", sim_config=fast, scenarios=bank).unwrapped, warn=True)
 
 
 def test_resets_draw_recorded_spills_at_no_pour() -> None:

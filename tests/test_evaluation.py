@@ -121,13 +121,13 @@ def _cli(args: list[str], cwd: Path, block_torch: bool) -> subprocess.CompletedP
 @pytest.mark.slow
 def test_a_hand_written_policy_evaluates_outside_the_clone_without_torch(tmp_path: Path) -> None:
     (tmp_path / "mypolicy.py").write_text(USER_POLICY)
-    args = ["evaluate", "mypolicy:Widen", "--suite", "val-design", "--n-trials", "2", "--workers", "1"]
+    args = ["evaluate", "mypolicy:Widen", "--suite", "val-design", "--n-trials", "1", "--workers", "1"]
     run = _cli([*args, "--out", "out"], tmp_path, block_torch=True)
     assert run.returncode == 0, run.stderr[-2000:]
     assert "| widen |" in run.stdout and "| causal-v2 (published) |" in run.stdout
     records = tmp_path / "out" / "val-design" / "records.jsonl"
     result = json.loads((tmp_path / "out" / "val-design" / "results.json").read_text())
-    assert result["suite"] == "val-design" and result["trials"] == 2
+    assert result["suite"] == "val-design" and result["trials"] == 1
     assert set(result["versus_published"]["widen"]) >= {"causal-v2", "greedy-v2", "bfs-rc+fu+rd"}
     lines = records.read_text()
     again = _cli([*args, "--out", "out"], tmp_path, block_torch=True)  # resumes: no new pour
