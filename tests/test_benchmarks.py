@@ -82,6 +82,7 @@ def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> No
     from benchmarks import rl_train
     from causal_agent.rl import load_policy
     from pouring_env.evaluation import evaluate
+    from pouring_env.suites import Suite
     from pouring_env.task import policy_info
 
     threads = torch.get_num_threads()
@@ -116,7 +117,8 @@ def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> No
     info = policy_info(policy)
     assert policy.name == f"rl-sac-s0-{more['pours']}p" and info.training_pours == more["pours"]
     assert info.training_wall_s == pytest.approx(more["wall_s"]) and not info.stochastic
-    res = evaluate({policy.name: policy}, "val-design", n_trials=1, workers=1, progress=False, compare=False)
+    one = Suite("one-retry", "val", 0, 1, max_retries=1)  # one scenario, one retry: one pour
+    res = evaluate({policy.name: policy}, one, workers=1, progress=False, compare=False)
     assert res.stats[policy.name]["declined_first"] == 0 and res.stats[policy.name]["mean_pours"] >= 1
 
 

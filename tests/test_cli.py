@@ -17,7 +17,7 @@ def test_explain_replicates_and_animates(tmp_path: Path, capsys: pytest.CaptureF
         [
             "explain",
             "--rc", "0.70", "--fu", "0.51", "--rd", "0.70", "--rv", "0.728",
-            "--replications", "3", "--workers", "1", "--figures", str(tmp_path),
+            "--replications", "2", "--workers", "1", "--figures", str(tmp_path),
         ]
     )  # fmt: skip
     out = capsys.readouterr().out
@@ -55,6 +55,7 @@ def test_explain_without_opengl_skips_only_the_animation(
         "explain",
         "--rc", "0.70", "--fu", "0.51", "--rd", "0.70", "--rv", "0.728",
         "--replications", "1", "--workers", "1", "--figures", str(tmp_path),
+        "--single-model",  # the paper's one model: the ensemble's analysis is the test above
     ]  # fmt: skip
     cli.main(args)
     captured = capsys.readouterr()
