@@ -274,33 +274,52 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
             if not isinstance(given, dict):
                 raise ValueError(f"options['params'] must be a dict with keys rc, fu, rd in {PARAM_RANGES}")
             params = PourParams.from_mapping(given)
-        sim_errors: list[str] = []
-        for _ in range(MAX_RESET_DRAWS):
-            original = params if given is not None else sample_params(self.np_random)
-            try:
-                result = self._pour(original)
-            except SimulationError as err:
-                sim_errors.append(str(err))
-                continue
-            if not only_spill or result.outcome.spilled:
-                break
-        else:
+        result, sim_errors = self._draw_first_pour(
+            params if given is not None else None, only_spill, MAX_RESET_DRAWS
+        )
+        if result is None:
             raise RuntimeError(
                 f"no usable first pour in {MAX_RESET_DRAWS} draws (only_spill={only_spill}, "
-                f"params={given}, simulation errors: {len(sim_errors)})"
+                f"params={given}, simulation errors: {sim_errors})"
             )
         out = result.outcome
+        self._begin(result.params, rv=out.rv, spilled=out.spilled, spilled_fraction=out.spilled_fraction)
+        info = self._info(action_clipped=False, clipped_variables=[], sim_errors=sim_errors)
+        return self._observation(), info
+
+    def _draw_first_pour(
+        self, params: PourParams | None, only_spill: bool, max_draws: int
+    ) -> tuple[PourResult | None, int]:
+        """Simulate first pours (``params``, or drawn from Table 1 each time) until one is usable:
+        it spilled, or any that simulated when ``only_spill`` is False. Returns it (None after
+        ``max_draws`` draws without one) and the number of draws that failed to simulate."""
+        sim_errors = 0
+        for _ in range(max_draws):
+            original = params if params is not None else sample_params(self.np_random)
+            try:
+                result = self._pour(original)
+            except SimulationError:
+                sim_errors += 1
+                continue
+            if not only_spill or result.outcome.spilled:
+                return result, sim_errors
+        return None, sim_errors
+
+    def _begin(self, original: PourParams, *, rv: float, spilled: bool, spilled_fraction: float) -> None:
+        """Start an episode after a first pour of ``original`` with this outcome."""
         self._episode = RetryEpisode(
             original,
-            rv=out.rv,
-            spilled=out.spilled,
-            spilled_fraction=out.spilled_fraction,
+            rv=rv,
+            spilled=spilled,
+            spilled_fraction=spilled_fraction,
             max_retries=self.max_retries,
             correct=self.correct,
             reward=self.reward,
         )
-        info = self._info(action_clipped=False, clipped_variables=[], sim_errors=len(sim_errors))
-        return self._episode.observation(), info
+
+    def _observation(self) -> np.ndarray:
+        assert self._episode is not None
+        return self._episode.observation()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._episode is None:

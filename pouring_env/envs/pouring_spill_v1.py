@@ -17,8 +17,8 @@ from pouring_env.dataset import MANIFEST, load_dataset
 from pouring_env.envs.pouring_spill_v0 import PouringSpillEnv, human_render_problem
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName, PourParams
 from pouring_env.paths import dataset_dir
-from pouring_env.sim import SimConfig, SimulationError
-from pouring_env.task import DEFAULT_CHANGE_COST, DEFAULT_MAX_RETRIES, DEFAULT_POUR_COST, RetryEpisode
+from pouring_env.sim import SimConfig
+from pouring_env.task import DEFAULT_CHANGE_COST, DEFAULT_MAX_RETRIES, DEFAULT_POUR_COST
 
 GIVEN_PARAMS_DRAWS: Final = 10
 """Pours a reset with given parameters may simulate looking for a spill before it gives up."""
@@ -201,27 +201,21 @@ class PouringSpillV1Env(PouringSpillEnv):
         original = PourParams(row["rc"], row["fu"], row["rd"])
         self._last = self._last_pour = None
         self._first_record = row
-        self._episode = RetryEpisode(
-            original,
-            rv=float(row["rv"]),
-            spilled=True,
-            spilled_fraction=float(row["spilled_fraction"]),
-            max_retries=self.max_retries,
-            correct=self.correct,
-            reward=self.reward,
+        self._begin(
+            original, rv=float(row["rv"]), spilled=True, spilled_fraction=float(row["spilled_fraction"])
         )
         info = {k: v for k, v in row.items() if k not in ("trial", "wall_time_s")}
         info.update(
             is_success=False,
             original_params=original.as_dict(),
-            retries_left=self._episode.retries_left,
+            retries_left=self.max_retries,
             action_clipped=False,
             clipped_variables=[],
             sim_errors=0,
             reset_pours=0,
             scenario={"index": index, "trial": int(row["trial"]), "seed": int(row["seed"])},
         )
-        return self._episode.observation(), info
+        return self._observation(), info
 
     def _simulated_reset(
         self, seed: int | None, options: dict[str, Any], only_spill: bool
@@ -233,42 +227,26 @@ class PouringSpillV1Env(PouringSpillEnv):
             PourParams.from_mapping(given)  # validates the ranges before any pour
         before = self.pour_count
         self._first_record = None
-        if given is not None and only_spill:
-            # v0 would redraw up to 100 pours of parameters that may almost never spill
-            super(PouringSpillEnv, self).reset(seed=seed)
-            for _ in range(GIVEN_PARAMS_DRAWS):
-                try:
-                    result = self._pour(PourParams.from_mapping(given))
-                except SimulationError:
-                    continue
-                if result.outcome.spilled:
-                    break
-            else:
+        if given is None or not only_spill:  # v0's simulated reset
+            obs, info = PouringSpillEnv.reset(self, seed=seed, options={**options, "only_spill": only_spill})
+        else:
+            super(PouringSpillEnv, self).reset(seed=seed)  # gymnasium.Env.reset: seeds self.np_random
+            # only_spill: v0 would redraw up to 100 pours of parameters that may almost never spill
+            result, sim_errors = self._draw_first_pour(
+                PourParams.from_mapping(given), only_spill, GIVEN_PARAMS_DRAWS
+            )
+            if result is None:
                 raise RuntimeError(
                     f"params {given} did not spill in {GIVEN_PARAMS_DRAWS} pours: with only_spill=True an "
                     "episode needs a first pour that spills; pass other params, or "
                     "options={'only_spill': False}"
                 )
-            obs, info = self._start_from(result)
-        else:
-            obs, info = PouringSpillEnv.reset(self, seed=seed, options={**options, "only_spill": only_spill})
+            out = result.outcome
+            self._begin(result.params, rv=out.rv, spilled=out.spilled, spilled_fraction=out.spilled_fraction)
+            obs = self._observation()
+            info = self._info(action_clipped=False, clipped_variables=[], sim_errors=sim_errors)
         info["reset_pours"] = self.pour_count - before
         return obs, info
-
-    def _start_from(self, result: Any) -> tuple[np.ndarray, dict[str, Any]]:
-        out = result.outcome
-        self._episode = RetryEpisode(
-            result.params,
-            rv=out.rv,
-            spilled=out.spilled,
-            spilled_fraction=out.spilled_fraction,
-            max_retries=self.max_retries,
-            correct=self.correct,
-            reward=self.reward,
-        )
-        return self._episode.observation(), self._info(
-            action_clipped=False, clipped_variables=[], sim_errors=0
-        )
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._episode is None:
