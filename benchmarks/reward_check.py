@@ -77,11 +77,11 @@ def run(args: Args) -> dict[str, Any]:
     trials = [sc.trial for sc in scenarios]
     names = list(policies)
     out: dict[str, Any] = {"policies": {n: {"returns": {}} for n in names}, "rankings": {}}
+    base = outcomes(episodes)  # the pours do not depend on the costs; only the returns do
     for change_cost, pour_cost in args.costs:
         key = f"change_cost={change_cost},pour_cost={pour_cost}"
         reward = Reward(change_cost, pour_cost)
-        table = outcomes(episodes)
-        table["episode_return"] = [ep.return_under(reward) for ep in episodes]
+        table = base.assign(episode_return=[ep.return_under(reward) for ep in episodes])
         stats = analyse(table, names, trials, args.max_retries, reference=args.reference, resamples=2000)
         for name in names:
             s = stats[name]
