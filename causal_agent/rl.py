@@ -40,7 +40,186 @@ HYPERPARAMETERS: Final[dict[str, dict[str, dict[str, Any]]]] = {
         "steady": {"learning_starts": 256, "batch_size": 256, "learning_rate": 1e-4, "gradient_steps": 1},
     },
 }
-"""Named hyperparameter sets per algorithm; which one the benchmark uses is chosen on data/val."""
+"""The sealed benchmark v2's sets (``PouringSpill-v0``, discount 0.9, networks [64, 64]; trained
+with ``benchmarks/rl_train.py`` at commit 38d0bdf): kept to name and load the published runs."""
+
+V1_RL_DIR: Final = SOURCE_ROOT / "benchmarks" / "results" / "rl-v3"
+"""Runs on ``PouringSpill-v1`` (issue 27's search and long runs), in the source tree."""
+
+CHUNK_STEPS: Final = 500
+"""Retry steps between checkpoints of a v1 run: every PPO ``n_steps`` below divides it, so a
+chunk ends on a rollout boundary and snapshots fall exactly on their marks."""
+
+SEARCH: Final[dict[str, dict[str, dict[str, Any]]]] = {
+    # Pre-registered in benchmarks/PROTOCOL.md (issue 27) before any run. Complete keyword
+    # arguments of the SB3 class (the training code adds seed and device only). PPO n_steps must
+    # divide CHUNK_STEPS; where a source's value does not, the nearest divisor is taken (noted).
+    "ppo": {
+        # the sealed v2 run's "default" (n_steps 64 -> 50)
+        "prev": {
+            "n_steps": 50,
+            "batch_size": 50,
+            "n_epochs": 10,
+            "learning_rate": 3e-4,
+            "gamma": 0.9,
+            "gae_lambda": 0.95,
+            "clip_range": 0.2,
+            "ent_coef": 0.0,
+            "policy_kwargs": {"net_arch": [64, 64]},
+        },
+        # RL Zoo's tuned Pendulum-v1 (n_steps 1024 x 4 envs -> 500 x 1, batch 64 -> 100)
+        "pendulum": {
+            "n_steps": 500,
+            "batch_size": 100,
+            "n_epochs": 10,
+            "learning_rate": 1e-3,
+            "gamma": 0.9,
+            "gae_lambda": 0.95,
+            "clip_range": 0.2,
+            "ent_coef": 0.0,
+            "use_sde": True,
+            "sde_sample_freq": 4,
+        },
+        # SB3's defaults, which RL Zoo uses for the MuJoCo tasks (n_steps 2048 -> 500, batch 64 -> 100)
+        "sb3": {
+            "n_steps": 500,
+            "batch_size": 100,
+            "n_epochs": 10,
+            "learning_rate": 3e-4,
+            "gamma": 0.99,
+            "gae_lambda": 0.95,
+            "clip_range": 0.2,
+            "ent_coef": 0.0,
+        },
+        # the benchmark's own discount (undiscounted returns), short rollouts
+        "undiscounted": {
+            "n_steps": 100,
+            "batch_size": 50,
+            "n_epochs": 10,
+            "learning_rate": 3e-4,
+            "gamma": 1.0,
+            "gae_lambda": 0.95,
+            "clip_range": 0.2,
+            "ent_coef": 0.0,
+        },
+        # larger steps: learning rate 1e-3, clip 0.3
+        "fast": {
+            "n_steps": 100,
+            "batch_size": 50,
+            "n_epochs": 10,
+            "learning_rate": 1e-3,
+            "gamma": 0.99,
+            "gae_lambda": 0.95,
+            "clip_range": 0.3,
+            "ent_coef": 0.0,
+        },
+        # smaller steps, more exploration: learning rate 1e-4, clip 0.1, entropy bonus 0.01
+        "careful": {
+            "n_steps": 250,
+            "batch_size": 50,
+            "n_epochs": 10,
+            "learning_rate": 1e-4,
+            "gamma": 1.0,
+            "gae_lambda": 0.95,
+            "clip_range": 0.1,
+            "ent_coef": 0.01,
+        },
+    },
+    "sac": {
+        # the sealed v2 run's "default" (one update per step)
+        "prev": {
+            "learning_rate": 3e-4,
+            "batch_size": 64,
+            "learning_starts": 128,
+            "gamma": 0.9,
+            "train_freq": 1,
+            "gradient_steps": 1,
+            "buffer_size": 100_000,
+            "policy_kwargs": {"net_arch": [64, 64]},
+        },
+        # SB3's defaults, which RL Zoo uses for the MuJoCo tasks (learning_starts 10,000 of 1e6
+        # steps there: 1%, so 100 here)
+        "sb3": {
+            "learning_rate": 3e-4,
+            "batch_size": 256,
+            "learning_starts": 100,
+            "gamma": 0.99,
+            "train_freq": 1,
+            "gradient_steps": 1,
+            "buffer_size": 100_000,
+        },
+        # RL Zoo's Pendulum-v1: SB3's defaults with learning rate 1e-3
+        "pendulum": {
+            "learning_rate": 1e-3,
+            "batch_size": 256,
+            "learning_starts": 100,
+            "gamma": 0.99,
+            "train_freq": 1,
+            "gradient_steps": 1,
+            "buffer_size": 100_000,
+        },
+        # the benchmark's own discount
+        "undiscounted": {
+            "learning_rate": 3e-4,
+            "batch_size": 256,
+            "learning_starts": 100,
+            "gamma": 1.0,
+            "train_freq": 1,
+            "gradient_steps": 1,
+            "buffer_size": 100_000,
+        },
+        # a higher entropy target (-1 against the default -dim(A) = -3): more exploration
+        "explore": {
+            "learning_rate": 3e-4,
+            "batch_size": 256,
+            "learning_starts": 100,
+            "gamma": 0.9,
+            "train_freq": 1,
+            "gradient_steps": 1,
+            "buffer_size": 100_000,
+            "target_entropy": -1.0,
+        },
+        # more updates per pour (4), the pours being the cost; a lower entropy target (-6)
+        "utd4": {
+            "learning_rate": 3e-4,
+            "batch_size": 256,
+            "learning_starts": 100,
+            "gamma": 0.99,
+            "train_freq": 1,
+            "gradient_steps": 4,
+            "buffer_size": 100_000,
+            "target_entropy": -6.0,
+        },
+    },
+}
+"""Issue 27's search space on ``PouringSpill-v1`` (``benchmarks/rl_search.py``): six sets per
+algorithm, each trained with seed 0 for ``SEARCH_STEPS`` retry steps and run on val-design."""
+
+SEARCH_STEPS: Final = 2000
+"""Retry steps of a search run (``PouringSpill-v1``: one pour each, resets free)."""
+
+SNAPSHOTS: Final = (1000, 2000, 3000, 10_000, 30_000, 50_000)
+"""Retry steps at which a v1 run keeps a copy of its model (the learning curve's points)."""
+
+TIE: Final = 0.01
+"""Search rule: a set beats an earlier-listed one only by more than this mean return."""
+
+
+def choose_config(returns: dict[str, float], order: list[str], tie: float = TIE) -> str:
+    """The pre-registered search rule for one algorithm: the highest mean return on val-design;
+    a set listed later must beat the best earlier-listed one by more than ``tie``.
+
+    Raises:
+        ValueError: a set of ``order`` has no return.
+    """
+    missing = [c for c in order if c not in returns]
+    if missing:
+        raise ValueError(f"no val-design return for {missing}")
+    best = order[0]
+    for c in order[1:]:
+        if returns[c] > returns[best] + tie:
+            best = c
+    return best
 
 
 def algorithms() -> dict[str, Any]:

@@ -99,6 +99,18 @@ def test_a_step_after_the_end_raises_before_pouring() -> None:
     assert env.pour_count == 1  # nothing was simulated
 
 
+def test_running_out_of_retries_terminates() -> None:
+    """The retries left are observed, so the last failed retry ends the MDP: a termination (v0's
+    truncation would have SB3 bootstrap from a state where no action is ever taken)."""
+    env = PouringSpillV1Env(max_retries=1)
+    obs, _ = env.reset(seed=0, options={"scenario": 0})
+    assert obs[-1] == 1.0  # one retry left, in the observation
+    obs, reward, terminated, truncated, info = env.step(np.array([-1.0, 1.0, -1.0]))  # overfull, small
+    assert info["spilled"] and obs[-1] == 0.0  # this corner spills
+    assert terminated and not truncated and info["retries_exhausted"]
+    assert reward == pytest.approx(-0.5 * info["parameter_change"] - 0.1)
+
+
 def test_options_are_type_checked() -> None:
     env = PouringSpillV1Env()
     with pytest.raises(TypeError, match="only_spill must be a bool"):

@@ -95,7 +95,10 @@ class PouringSpillV1Env(PouringSpillEnv):
     ``only_spill=True``) rather than pouring for minutes.
 
     ## Episode End
-    As ``PouringSpill-v0``; a ``step`` after the episode ended raises before simulating.
+    As ``PouringSpill-v0`` (a retry without spill ends it), except that running out of retries
+    (or a retry the simulator could not run) is a termination, not a truncation: the retries
+    left are in the observation, so the end is part of the task (``info["retries_exhausted"]``
+    says which end it was). A ``step`` after the episode ended raises before simulating.
 
     ## Arguments
     As ``PouringSpill-v0``, plus ``scenarios`` (a ``ScenarioBank`` or a dataset: its spills;
@@ -107,7 +110,8 @@ class PouringSpillV1Env(PouringSpillEnv):
     - v1 (package 0.3): actions in [-1, 1]; resets from a scenario bank at no pour; ``step``
       after the end raises before pouring; reset options type-checked; given parameters that
       rarely spill fail fast; ``info["reset_pours"]``, ``info["scenario"]``,
-      ``info["retry_params"]``.
+      ``info["retry_params"]``; the last retry terminates the episode (v0: truncates), with
+      ``info["retries_exhausted"]``.
     - v0: see ``PouringSpillEnv``; unchanged, for the published results.
     """
 
@@ -256,7 +260,11 @@ class PouringSpillV1Env(PouringSpillEnv):
         params = self._episode.retry_params(list(self.physical(action).values()))
         obs, reward, terminated, truncated, info = super().step(action)
         info["retry_params"] = params.as_dict()  # what was poured, in physical units
-        return obs, reward, terminated, truncated, info
+        # The retries left are in the observation, so the end of the budget is part of the MDP:
+        # a termination, not a time-limit truncation (Gymnasium's convention; a truncation would
+        # make SB3 bootstrap from a state in which no action is ever taken). v0 truncates.
+        info["retries_exhausted"] = bool(truncated)
+        return obs, reward, terminated or truncated, False, info
 
     def render(self) -> np.ndarray | None:
         """As ``PouringSpill-v0``; after a reset from the bank, the recorded first pour is simulated

@@ -1,0 +1,101 @@
+"""Issue 27's pre-registered RL tuning on ``PouringSpill-v1`` (``benchmarks/PROTOCOL.md``), one
+stage per command (``causal_agent.rl_search``): runs train and evaluate side by side, one core
+each, and a killed stage continues with the same command.
+
+Run, in order (each stage reads the previous one's choice):
+
+    python -m benchmarks.rl_search --stage search   # 12 sets x 2,000 steps, val-design
+    python -m benchmarks.rl_search --stage seeds    # the chosen sets, seeds 0-2, 10,000 steps
+    python -m benchmarks.rl_search --stage long     # the better algorithm, to the plateau or 50,000
+
+Writes ``<out-dir>/search.json`` / ``.md``, ``seeds.json`` / ``.md`` and ``long.json``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import tyro
+
+from benchmarks.common import command_line, machine, write_json
+from causal_agent.rl import V1_RL_DIR
+from causal_agent.rl_search import (
+    Stage,
+    long_job,
+    run_jobs,
+    search_jobs,
+    search_report,
+    seeds_jobs,
+    seeds_report,
+)
+
+
+@dataclass
+class Args:
+    stage: Stage = "search"
+    parallel: int = 2
+    """jobs side by side (one core each)"""
+    out_dir: Path = V1_RL_DIR
+    report_only: bool = False
+    """write the stage's report from what has run (no training or pours)"""
+
+
+def _fmt(ci: list[float]) -> str:
+    return f"{ci[0]:+.3f} to {ci[1]:+.3f}"
+
+
+def search_markdown(result: dict[str, Any]) -> str:
+    lines = [
+        "# RL search on PouringSpill-v1 (issue 27, pre-registered in benchmarks/PROTOCOL.md)",
+        "",
+        f"Seed 0 of every set, {result['steps']:,} retry steps, deterministic actions on {result['suite']}"
+        f" (200 spills, up to 5 retries). Rule: the highest mean return; a later-listed set must beat the"
+        f" best earlier one by more than {result['tie']}.",
+        "",
+        f"Command: `{result['command']}` ({result['machine']['cores']} cores, "
+        f"MuJoCo {result['machine']['mujoco']})",
+        "",
+        "| algorithm | set | mean return (95% CI) | first-retry success | success within 5 "
+        "| pours per episode | training wall (min) | chosen |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for algo, rows in result["candidates"].items():
+        for config, r in rows.items():
+            lines.append(
+                f"| {algo} | {config} | {r['mean_return']:+.3f} ({_fmt(r['return_ci'])}) | "
+                f"{r['first_retry_success']['rate']:.2f} | {r['success_within_5']['rate']:.2f} | "
+                f"{r['mean_pours']:.2f} | {r['training_wall_s'] / 60:.0f} | "
+                f"{'yes' if result['chosen'][algo] == config else ''} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def main(args: Args) -> None:
+    out = args.out_dir
+    if args.stage == "search":
+        if not args.report_only:
+            run_jobs(search_jobs(out), args.parallel)
+        result = {"command": command_line(), "machine": machine(), **search_report(out)}
+        write_json(out / "search.json", result)
+        (out / "search.md").write_text(search_markdown(result))
+        print((out / "search.md").read_text())
+        return
+    chosen = json.loads((out / "search.json").read_text())["chosen"]
+    if args.stage == "seeds":
+        if not args.report_only:
+            run_jobs(seeds_jobs(chosen, out), args.parallel)
+        result = {"command": command_line(), "machine": machine(), **seeds_report(chosen, out)}
+        write_json(out / "seeds.json", result)
+        print(json.dumps(result["mean_at_10000"], indent=2), "better:", result["better"])
+        return
+    better = json.loads((out / "seeds.json").read_text())["better"]
+    done = run_jobs([long_job(better, chosen[better], out)], 1)[0]
+    write_json(out / "long.json", {"command": command_line(), "machine": machine(), **done})
+    print(done)
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))

@@ -1,0 +1,194 @@
+"""Issue 27's pre-registered RL tuning on ``PouringSpill-v1`` (``benchmarks/PROTOCOL.md``): the
+runs of each stage, their val-design evaluations, and the selection rules (the ``rl`` extra).
+
+Stages:
+
+* ``search``: every set of ``SEARCH``, seed 0, to ``SEARCH_STEPS`` (2,000) retry steps; its
+  snapshot there run on val-design (deterministic actions). Per algorithm the set chosen by
+  ``choose_config``.
+* ``seeds``: each algorithm's chosen set, seeds 0, 1, 2, to 10,000 retry steps; snapshots at
+  1,000 / 3,000 / 10,000 run on val-design. The better algorithm: the higher mean over seeds
+  of the 10,000-step return.
+* ``long``: the better algorithm's seed 0 trained on, run on val-design every 5,000 steps from
+  10,000, until three consecutive evaluations lie within ``PLATEAU`` (0.01) or 50,000 steps.
+
+Every job trains (resumable, ``causal_agent.rl_training``) and then evaluates into its run's own
+records file (``<run>/val-design.jsonl``, resumable), so jobs run side by side, one core each,
+and a killed stage continues with the same command.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Final, Literal
+
+from causal_agent.policies import Context, make_policy
+from causal_agent.rl import SEARCH, SEARCH_STEPS, TIE, V1_RL_DIR, choose_config, policy_name
+from causal_agent.rl_training import Run, train
+from pouring_env.analysis import analyse
+from pouring_env.evaluation import episodes_from_records, outcomes, run_episodes
+from pouring_env.records import RecordStore, read_attempts
+from pouring_env.suites import SUITES, Suite
+
+Stage = Literal["search", "seeds", "long"]
+SUITE: Final = SUITES["val-design"]
+SEEDS: Final = (0, 1, 2)
+SEEDS_STEPS: Final = 10_000
+SEEDS_MARKS: Final = (1000, 3000, 10_000)
+LONG_MARKS: Final = tuple(range(10_000, 50_001, 5000))
+PLATEAU: Final = 0.01
+RECORDS: Final = "val-design.jsonl"
+
+
+@dataclass(frozen=True)
+class Job:
+    """Train ``run`` and run its snapshots at ``marks`` on val-design; with ``plateau``, stop at
+    the first mark where the last three evaluations lie within ``plateau`` of each other."""
+
+    run: Run
+    marks: tuple[int, ...]
+    plateau: float | None = None
+
+
+def snapshot_policy_name(run: Run, mark: int) -> str:
+    return f"{policy_name(run.algo, run.seed, run.config)}@{mark}"
+
+
+def evaluate_snapshot(
+    run: Run, mark: int, workers: int = 1, progress: bool = False, suite: Suite = SUITE
+) -> float:
+    """The mean return on ``suite`` (val-design) of ``run``'s snapshot at ``mark``, its episodes
+    recorded in the run's records file (nothing runs twice)."""
+    policy = make_policy(snapshot_policy_name(run, mark), Context(rl_dir=run.out_dir))
+    episodes = run_episodes(
+        {policy.name: policy},
+        suite.scenarios(),
+        max_retries=suite.max_retries,
+        seeds=1,
+        records=run.dir / RECORDS,
+        workers=workers,
+        progress=progress,
+    )
+    return sum(ep.episode_return for ep in episodes) / len(episodes)
+
+
+def plateaued(returns: Sequence[float], width: float = PLATEAU) -> bool:
+    """Three consecutive evaluations within ``width`` of each other (the last three)."""
+    return len(returns) >= 3 and max(returns[-3:]) - min(returns[-3:]) <= width
+
+
+def run_job(job: Job, workers: int = 1) -> dict[str, Any]:
+    """Train and evaluate one job (resumable at every chunk and every pour)."""
+    returns: list[float] = []
+    for mark in job.marks:
+        train(replace(job.run, steps=mark), progress=False)
+        returns.append(evaluate_snapshot(job.run, mark, workers))
+        if job.plateau is not None and plateaued(returns, job.plateau):
+            break
+    return {"run": job.run.dir.name, "marks": list(job.marks[: len(returns)]), "returns": returns}
+
+
+def run_jobs(jobs: Iterable[Job], parallel: int = 2) -> list[dict[str, Any]]:
+    """Run jobs side by side, one process each (one core: one env, one torch thread)."""
+    jobs = list(jobs)
+    if parallel <= 1 or len(jobs) <= 1:
+        return [run_job(j) for j in jobs]
+    with ProcessPoolExecutor(max_workers=parallel) as pool:
+        return list(pool.map(run_job, jobs))
+
+
+def search_jobs(out_dir: Path = V1_RL_DIR) -> list[Job]:
+    """Every set's search run, PPO's and SAC's taken in turn (both algorithms advance together)."""
+    ppo, sac = (
+        [Job(Run(a, c, 0, SEARCH_STEPS, out_dir=out_dir), (SEARCH_STEPS,)) for c in SEARCH[a]]
+        for a in ("ppo", "sac")
+    )
+    return [job for pair in zip(ppo, sac, strict=True) for job in pair]
+
+
+def seeds_jobs(chosen: dict[str, str], out_dir: Path = V1_RL_DIR) -> list[Job]:
+    return [
+        Job(Run(algo, config, seed, SEEDS_STEPS, out_dir=out_dir), SEEDS_MARKS)
+        for algo, config in chosen.items()
+        for seed in SEEDS
+    ]
+
+
+def long_job(algo: str, config: str, out_dir: Path = V1_RL_DIR) -> Job:
+    return Job(Run(algo, config, 0, LONG_MARKS[-1], out_dir=out_dir), LONG_MARKS, plateau=PLATEAU)
+
+
+def _episodes(runs_marks: Sequence[tuple[Run, int]]) -> tuple[list[str], Any]:
+    """The recorded val-design episodes of these snapshots, as one outcomes table."""
+    names, recs = [], []
+    for run, mark in runs_marks:
+        path = run.dir / RECORDS
+        if not path.exists():
+            raise FileNotFoundError(f"no val-design records for {run.dir}: run its stage first")
+        state = json.loads((run.dir / f"model-{mark}p.json").read_text())
+        names.append(f"{policy_name(run.algo, run.seed, run.config)}-{state['pours']}p")
+        recs += [r for r in read_attempts(RecordStore(path)) if r.policy == names[-1]]
+    episodes = episodes_from_records(recs, SUITE.scenarios(), SUITE.max_retries, names)
+    return names, outcomes(episodes)
+
+
+def search_report(out_dir: Path = V1_RL_DIR) -> dict[str, Any]:
+    """The search's rows on val-design (paired against each algorithm's first set) and the
+    chosen set per algorithm, by the pre-registered rule.
+
+    Raises:
+        FileNotFoundError: a search run has not been evaluated yet.
+    """
+    jobs = search_jobs(out_dir)
+    names, table = _episodes([(j.run, SEARCH_STEPS) for j in jobs])
+    trials = [sc.trial for sc in SUITE.scenarios()]
+    stats = analyse(table, names, trials, SUITE.max_retries)
+    result: dict[str, Any] = {
+        "suite": SUITE.name,
+        "steps": SEARCH_STEPS,
+        "tie": TIE,
+        "candidates": {},
+        "chosen": {},
+    }
+    for algo, configs in SEARCH.items():
+        rows = {}
+        for job, name in zip(jobs, names, strict=True):
+            if job.run.algo == algo:
+                s = stats[name]
+                state = json.loads((job.run.dir / "state.json").read_text())
+                rows[job.run.config] = {
+                    "policy": name,
+                    "mean_return": s["mean_return"],
+                    "return_ci": s["return_ci"],
+                    "first_retry_success": s["first_retry_success"],
+                    f"success_within_{SUITE.max_retries}": s[f"success_within_{SUITE.max_retries}"],
+                    "mean_pours": s["mean_pours"],
+                    "hyperparameters": SEARCH[algo][job.run.config],
+                    "training_wall_s": state["wall_s"],
+                }
+        result["candidates"][algo] = rows
+        result["chosen"][algo] = choose_config({c: r["mean_return"] for c, r in rows.items()}, list(configs))
+    return result
+
+
+def seeds_report(chosen: dict[str, str], out_dir: Path = V1_RL_DIR) -> dict[str, Any]:
+    """Each chosen set's seeds at their marks, and the better algorithm (the higher mean over
+    seeds of the 10,000-step return)."""
+    out: dict[str, Any] = {"chosen": chosen, "runs": {}, "mean_at_10000": {}}
+    trials = [sc.trial for sc in SUITE.scenarios()]
+    for job in seeds_jobs(chosen, out_dir):
+        names, table = _episodes([(job.run, m) for m in SEEDS_MARKS])
+        stats = analyse(table, names, trials, SUITE.max_retries)
+        out["runs"][job.run.dir.name] = {
+            str(m): {"policy": n, "mean_return": stats[n]["mean_return"], "return_ci": stats[n]["return_ci"]}
+            for m, n in zip(SEEDS_MARKS, names, strict=True)
+        }
+    for algo, config in chosen.items():
+        finals = [out["runs"][Run(algo, config, s).dir.name][str(SEEDS_STEPS)]["mean_return"] for s in SEEDS]
+        out["mean_at_10000"][algo] = sum(finals) / len(finals)
+    out["better"] = max(out["mean_at_10000"], key=lambda a: out["mean_at_10000"][a])
+    return out

@@ -1,0 +1,281 @@
+"""Training stable-baselines3 agents on ``PouringSpill-v1`` under a budget of retry steps,
+chunked and resumable (the ``rl`` extra).
+
+On v1 a reset draws a recorded spill (``ScenarioBank``) and costs no pour, so every env step is
+one simulated pour and the budget is counted in retry steps. A run trains in chunks of
+``chunk`` steps; after each one the model (and SAC's replay buffer) is saved atomically with
+``state.json`` and a line of ``progress.jsonl`` (steps so far, the chunk's episodes, success
+rate and mean return). A killed run continues from its last chunk with the same call; a larger
+``steps`` continues a finished one. Each chunk is seeded from (seed, chunk index) and starts from
+a reset (``start_chunk``), so a run gives the same agent however often it was interrupted.
+Snapshots (``model-<steps>p.zip``, the pours in the name: on v1 they are the steps) are kept at
+``snapshots`` and load by name: ``rl-ppo-sb3-s0@2000`` with ``Context(rl_dir=...)``.
+
+Written by hand on SB3's ``learn``: SB3 saves models and buffers but has no resumable,
+seed-per-chunk training loop, which a run that lasts hours on two cores needs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+from tqdm.auto import tqdm
+
+from causal_agent.rl import CHUNK_STEPS, SEARCH, SNAPSHOTS, V1_RL_DIR, model_path, run_dir, snapshot_path
+from pouring_env.dataset import MANIFEST
+from pouring_env.envs import ScenarioBank
+from pouring_env.paths import dataset_dir
+from pouring_env.seeding import derive_seed
+from pouring_env.task import DEFAULT_MAX_RETRIES, TASK_REWARD
+
+ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
+ENV_ID = "pouring_env:PouringSpill-v1"
+"""The module form of the id: it works in SubprocVecEnv's fresh worker processes too."""
+
+CHUNK_TAG = 53
+"""Seed tag of a training chunk (``pouring_env.seeding``)."""
+
+
+@dataclass(frozen=True)
+class Run:
+    """One training run: an algorithm, a hyperparameter set of ``SEARCH`` and a seed.
+
+    Attributes:
+        algo: ``ppo`` or ``sac``.
+        config: A set of ``SEARCH[algo]``.
+        seed: The run's seed (model, envs, every chunk).
+        steps: Retry steps to train for in all (continues a run that has fewer).
+        chunk: Retry steps between checkpoints (a multiple of PPO's ``n_steps``).
+        n_envs: Parallel envs (one process each when > 1); fixed for the life of a run.
+        snapshots: Keep a copy of the model at these retry steps.
+        out_dir: Runs live in ``out_dir/<algo>-<config>-s<seed>``.
+        scenarios: The dataset whose spills the episodes start from (its pours are the bank's cost).
+        max_retries: Retries per episode.
+    """
+
+    algo: str
+    config: str
+    seed: int = 0
+    steps: int = 2000
+    chunk: int = CHUNK_STEPS
+    n_envs: int = 1
+    snapshots: tuple[int, ...] = SNAPSHOTS
+    out_dir: Path = V1_RL_DIR
+    scenarios: str = "train"
+    max_retries: int = DEFAULT_MAX_RETRIES
+    hyperparameters: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo must be one of {sorted(ALGOS)}, got {self.algo!r}")
+        if self.config not in SEARCH[self.algo]:
+            raise ValueError(
+                f"config must be one of {sorted(SEARCH[self.algo])} for {self.algo}, got {self.config!r}"
+            )
+        for name in ("steps", "chunk", "n_envs", "max_retries"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        n_steps = self.kwargs().get("n_steps")
+        if self.algo == "ppo" and n_steps is not None and self.chunk % (n_steps * self.n_envs):
+            raise ValueError(
+                f"chunk must be a multiple of n_steps * n_envs = {n_steps * self.n_envs} for this PPO set "
+                f"(a chunk ends on a rollout boundary), got {self.chunk}"
+            )
+
+    def kwargs(self) -> dict[str, Any]:
+        """The SB3 keyword arguments of the run's set (``hyperparameters`` override them)."""
+        return {**SEARCH[self.algo][self.config], **self.hyperparameters}
+
+    @property
+    def dir(self) -> Path:
+        return run_dir(self.out_dir, self.algo, self.seed, self.config)
+
+
+def make_env(scenarios: str, max_retries: int) -> gym.Env:
+    """A v1 env with the task's reward, its episodes recorded by SB3's ``Monitor``."""
+    return Monitor(gym.make(ENV_ID, max_retries=max_retries, scenarios=scenarios))
+
+
+def _env_factory(scenarios: str, max_retries: int) -> Callable[[], gym.Env]:
+    return lambda: make_env(scenarios, max_retries)
+
+
+def new_model(run: Run, env: VecEnv) -> BaseAlgorithm:
+    """A fresh agent with the run's hyperparameters."""
+    return ALGOS[run.algo]("MlpPolicy", env, seed=run.seed, device="cpu", **run.kwargs())
+
+
+class EpisodeLog(BaseCallback):
+    """Collects finished episodes (success: the last pour did not spill) and shows progress."""
+
+    def __init__(self, bar: tqdm) -> None:
+        super().__init__()
+        self.bar = bar
+        self.episodes: list[dict[str, float]] = []
+
+    def _on_step(self) -> bool:
+        for info in self.locals["infos"]:
+            if "episode" in info:
+                self.episodes.append(
+                    {
+                        "return": float(info["episode"]["r"]),
+                        "length": int(info["episode"]["l"]),
+                        "success": float(not info["spilled"]),
+                    }
+                )
+        self.bar.update(self.training_env.num_envs)
+        return True
+
+
+def start_chunk(model: BaseAlgorithm, seed: int, chunk: int) -> None:
+    """Make chunk ``chunk`` of a run a function of the checkpoint and (seed, chunk) alone: torch,
+    numpy, the action space and the envs are seeded from ``derive_seed(seed, chunk, CHUNK_TAG)``
+    and the chunk starts from a fresh reset (an episode running at a chunk boundary is cut
+    there, as it is by a restart)."""
+    model.set_random_seed(derive_seed(seed, chunk, CHUNK_TAG))  # also seeds model.env (venv.seed)
+    model._last_obs = None  # SB3's _setup_learn then resets the envs
+
+
+def _write_state(algo_dir: Path, state: dict[str, Any]) -> None:
+    tmp = algo_dir / "state.tmp.json"
+    tmp.write_text(json.dumps(state, indent=2) + "\n")
+    os.replace(tmp, algo_dir / "state.json")
+
+
+def _save(model: BaseAlgorithm, algo_dir: Path, state: dict[str, Any]) -> None:
+    """Checkpoint a chunk so that a kill at any moment leaves a consistent one: the model (and
+    SAC's replay buffer) go to files named for the chunk, then ``state.json``, which names them,
+    is replaced atomically; only then are the previous chunk's files removed."""
+    c = state["chunks"]
+    files = {"model_file": f"model-c{c}.zip"}
+    if isinstance(model, SAC):
+        files["buffer_file"] = f"replay-c{c}.pkl"
+    model.save(algo_dir / "model.tmp.zip")
+    os.replace(algo_dir / "model.tmp.zip", algo_dir / files["model_file"])
+    if isinstance(model, SAC):
+        model.save_replay_buffer(algo_dir / "replay.tmp.pkl")
+        os.replace(algo_dir / "replay.tmp.pkl", algo_dir / files["buffer_file"])
+    state.update(files)
+    _write_state(algo_dir, state)
+    for old in [*algo_dir.glob("model-c*.zip"), *algo_dir.glob("replay-c*.pkl")]:
+        if old.name not in files.values():
+            old.unlink()
+
+
+def _keep_snapshots(algo_dir: Path, state: dict[str, Any], marks: Sequence[int]) -> None:
+    for mark in marks:
+        snap = snapshot_path(algo_dir, mark)
+        if state["steps"] >= mark and not snap.exists():
+            # its state first, the model last: the model's presence marks a complete snapshot
+            tmp_state = algo_dir / "snapshot.tmp.json"
+            tmp_state.write_text(json.dumps(state, indent=2) + "\n")
+            os.replace(tmp_state, snap.with_suffix(".json"))
+            shutil.copyfile(model_path(algo_dir, state), algo_dir / "snapshot.tmp.zip")
+            os.replace(algo_dir / "snapshot.tmp.zip", snap)
+
+
+def bank_pours(scenarios: str) -> int:
+    """The pours simulated to find the bank's spills: every pour of its dataset."""
+    return int(json.loads((dataset_dir(scenarios) / MANIFEST).read_text())["n"])
+
+
+def train(run: Run, progress: bool = True) -> dict[str, Any]:
+    """Train (or continue) ``run`` to ``run.steps`` retry steps; returns its ``state.json``.
+
+    Raises:
+        ValueError: ``n_envs`` differs from the run's, or a bad setting (``Run``).
+        FileNotFoundError: the run's state names a checkpoint that is not there.
+    """
+    algo_dir = run.dir
+    algo_dir.mkdir(parents=True, exist_ok=True)
+    state_path = algo_dir / "state.json"
+    fresh = not state_path.exists()
+    state: dict[str, Any] = (
+        {"algo": run.algo, "config": run.config, "env": ENV_ID, "steps": 0, "pours": 0, "episodes": 0,
+         "wall_s": 0.0, "chunks": 0, "n_envs": run.n_envs, "hyperparameters": run.kwargs(),
+         "reward": {"change_cost": TASK_REWARD.change_cost, "pour_cost": TASK_REWARD.pour_cost},
+         "bank": {"dataset": run.scenarios, "spills": len(ScenarioBank.from_dataset(run.scenarios)),
+                  "pours": bank_pours(run.scenarios)}}
+        if fresh
+        else json.loads(state_path.read_text())
+    )  # fmt: skip
+    if state["n_envs"] != run.n_envs:
+        raise ValueError(
+            f"n_envs must stay {state['n_envs']} to continue {algo_dir} (rollouts and the replay buffer "
+            f"are per env), got {run.n_envs}; use another out_dir for a new run"
+        )
+    if not fresh and state.get("hyperparameters") != run.kwargs():
+        raise ValueError(f"{algo_dir} was trained with other hyperparameters: {state.get('hyperparameters')}")
+    if state["steps"] >= run.steps:
+        return state
+    if not fresh and not model_path(algo_dir, state).exists():
+        raise FileNotFoundError(
+            f"{algo_dir} has no checkpoint {state.get('model_file')} to continue from (the repository keeps "
+            "only snapshots, not checkpoints or replay buffers): train into another out_dir"
+        )
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the pours are the work; torch's own threads would only contend
+    fns = [_env_factory(run.scenarios, run.max_retries) for _ in range(run.n_envs)]
+    venv: VecEnv = SubprocVecEnv(fns) if run.n_envs > 1 else DummyVecEnv(fns)
+    if fresh:
+        model = new_model(run, venv)
+    else:
+        model = ALGOS[run.algo].load(model_path(algo_dir, state), env=venv, device="cpu")
+        if isinstance(model, SAC) and "buffer_file" in state:
+            model.load_replay_buffer(algo_dir / state["buffer_file"])
+    name = run.dir.name
+    bar = tqdm(
+        total=run.steps, initial=state["steps"], desc=f"{name} retry steps", unit="step", disable=not progress
+    )
+    try:
+        while state["steps"] < run.steps:
+            start_chunk(model, run.seed, state["chunks"])
+            pours_before = sum(venv.get_attr("pour_count"))
+            log = EpisodeLog(bar)
+            t0 = time.perf_counter()
+            steps = min(run.chunk, run.steps - state["steps"])
+            model.learn(total_timesteps=steps, reset_num_timesteps=False, callback=log, progress_bar=False)
+            eps = log.episodes
+            state["pours"] += sum(venv.get_attr("pour_count")) - pours_before
+            state["steps"] = int(model.num_timesteps)
+            state["episodes"] += len(eps)
+            state["wall_s"] += time.perf_counter() - t0
+            state["chunks"] += 1
+            state["run"] = {k: str(v) for k, v in asdict(run).items() if k != "hyperparameters"}
+            line = {
+                "chunk": state["chunks"],
+                "steps": state["steps"],
+                "pours": state["pours"],
+                "episodes": len(eps),
+                "success_rate": float(np.mean([e["success"] for e in eps])) if eps else None,
+                "mean_return": float(np.mean([e["return"] for e in eps])) if eps else None,
+                "mean_length": float(np.mean([e["length"] for e in eps])) if eps else None,
+                "wall_s": state["wall_s"],
+            }
+            _save(model, algo_dir, state)
+            _keep_snapshots(algo_dir, state, run.snapshots)
+            with (algo_dir / "progress.jsonl").open(
+                "a"
+            ) as f:  # after the checkpoint: a line is a saved chunk
+                f.write(json.dumps(line) + "\n")
+            bar.set_postfix(success=line["success_rate"], ret=line["mean_return"])
+    finally:
+        bar.close()
+        venv.close()
+        torch.set_num_threads(threads)
+    return state
