@@ -78,7 +78,7 @@ def evaluate_snapshot(
 
 def plateaued(returns: Sequence[float], width: float = PLATEAU) -> bool:
     """Three consecutive evaluations within ``width`` of each other (the last three)."""
-    return len(returns) >= 3 and max(returns[-3:]) - min(returns[-3:]) <= width
+    return len(returns) >= 3 and max(returns[-3:]) - min(returns[-3:]) <= width + 1e-12  # float slack
 
 
 def run_job(job: Job, workers: int = 1) -> dict[str, Any]:

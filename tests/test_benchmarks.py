@@ -76,96 +76,6 @@ def test_sim_speed_quick(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_rl_training_counts_pours_resumes_and_is_evaluated(tmp_path: Path) -> None:
-    import torch
-
-    from benchmarks import rl_train
-    from causal_agent.rl import load_policy
-    from pouring_env.evaluation import evaluate
-    from pouring_env.suites import Suite
-    from pouring_env.task import policy_info
-
-    threads = torch.get_num_threads()
-    args = rl_train.Args(algo="sac", budget=1, chunk=2, n_envs=1, out_dir=tmp_path, snapshots=(3,))
-    state = rl_train.train(args)  # the first chunk spends the budget
-    assert torch.get_num_threads() == threads  # training runs on one thread, then gives them back
-    # every step is a pour, and so is every reset (one per chunk, one per finished episode,
-    # more where a re-simulated scenario did not spill)
-    assert state["chunks"] == 1 and state["steps"] == 2
-    assert state["pours"] >= state["steps"] + 1
-    lines = (tmp_path / "sac-s0" / "progress.jsonl").read_text().splitlines()
-    assert len(lines) == state["chunks"]
-    # a larger budget continues from the checkpoint (the replay buffer comes back too)
-    more = rl_train.train(
-        rl_train.Args(algo="sac", budget=state["pours"] + 1, chunk=2, n_envs=1, out_dir=tmp_path)
-    )
-    assert more["steps"] > state["steps"] and more["chunks"] == state["chunks"] + 1
-    assert more["pours"] > state["pours"]
-    with pytest.raises(ValueError, match="n_envs must stay 1"):
-        rl_train.train(rl_train.Args(algo="sac", budget=10**6, n_envs=2, out_dir=tmp_path))
-    # the trained agent is a RetryPolicy; the retry benchmark reports its training budget
-    snap = load_policy("sac", 0, tmp_path, snapshot=3)  # the copy kept at >= 3 pours
-    pours = policy_info(snap).training_pours
-    assert (
-        pours is not None and 3 <= pours < more["pours"] and (tmp_path / "sac-s0" / "model-3p.zip").exists()
-    )
-    with pytest.raises(FileNotFoundError, match="no snapshot"):
-        load_policy("sac", 0, tmp_path, snapshot=99)
-    with pytest.raises(FileNotFoundError, match=f"--seed 4 --budget 10000 --out-dir {tmp_path}$"):
-        load_policy("sac", 4, tmp_path)  # names the command that trains it there
-    policy = load_policy("sac", 0, tmp_path)
-    info = policy_info(policy)
-    assert policy.name == f"rl-sac-s0-{more['pours']}p" and info.training_pours == more["pours"]
-    assert info.training_wall_s == pytest.approx(more["wall_s"]) and not info.stochastic
-    one = Suite("one-retry", "val", 0, 1, max_retries=1)  # one scenario, one retry: one pour
-    res = evaluate({policy.name: policy}, one, workers=1, progress=False, compare=False)
-    assert res.stats[policy.name]["declined_first"] == 0 and res.stats[policy.name]["mean_pours"] >= 1
-
-
-@pytest.mark.slow
-def test_rl_run_is_the_same_whether_interrupted_or_not(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    import torch
-    from stable_baselines3 import SAC
-
-    from benchmarks import rl_train
-
-    def small_sac(algo: str, env: object, seed: int, config: str) -> SAC:  # updates from the second step on
-        return SAC(
-            "MlpPolicy", env, learning_starts=1, batch_size=2, policy_kwargs={"net_arch": [8]}, seed=seed
-        )
-
-    monkeypatch.setattr(rl_train, "new_model", small_sac)
-    once = rl_train.train(rl_train.Args(algo="sac", budget=6, chunk=2, out_dir=tmp_path / "once"))
-    rl_train.train(
-        rl_train.Args(algo="sac", budget=1, chunk=2, out_dir=tmp_path / "twice")
-    )  # stops after a chunk
-    # killed while checkpointing the next chunk: its model and buffer are written, the state is not
-    write_state = rl_train._write_state
-
-    def killed(algo_dir: Path, state: dict) -> None:
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(rl_train, "_write_state", killed)
-    with pytest.raises(KeyboardInterrupt):
-        rl_train.train(rl_train.Args(algo="sac", budget=6, chunk=2, out_dir=tmp_path / "twice"))
-    monkeypatch.setattr(rl_train, "_write_state", write_state)
-    twice = rl_train.train(rl_train.Args(algo="sac", budget=6, chunk=2, out_dir=tmp_path / "twice"))
-    assert once["chunks"] == twice["chunks"] >= 2 and once["pours"] == twice["pours"]
-    a = SAC.load(rl_train.model_path(tmp_path / "once" / "sac-s0", once)).policy.state_dict()
-    b = SAC.load(rl_train.model_path(tmp_path / "twice" / "sac-s0", twice)).policy.state_dict()
-    assert all(torch.equal(a[k], b[k]) for k in a)
-    assert sorted(p.name for p in (tmp_path / "twice" / "sac-s0").glob("*-c*.*")) == [
-        f"model-c{twice['chunks']}.zip",
-        f"replay-c{twice['chunks']}.pkl",
-    ]  # the earlier chunks' files are gone
-    read = [(tmp_path / d / "sac-s0" / "progress.jsonl").read_text().splitlines() for d in ("once", "twice")]
-    strip = [[{k: v for k, v in json.loads(x).items() if k != "wall_s"} for x in r] for r in read]
-    assert strip[0] == strip[1]  # the same episodes, chunk by chunk
-
-
-@pytest.mark.slow
 def test_ppo_trains_on_the_env_a_few_steps() -> None:
     import gymnasium as gym
     from stable_baselines3 import PPO
@@ -235,21 +145,6 @@ def test_calibration_scores_of_perfect_and_biased_predictions() -> None:
 
 
 @pytest.mark.slow
-def test_training_episodes_start_from_a_spill() -> None:
-    import gymnasium as gym
-
-    from benchmarks import rl_train
-
-    safe, spilly = [2.0, 0.3, 1.5], [0.5, 1.0, 0.5]  # a wide big target; an overfull small one
-    env = rl_train.TrainingScenarios(gym.make("PouringSpill-v0"), np.array([safe, spilly]), seed=0)
-    for k in range(3):
-        _, info = env.reset(seed=k)
-        assert info["spilled"] and info["original_params"]["rc"] == 0.5
-    never = rl_train.TrainingScenarios(gym.make("PouringSpill-v0"), np.array([safe]), seed=0, max_draws=2)
-    _, info = never.reset(seed=0)  # gives up after two clean pours instead of looping
-    assert not info["spilled"] and never.unwrapped.pour_count == 2  # type: ignore[attr-defined]
-
-
 def test_proportions_of_seeded_episodes_are_not_narrower_than_one_seed() -> None:
     from pouring_env.analysis import EpisodeOutcome, outcomes_frame, policy_row, wilson_interval
 

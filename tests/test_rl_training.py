@@ -1,0 +1,130 @@
+"""RL training on ``PouringSpill-v1`` (``causal_agent.rl_training``) and the pre-registered
+search's rules (``causal_agent.rl_search``): budgets in retry steps, resumption, snapshots."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from causal_agent import rl_training
+from causal_agent.rl import SEARCH, choose_config, load_policy
+from causal_agent.rl_search import evaluate_snapshot, plateaued, search_jobs
+from causal_agent.rl_training import Run, train
+from pouring_env.suites import Suite
+from pouring_env.task import policy_info
+
+TINY = {"learning_starts": 1, "batch_size": 2, "policy_kwargs": {"net_arch": [8]}}
+"""A SAC that updates from its second step on, on tiny networks: the loop, not learning."""
+
+
+def _run(out: Path, steps: int, **kw: object) -> Run:
+    return Run("sac", "sb3", 0, steps, chunk=2, out_dir=out, hyperparameters=TINY, **kw)  # type: ignore[arg-type]
+
+
+@pytest.mark.slow
+def test_a_run_counts_retry_steps_as_pours_continues_and_loads(tmp_path: Path) -> None:
+    import torch
+
+    threads = torch.get_num_threads()
+    state = train(_run(tmp_path, 2, snapshots=(2,)), progress=False)
+    assert torch.get_num_threads() == threads  # one thread while training, then given back
+    # v1's resets draw recorded spills: every pour is a retry step
+    assert state["steps"] == state["pours"] == 2 and state["chunks"] == 1
+    assert state["bank"] == {"dataset": "train", "spills": 2574, "pours": 6000}
+    assert state["reward"] == {"change_cost": 0.5, "pour_cost": 0.1}
+    more = train(_run(tmp_path, 4), progress=False)  # continues, its replay buffer with it
+    assert more["steps"] == more["pours"] == 4 and more["chunks"] == 2
+    lines = (tmp_path / "sac-sb3-s0" / "progress.jsonl").read_text().splitlines()
+    assert [json.loads(x)["steps"] for x in lines] == [2, 4]
+    with pytest.raises(ValueError, match="n_envs must stay 1"):
+        train(_run(tmp_path, 6, n_envs=2), progress=False)
+    with pytest.raises(ValueError, match="other hyperparameters"):
+        train(replace(_run(tmp_path, 6), hyperparameters={**TINY, "batch_size": 4}), progress=False)
+    snap = load_policy("sac", 0, tmp_path, config="sb3", snapshot=2)
+    assert snap.name == "rl-sac-sb3-s0-2p" and policy_info(snap).training_pours == 2
+    one = Suite("one-retry", "val", 0, 1, max_retries=1)  # one scenario, one retry: one pour
+    run = _run(tmp_path, 4)
+    first = evaluate_snapshot(run, 2, suite=one)
+    records = (run.dir / "val-design.jsonl").read_text()
+    assert len(records.splitlines()) == 1 and -1.6 <= first <= 0.9
+    assert evaluate_snapshot(run, 2, suite=one) == first  # from the records: no pour
+    assert (run.dir / "val-design.jsonl").read_text() == records
+
+
+@pytest.mark.slow
+def test_a_run_is_the_same_whether_interrupted_or_not(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import torch
+    from stable_baselines3 import SAC
+
+    once = train(_run(tmp_path / "once", 6), progress=False)
+    train(_run(tmp_path / "twice", 2), progress=False)  # stops after a chunk
+    # killed while checkpointing the next chunk: its model and buffer are written, the state is not
+    write_state = rl_training._write_state
+
+    def killed(algo_dir: Path, state: dict) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rl_training, "_write_state", killed)
+    with pytest.raises(KeyboardInterrupt):
+        train(_run(tmp_path / "twice", 6), progress=False)
+    monkeypatch.setattr(rl_training, "_write_state", write_state)
+    twice = train(_run(tmp_path / "twice", 6), progress=False)
+    assert once["chunks"] == twice["chunks"] == 3 and once["steps"] == twice["steps"] == 6
+    a, b = (
+        SAC.load(tmp_path / d / "sac-sb3-s0" / s["model_file"]).policy.state_dict()
+        for d, s in (("once", once), ("twice", twice))
+    )
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert sorted(p.name for p in (tmp_path / "twice" / "sac-sb3-s0").glob("*-c*.*")) == [
+        "model-c3.zip",
+        "replay-c3.pkl",
+    ]  # the earlier chunks' files are gone
+    read = [
+        (tmp_path / d / "sac-sb3-s0" / "progress.jsonl").read_text().splitlines() for d in ("once", "twice")
+    ]
+    strip = [[{k: v for k, v in json.loads(x).items() if k != "wall_s"} for x in r] for r in read]
+    assert strip[0] == strip[1]  # the same episodes, chunk by chunk
+
+
+def test_a_run_refuses_bad_settings_by_name(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="config must be one of"):
+        Run("sac", "steady")
+    with pytest.raises(ValueError, match="algo must be one of"):
+        Run("td3", "sb3")
+    with pytest.raises(ValueError, match="steps must be >= 1"):
+        Run("sac", "sb3", steps=0)
+    with pytest.raises(ValueError, match="multiple of n_steps"):
+        Run("ppo", "sb3", chunk=300)  # a chunk must end on a rollout boundary
+    state = train(_run(tmp_path, 2), progress=False)
+    (tmp_path / "sac-sb3-s0" / state["model_file"]).unlink()  # a clone keeps no checkpoints
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        train(_run(tmp_path, 4), progress=False)
+
+
+def test_the_search_space_and_its_rules() -> None:
+    for algo in ("ppo", "sac"):
+        assert len(SEARCH[algo]) >= 6
+        assert {c["gamma"] for c in SEARCH[algo].values()} >= {0.9, 0.99, 1.0}
+        for config in SEARCH[algo]:
+            Run(algo, config)  # every PPO n_steps divides the chunk
+    assert {c["learning_rate"] for c in SEARCH["ppo"].values()} >= {1e-4, 3e-4, 1e-3}
+    assert len({c["clip_range"] for c in SEARCH["ppo"].values()}) >= 3
+    assert len({c["n_steps"] for c in SEARCH["ppo"].values()}) >= 3
+    assert len({c.get("target_entropy", "auto") for c in SEARCH["sac"].values()}) >= 3
+    jobs = search_jobs()
+    assert len(jobs) == 12 and {j.run.steps for j in jobs} == {2000} and {j.run.seed for j in jobs} == {0}
+    order = ["a", "b", "c"]
+    assert choose_config({"a": 0.5, "b": 0.505, "c": 0.2}, order) == "a"  # within the tie: the earlier
+    assert choose_config({"a": 0.5, "b": 0.52, "c": 0.525}, order) == "b"
+    assert choose_config({"a": 0.5, "b": 0.52, "c": 0.535}, order) == "c"
+    with pytest.raises(ValueError, match="no val-design return"):
+        choose_config({"a": 0.5}, order)
+    assert not plateaued([0.5, 0.5]) and plateaued([0.1, 0.50, 0.505, 0.51])
+    assert not plateaued([0.50, 0.505, 0.52])
