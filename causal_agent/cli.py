@@ -93,6 +93,7 @@ def generate(
     workers: int | None = None,
     backend: Literal["process", "ray"] = "process",
     shard_size: int = 100,
+    world: str = "shipped",
 ) -> None:
     """Generate (or resume) a dataset of paper-distribution trials as checksummed Parquet shards.
 
@@ -103,12 +104,16 @@ def generate(
         workers: Worker processes (default: all cores).
         backend: Where the pours run: local processes, or a Ray cluster (``RAY_ADDRESS``).
         shard_size: Trials per shard.
+        world: The physics (``pouring_env.worlds.WORLDS``: shipped, lip-back, fast-tilt, sticky,
+            big-marbles), recorded in the manifest.
     """
     from pouring_env.dataset import DatasetError
     from pouring_env.dataset import generate as run
+    from pouring_env.worlds import get_world
 
     try:
-        run(n, seed, out, workers=workers, backend=backend, shard_size=shard_size)
+        config = get_world(world).config()
+        run(n, seed, out, workers=workers, backend=backend, shard_size=shard_size, config=config)
     except (DatasetError, ValueError) as err:
         _fail(str(err))
 

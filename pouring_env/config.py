@@ -50,6 +50,9 @@ class SimConfig:
             is at rest or trapped in the target: inside it, below its rim, with less kinetic
             energy than half of what climbing to the rim takes (v^2 < g * depth below the rim).
         ls_iterations, ls_tolerance: The solver's line search (MuJoCo's defaults 50, 0.01).
+        marble_radius_m: Radius of every marble; the source's full load scales by volume
+            (``n_full``), so FU and RV keep their meaning.
+        tilt_speed_rad_s: Angular speed of the source's tilt.
     """
 
     timestep_s: float = 0.004
@@ -74,8 +77,14 @@ class SimConfig:
     trapped_exit: bool = False
     ls_iterations: int = 50
     ls_tolerance: float = 0.01
+    marble_radius_m: float = geo.MARBLE_RADIUS_M
+    tilt_speed_rad_s: float = scene.ROTATION_SPEED_RAD_S
 
     def __post_init__(self) -> None:
+        if not 0.004 <= self.marble_radius_m <= 0.0125:
+            raise ValueError(f"marble_radius_m={self.marble_radius_m} must be in [0.004, 0.0125] (m)")
+        if not 0.1 <= self.tilt_speed_rad_s <= 5.0:
+            raise ValueError(f"tilt_speed_rad_s={self.tilt_speed_rad_s} must be in [0.1, 5.0] (rad/s)")
         if not 0.0 < self.timestep_s <= self.solref[0] / 2.0:
             raise ValueError(
                 f"timestep_s={self.timestep_s} must be in (0, solref[0]/2 = {self.solref[0] / 2}]"
@@ -105,8 +114,23 @@ class SimConfig:
         }
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
 
+    @property
+    def n_full(self) -> int:
+        """Marbles that fill the source to its rim: ``geo.N_FULL`` (measured for the shipped
+        1.5 cm marbles) scaled by marble volume for another radius."""
+        if self.marble_radius_m == geo.MARBLE_RADIUS_M:
+            return geo.N_FULL
+        return round(geo.N_FULL * (geo.MARBLE_RADIUS_M / self.marble_radius_m) ** 3)
 
-ADDED_FIELDS: Final = {"sleep": False, "trapped_exit": False, "ls_iterations": 50, "ls_tolerance": 0.01}
+
+ADDED_FIELDS: Final = {
+    "sleep": False,
+    "trapped_exit": False,
+    "ls_iterations": 50,
+    "ls_tolerance": 0.01,
+    "marble_radius_m": geo.MARBLE_RADIUS_M,
+    "tilt_speed_rad_s": scene.ROTATION_SPEED_RAD_S,
+}
 """Settings added after the shipped datasets were made: at these values they leave the hash as it
 was, so configurations that do not use them keep their hashes (datasets, stores)."""
 

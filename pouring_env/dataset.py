@@ -37,6 +37,7 @@ from pouring_env.params import PourParams, sample_params
 from pouring_env.paths import dataset_dir
 from pouring_env.seeding import stream
 from pouring_env.sim import SimConfig, SimulationError, result_record, simulate_pour
+from pouring_env.worlds import world_of
 
 Backend = Literal["process", "ray"]
 MANIFEST = "manifest.json"
@@ -234,6 +235,7 @@ def generate(
         "shard_size": shard_size,
         "config_hash": config.config_hash(),
         "config": dataclasses.asdict(config),
+        "world": world_of(config),
         "package_version": _package_version(),
         "mujoco_version": mujoco.__version__,
         "outcome_schema": OUTCOME_SCHEMA,

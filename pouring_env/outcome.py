@@ -45,30 +45,38 @@ def _inside_polygon(xy: np.ndarray, apothem: float) -> np.ndarray:
     return (xy @ normals.T).max(axis=1) < apothem
 
 
-def in_target(positions: np.ndarray, target: geo.CupGeometry) -> np.ndarray:
+def in_target(
+    positions: np.ndarray, target: geo.CupGeometry, radius: float = geo.MARBLE_RADIUS_M
+) -> np.ndarray:
     """Marbles whose centre is inside the target: within its walls and at most one radius above
     the rim (a marble resting on a level-full load is held by the target)."""
     bottom_z = TARGET_RIM_Z_M - target.height_m
     z = positions[:, 2]
-    inside_z = (z > bottom_z) & (z < TARGET_RIM_Z_M + geo.MARBLE_RADIUS_M)
+    inside_z = (z > bottom_z) & (z < TARGET_RIM_Z_M + radius)
     return inside_z & _inside_polygon(positions[:, :2], target.apothem_m)
 
 
 def in_source(
-    positions: np.ndarray, data: mujoco.MjData, index: SceneIndex, layout: SceneLayout
+    positions: np.ndarray,
+    data: mujoco.MjData,
+    index: SceneIndex,
+    layout: SceneLayout,
+    radius: float = geo.MARBLE_RADIUS_M,
 ) -> np.ndarray:
     """Marbles whose centre is inside the source cup (below its rim plane, within its walls)."""
     origin = data.xpos[index.source_body]
     rot = data.xmat[index.source_body].reshape(3, 3)
     local = (positions - origin) @ rot - np.asarray(layout.source_bottom_local)
-    inside_z = (local[:, 2] > -geo.MARBLE_RADIUS_M) & (local[:, 2] < geo.SOURCE_CUP.height_m)
+    inside_z = (local[:, 2] > -radius) & (local[:, 2] < geo.SOURCE_CUP.height_m)
     return inside_z & _inside_polygon(local[:, :2], geo.SOURCE_CUP.apothem_m)
 
 
-def decided_spilled(positions: np.ndarray, target: geo.CupGeometry) -> np.ndarray:
+def decided_spilled(
+    positions: np.ndarray, target: geo.CupGeometry, radius: float = geo.MARBLE_RADIUS_M
+) -> np.ndarray:
     """Marbles that can no longer end in the target: below its rim and outside its footprint."""
     r_xy = np.linalg.norm(positions[:, :2], axis=1)
-    return (positions[:, 2] < TARGET_RIM_Z_M) & (r_xy > target.outer_radius_m + geo.MARBLE_RADIUS_M)
+    return (positions[:, 2] < TARGET_RIM_Z_M) & (r_xy > target.outer_radius_m + radius)
 
 
 def classify(
@@ -77,11 +85,12 @@ def classify(
     index: SceneIndex,
     layout: SceneLayout,
     n_full: int = geo.N_FULL,
+    radius: float = geo.MARBLE_RADIUS_M,
 ) -> PourOutcome:
     """Outcome of the marbles' current positions: spilled = neither in the target nor in the source;
     poured = out of the source (in the target or spilled)."""
-    inside_t = in_target(positions, layout.target)
-    inside_s = in_source(positions, data, index, layout) & ~inside_t
+    inside_t = in_target(positions, layout.target, radius)
+    inside_s = in_source(positions, data, index, layout, radius) & ~inside_t
     spilled = ~inside_t & ~inside_s
     n = len(positions)
     # RV is the paper's: the amount poured out of the source against the target's capacity

@@ -65,7 +65,10 @@ def spilled_now(pour: Pour, final: bool) -> np.ndarray:
     spilled = pour.frozen.copy()
     if final:
         pos = marble_positions(pour.data, pour.index)
-        spilled |= ~in_target(pos, pour.layout.target) & ~in_source(pos, pour.data, pour.index, pour.layout)
+        r = pour.config.marble_radius_m
+        spilled |= ~in_target(pos, pour.layout.target, r) & ~in_source(
+            pos, pour.data, pour.index, pour.layout, r
+        )
     return spilled
 
 

@@ -189,7 +189,7 @@ def build_spec(params: PourParams, config: SimConfig, n_marbles: int) -> mujoco.
         marble.add_geom(
             name=f"marble{i}_geom",
             type=mujoco.mjtGeom.mjGEOM_SPHERE,
-            size=[geo.MARBLE_RADIUS_M],
+            size=[config.marble_radius_m],
             density=geo.MARBLE_DENSITY_KG_M3,
             friction=[config.friction, 0.005, 0.0001],
             solref=list(config.solref),
@@ -239,14 +239,16 @@ class SceneIndex:
         )
 
 
-def random_deposition(n: int, rng: np.random.Generator, candidates: int = 6) -> np.ndarray:
+def random_deposition(
+    n: int, rng: np.random.Generator, candidates: int = 6, radius: float = geo.MARBLE_RADIUS_M
+) -> np.ndarray:
     """Random loose packing by sequential deposition in the source cup's frame (bottom at z=0).
 
     Each marble tries ``candidates`` random horizontal spots and drops to the lowest one where it
     rests on the bottom or on earlier marbles. The result is random in the seed and already close
     to a settled packing, so the physical settle is short. No library does this for a polygonal cup.
     """
-    r = geo.MARBLE_RADIUS_M
+    r = radius
     reach = geo.SOURCE_CUP.apothem_m - r - 0.0005
     pos = np.zeros((n, 3))
     for i in range(n):

@@ -35,7 +35,6 @@ from pouring_env.outcome import (
 from pouring_env.params import PourParams
 from pouring_env.scene import (
     FINAL_ANGLE_RAD,
-    ROTATION_SPEED_RAD_S,
     TARGET_RIM_Z_M,
     SceneIndex,
     build_spec,
@@ -100,7 +99,8 @@ class PourResult:
 class Pour:
     """One compiled trial; ``run`` simulates it. Kept as a class so rendering can step it."""
 
-    def __init__(self, params: PourParams, seed: int, config: SimConfig, n_full: int = geo.N_FULL):
+    def __init__(self, params: PourParams, seed: int, config: SimConfig, n_full: int | None = None):
+        n_full = config.n_full if n_full is None else n_full
         self.params = params
         self.seed = seed
         self.config = config
@@ -116,7 +116,8 @@ class Pour:
         self._place_marbles(np.random.default_rng(seed))
 
     def _place_marbles(self, rng: np.random.Generator) -> None:
-        local = random_deposition(self.n_marbles, rng) + np.asarray(self.layout.source_bottom_local)
+        local = random_deposition(self.n_marbles, rng, radius=self.config.marble_radius_m)
+        local = local + np.asarray(self.layout.source_bottom_local)
         world = local + np.asarray(self.layout.lip_pos)  # the source is upright: no rotation
         qpos = self.data.qpos
         qpos[self.index.marble_qpos[:, :3]] = world
@@ -168,7 +169,7 @@ class Pour:
         m.geom_contype[self.index.marble_geoms[ids]] = 0
         m.geom_conaffinity[self.index.marble_geoms[ids]] = 0
         m.body_gravcomp[self.index.marble_bodies[ids]] = 1.0
-        d.qpos[self.index.marble_qpos[ids, 2]] = geo.MARBLE_RADIUS_M
+        d.qpos[self.index.marble_qpos[ids, 2]] = self.config.marble_radius_m
         d.qvel[self.index.marble_dofs[ids].ravel()] = 0.0
         self.frozen |= new
 
@@ -176,12 +177,13 @@ class Pour:
         """Advance one check interval of the pour; return True when the pour is finished."""
         cfg = self.config
         angle = self.data.qpos[self.index.tilt_qpos]
-        self.data.ctrl[0] = ROTATION_SPEED_RAD_S if angle < FINAL_ANGLE_RAD - 1e-3 else 0.0
+        self.data.ctrl[0] = cfg.tilt_speed_rad_s if angle < FINAL_ANGLE_RAD - 1e-3 else 0.0
         self.step(cfg.check_every)
         pos = marble_positions(self.data, self.index)
-        source = in_source(pos, self.data, self.index, self.layout)
+        r = cfg.marble_radius_m
+        source = in_source(pos, self.data, self.index, self.layout, r)
         if cfg.freeze_spilled:
-            self.freeze(decided_spilled(pos, self.layout.target) & ~source)
+            self.freeze(decided_spilled(pos, self.layout.target, r) & ~source)
         if not cfg.early_exit or angle < FINAL_ANGLE_RAD - 1e-2:
             return False
         # Marbles at rest inside the fully tilted source are jammed (e.g. against an overflowing
@@ -191,8 +193,8 @@ class Pour:
         unsettled = live & (speeds >= cfg.rest_speed_m_s)
         if cfg.trapped_exit and unsettled.any():
             # trapped: in the target, below its rim, without the energy to climb out
-            depth = TARGET_RIM_Z_M - pos[:, 2] - geo.MARBLE_RADIUS_M
-            trapped = in_target(pos, self.layout.target) & (depth > 0) & (speeds**2 < GRAVITY_M_S2 * depth)
+            depth = TARGET_RIM_Z_M - pos[:, 2] - r
+            trapped = in_target(pos, self.layout.target, r) & (depth > 0) & (speeds**2 < GRAVITY_M_S2 * depth)
             unsettled &= ~trapped
         return not unsettled.any()
 
@@ -217,7 +219,7 @@ class Pour:
             if done:
                 break
         pos = marble_positions(self.data, self.index)
-        outcome = classify(pos, self.data, self.index, self.layout, self.n_full)
+        outcome = classify(pos, self.data, self.index, self.layout, self.n_full, self.config.marble_radius_m)
         diag = PourDiagnostics(
             sim_time_s=float(self.data.time),
             wall_time_s=time.perf_counter() - wall0,
@@ -237,7 +239,7 @@ def simulate_pour(
     params: PourParams,
     seed: int,
     config: SimConfig | None = None,
-    n_full: int = geo.N_FULL,
+    n_full: int | None = None,
 ) -> PourResult:
     """Simulate one pour; see ``run_pour`` (this drops the final simulator state)."""
     return run_pour(params, seed, config, n_full)[0]
@@ -247,7 +249,7 @@ def run_pour(
     params: PourParams,
     seed: int,
     config: SimConfig | None = None,
-    n_full: int = geo.N_FULL,
+    n_full: int | None = None,
     on_check: Callable[[Pour], None] | None = None,
 ) -> tuple[PourResult, Pour]:
     """Simulate one pour.
@@ -256,7 +258,7 @@ def run_pour(
         params: Trial parameters.
         seed: Seeds the marbles' random initial arrangement (the only randomness).
         config: Solver settings and pose; ``SimConfig()`` by default.
-        n_full: Marbles that fill the source to its rim.
+        n_full: Marbles that fill the source to its rim (default: ``config.n_full``).
         on_check: Called with the running pour after every check interval (for video).
 
     Returns:
@@ -307,7 +309,7 @@ def measure_n_full(seed: int, overfill: int = 230, config: SimConfig | None = No
     probe.settle()
     pos = marble_positions(probe.data, probe.index)
     local_z = pos[:, 2] - (probe.layout.lip_pos[2] + probe.layout.source_bottom_local[2])
-    return int((local_z + geo.MARBLE_RADIUS_M <= geo.SOURCE_CUP.height_m).sum())
+    return int((local_z + config.marble_radius_m <= geo.SOURCE_CUP.height_m).sum())
 
 
 def result_record(result: PourResult) -> dict[str, float | int | bool | str]:

@@ -12,7 +12,6 @@ from gymnasium import spaces
 from gymnasium.error import DependencyNotInstalled
 
 from pouring_env.display import headless_linux
-from pouring_env.geometry import N_FULL
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName, PourParams, sample_params
 from pouring_env.sim import Pour, PourResult, SimConfig, SimulationError, result_record, run_pour
 from pouring_env.task import (
@@ -224,7 +223,7 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
 
             self._tracker = SpillTracker()
             on_check = self._on_check
-        result, pour = run_pour(params, seed, self.sim_config, N_FULL, on_check=on_check)
+        result, pour = run_pour(params, seed, self.sim_config, on_check=on_check)
         self._last, self._last_pour = result, pour
         if self.render_mode == "human":
             self.render()

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 import json
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Final
@@ -19,6 +20,7 @@ from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName, PourParams
 from pouring_env.paths import dataset_dir
 from pouring_env.sim import SimConfig
 from pouring_env.task import DEFAULT_CHANGE_COST, DEFAULT_MAX_RETRIES, DEFAULT_POUR_COST
+from pouring_env.worlds import SHIPPED, get_world
 
 GIVEN_PARAMS_DRAWS: Final = 10
 """Pours a reset with given parameters may simulate looking for a spill before it gives up."""
@@ -102,16 +104,20 @@ class PouringSpillV1Env(PouringSpillEnv):
 
     ## Arguments
     As ``PouringSpill-v0``, plus ``scenarios`` (a ``ScenarioBank`` or a dataset: its spills;
-    default ``"train"``) and ``simulated_resets`` (bool, False). ``only_spill`` applies to
-    simulated resets only. On a machine where ``render_mode="human"`` cannot open a window, it is
-    left out of ``metadata["render_modes"]``, so Gymnasium's ``check_env(env)`` passes there.
+    default ``"train"``), ``simulated_resets`` (bool; default False in the shipped world) and
+    ``world`` (a name of ``pouring_env.worlds.WORLDS``, default ``"shipped"``: physics variants
+    such as ``"lip-back"``; reported in ``info["world"]``). A world other than the shipped one
+    ships no bank: its resets are simulated (with a warning) unless ``scenarios`` is a dataset
+    recorded in that world. ``only_spill`` applies to simulated resets only. On a machine where
+    ``render_mode="human"`` cannot open a window, it is left out of ``metadata["render_modes"]``,
+    so Gymnasium's ``check_env(env)`` passes there.
 
     ## Version History
     - v1 (package 0.3): actions in [-1, 1]; resets from a scenario bank at no pour; ``step``
       after the end raises before pouring; reset options type-checked; given parameters that
       rarely spill fail fast; ``info["reset_pours"]``, ``info["scenario"]``,
       ``info["retry_params"]``; the last retry terminates the episode (v0: truncates), with
-      ``info["retries_exhausted"]``.
+      ``info["retries_exhausted"]``; ``world=`` (physics variants, ``info["world"]``).
     - v0: see ``PouringSpillEnv``; unchanged, for the published results.
     """
 
@@ -122,16 +128,33 @@ class PouringSpillV1Env(PouringSpillEnv):
         change_cost: float = DEFAULT_CHANGE_COST,
         pour_cost: float = DEFAULT_POUR_COST,
         only_spill: bool = True,
-        scenarios: ScenarioBank | str | Path = "train",
-        simulated_resets: bool = False,
+        scenarios: ScenarioBank | str | Path | None = None,
+        simulated_resets: bool | None = None,
         sim_config: SimConfig | None = None,
+        world: str = SHIPPED,
         render_mode: str | None = None,
         width: int = 480,
         height: int = 360,
     ) -> None:
         for name, flag in (("only_spill", only_spill), ("simulated_resets", simulated_resets)):
-            if not isinstance(flag, bool):
+            if not isinstance(flag, bool) and not (name == "simulated_resets" and flag is None):
                 raise TypeError(f"{name} must be a bool, got {flag!r}")
+        self.world = get_world(world)
+        if sim_config is not None and world != SHIPPED:
+            raise ValueError(f"pass world={world!r} or sim_config, not both (a world is a sim_config)")
+        sim_config = sim_config or self.world.config()
+        if simulated_resets is None:
+            # no bank is shipped for the other worlds: their first pours are simulated, unless a
+            # bank recorded in that world is given
+            simulated_resets = world != SHIPPED and scenarios is None
+            if simulated_resets:
+                warnings.warn(
+                    f"world {world!r} has no scenario bank: resets simulate first pours until one "
+                    "spills (info['reset_pours'] counts them); pass scenarios= a dataset of that world "
+                    "for free resets",
+                    stacklevel=2,
+                )
+        scenarios = "train" if scenarios is None else scenarios
         super().__init__(
             max_retries, correct, change_cost, pour_cost, only_spill, sim_config, render_mode, width, height
         )
@@ -217,6 +240,7 @@ class PouringSpillV1Env(PouringSpillEnv):
             clipped_variables=[],
             sim_errors=0,
             reset_pours=0,
+            world=self.world.name,
             scenario={"index": index, "trial": int(row["trial"]), "seed": int(row["seed"])},
         )
         return self._observation(), info
@@ -250,6 +274,7 @@ class PouringSpillV1Env(PouringSpillEnv):
             obs = self._observation()
             info = self._info(action_clipped=False, clipped_variables=[], sim_errors=sim_errors)
         info["reset_pours"] = self.pour_count - before
+        info["world"] = self.world.name
         return obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -264,6 +289,7 @@ class PouringSpillV1Env(PouringSpillEnv):
         # a termination, not a time-limit truncation (Gymnasium's convention; a truncation would
         # make SB3 bootstrap from a state in which no action is ever taken). v0 truncates.
         info["retries_exhausted"] = bool(truncated)
+        info["world"] = self.world.name
         return obs, reward, terminated or truncated, False, info
 
     def render(self) -> np.ndarray | None:

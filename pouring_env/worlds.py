@@ -1,0 +1,107 @@
+"""Worlds: named physics variants of the pour, each a change a real robot meets.
+
+A world is a set of ``SimConfig`` settings that differ from the shipped ones, each changing one
+part of the physics (``mechanism``). Its configuration hashes differently
+(``SimConfig.config_hash``), so its datasets, scenario banks and records never mix with the
+shipped world's; datasets record the world's name in their manifest, and ``PouringSpill-v1``
+takes ``world=`` and reports it in ``info["world"]``.
+
+The magnitudes are fixed here before any adaptation run; which worlds shift the agent enough to
+be kept is measured by ``benchmarks/world_shift.py`` (issue 28).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Final, Literal
+
+from pouring_env.config import SimConfig
+
+Mechanism = Literal["none", "pose", "tilt speed", "material", "marble size"]
+
+
+@dataclass(frozen=True)
+class World:
+    """A named physics variant.
+
+    Attributes:
+        name: Its name (``WORLDS``' key).
+        mechanism: The part of the physics it changes.
+        description: What a real robot meets that this stands for.
+        changes: ``SimConfig`` settings that differ from the shipped world.
+    """
+
+    name: str
+    mechanism: Mechanism
+    description: str
+    changes: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        fields = {f.name for f in dataclasses.fields(SimConfig)}
+        unknown = set(self.changes) - fields
+        if unknown:
+            raise ValueError(f"world {self.name!r} changes unknown SimConfig settings {sorted(unknown)}")
+
+    def config(self, base: SimConfig | None = None) -> SimConfig:
+        """The simulator settings of this world (on ``base``, default the shipped settings)."""
+        return dataclasses.replace(base or SimConfig(), **self.changes)
+
+
+SHIPPED: Final = "shipped"
+
+WORLDS: Final[dict[str, World]] = {
+    w.name: w
+    for w in (
+        World(SHIPPED, "none", "the world the shipped data, model and agents come from"),
+        World(
+            "lip-back",
+            "pose",
+            "a calibration error of the pouring pose: the source's lip 1 cm further back from the "
+            "target's near wall",
+            {"lip_dx_m": -0.01},
+        ),
+        World(
+            "fast-tilt",
+            "tilt speed",
+            "a hurried motion: the source tilts at 2 rad/s instead of 1",
+            {"tilt_speed_rad_s": 2.0},
+        ),
+        World(
+            "sticky",
+            "material",
+            "stickier marbles (rubber-coated or damp): sliding friction 0.8 instead of 0.4, rolling "
+            "damping 2e-5 instead of 2e-6",
+            {"friction": 0.8, "rolling_damping": 2e-5},
+        ),
+        World(
+            "big-marbles",
+            "marble size",
+            "another batch of marbles: 1.8 cm instead of 1.5 cm across, counted by volume (90 fill "
+            "the source instead of 155)",
+            {"marble_radius_m": 0.009},
+        ),
+    )
+}
+"""The worlds by name; ``shipped`` is the default everywhere."""
+
+
+def get_world(name: str | World) -> World:
+    """A world by name.
+
+    Raises:
+        ValueError: an unknown name (the message lists the worlds).
+    """
+    if isinstance(name, World):
+        return name
+    if name not in WORLDS:
+        raise ValueError(f"world must be one of {sorted(WORLDS)}, got {name!r}")
+    return WORLDS[name]
+
+
+def world_of(config: SimConfig) -> str | None:
+    """The name of the world whose settings ``config`` has (None for any other configuration)."""
+    for world in WORLDS.values():
+        if world.config() == config:
+            return world.name
+    return None

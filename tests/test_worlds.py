@@ -1,0 +1,100 @@
+"""Worlds (``pouring_env.worlds``): named physics variants in the hash, the manifest and the env,
+each re-simulating bit for bit and each changing the pour."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import pouring_env  # noqa: F401  (registers the envs)
+from pouring_env.config import SimConfig
+from pouring_env.dataset import generate, load_dataset
+from pouring_env.geometry import marble_count
+from pouring_env.params import PourParams
+from pouring_env.sim import simulate_pour
+from pouring_env.worlds import SHIPPED, WORLDS, World, get_world, world_of
+
+SPILLY = PourParams(rc=0.8, fu=0.9, rd=0.7)
+
+
+def test_the_shipped_world_is_the_shipped_configuration() -> None:
+    assert WORLDS[SHIPPED].config() == SimConfig()
+    assert SimConfig().config_hash() == "4fa8789008b4d727"  # the shipped datasets' hash, unchanged
+    assert world_of(SimConfig()) == SHIPPED and world_of(SimConfig(iterations=30)) is None
+
+
+def test_worlds_hash_apart_and_change_one_part_each() -> None:
+    assert len(WORLDS) >= 5  # the shipped one and at least four variants
+    hashes = {name: w.config().config_hash() for name, w in WORLDS.items()}
+    assert len(set(hashes.values())) == len(WORLDS)
+    mechanisms = [w.mechanism for w in WORLDS.values() if w.name != SHIPPED]
+    assert {"pose", "tilt speed", "material", "marble size"} <= set(mechanisms)
+    assert len(mechanisms) == len(set(mechanisms))  # one world per mechanism
+    for w in WORLDS.values():
+        assert world_of(w.config()) == w.name
+    assert WORLDS["big-marbles"].config().n_full == 90  # 155 x (7.5 / 9)^3, by volume
+
+
+def test_bad_worlds_and_settings_are_refused_by_name() -> None:
+    with pytest.raises(ValueError, match="world must be one of"):
+        get_world("mars")
+    with pytest.raises(ValueError, match="unknown SimConfig settings"):
+        World("x", "pose", "typo", {"lip_dx": 0.01})
+    with pytest.raises(ValueError, match=r"marble_radius_m=0.02 must be in \[0.004, 0.0125\]"):
+        SimConfig(marble_radius_m=0.02)
+    with pytest.raises(ValueError, match="tilt_speed_rad_s"):
+        SimConfig(tilt_speed_rad_s=0.0)
+
+
+@pytest.mark.slow
+def test_each_world_changes_the_pour_and_resimulates_bit_for_bit(tmp_path: Path) -> None:
+    shipped = simulate_pour(SPILLY, 3).outcome
+    for name, w in WORLDS.items():
+        if name == SHIPPED:
+            continue
+        out = tmp_path / name
+        generate(1, 7, out, workers=1, config=w.config(), progress=False)
+        manifest = json.loads((out / "manifest.json").read_text())
+        assert manifest["world"] == name and manifest["config_hash"] == w.config().config_hash()
+        row = load_dataset(out).iloc[0]
+        again = simulate_pour(PourParams(row["rc"], row["fu"], row["rd"]), int(row["seed"]), w.config())
+        assert again.outcome.spilled_count == row["spilled_count"] and again.outcome.rv == row["rv"]
+        moved = simulate_pour(SPILLY, 3, w.config()).outcome
+        assert (moved.marble_count, moved.spilled_count, moved.poured_count) != (
+            shipped.marble_count,
+            shipped.spilled_count,
+            shipped.poured_count,
+        ), f"{name} left this pour unchanged"
+
+
+def test_the_env_takes_a_world_and_reports_it() -> None:
+    env = gym.make("PouringSpill-v1")
+    _, info = env.reset(seed=0)
+    assert info["world"] == SHIPPED
+    with pytest.warns(UserWarning, match="no scenario bank"):
+        sticky = gym.make("PouringSpill-v1", world="sticky", sim_config=None)
+    assert sticky.unwrapped.sim_config == WORLDS["sticky"].config()  # type: ignore[attr-defined]
+    with pytest.raises(ValueError, match="not both"):
+        gym.make("PouringSpill-v1", world="sticky", sim_config=SimConfig())
+    with pytest.raises(ValueError, match="world must be one of"):
+        gym.make("PouringSpill-v1", world="mars")
+    with pytest.raises(ValueError, match="recorded under configuration"):  # the shipped bank
+        gym.make("PouringSpill-v1", world="sticky", scenarios="train")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym.make("PouringSpill-v1", world="sticky", simulated_resets=True)  # asked for: no warning
+
+
+@pytest.mark.slow
+def test_a_world_env_steps_in_that_world() -> None:
+    env = gym.make("PouringSpill-v1", world="big-marbles", simulated_resets=True, max_retries=1)
+    _, info = env.reset(seed=0, options={"params": SPILLY.as_dict(), "only_spill": False})
+    assert info["world"] == "big-marbles" and info["reset_pours"] == 1
+    assert info["marble_count"] == marble_count(0.9, 90)
+    _, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
+    assert info["world"] == "big-marbles" and info["marble_count"] == marble_count(0.65, 90)  # FU mid-range
