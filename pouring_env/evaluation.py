@@ -30,7 +30,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import zlib
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -257,12 +257,12 @@ def run_episodes(
         resume(episodes, read_attempts(store))
     todo = sum(not ep.done for ep in episodes.values())
     if store is None or todo == 0:
-        return _run(policies, episodes, max_retries, None, workers, backend, config, progress)
+        return run_attempts(policies, episodes, max_retries, None, workers, backend, config, progress)
     with store:
-        return _run(policies, episodes, max_retries, store, workers, backend, config, progress)
+        return run_attempts(policies, episodes, max_retries, store, workers, backend, config, progress)
 
 
-def _run(
+def run_attempts(
     policies: Mapping[str, RetryPolicy],
     episodes: dict[tuple[str, int, int], Episode],
     max_retries: int,
@@ -271,7 +271,10 @@ def _run(
     backend: Backend,
     config: SimConfig,
     progress: bool,
+    observer: Callable[[Episode, AttemptRecord], None] | None = None,
 ) -> list[Episode]:
+    """Every episode's retries, attempt by attempt (the pours of one attempt in parallel);
+    ``observer`` is called after every attempt is accounted (``pouring_env.adaptation``)."""
     for attempt in range(1, max_retries + 1):
         active = [ep for ep in episodes.values() if not ep.done and len(ep.attempts) == attempt - 1]
         if not active:
@@ -295,6 +298,8 @@ def _run(
                 )
                 if sink:
                     sink.append(rec.to_json())
+                if observer is not None:
+                    observer(ep, rec)
                 continue
             key = len(tasks)
             params = ep.rules.retry_params(prop.params)
@@ -329,6 +334,8 @@ def _run(
             )
             if sink:
                 sink.append(rec.to_json())
+            if observer is not None:
+                observer(ep, rec)
             bar.update(1)
         bar.close()
     return list(episodes.values())

@@ -1,0 +1,226 @@
+"""Policies that learn from one episode to the next: the ``observe`` hook, and sequences of
+episodes in one world (issue 28's adaptation benchmark).
+
+The hook: a policy may define ``observe(pour: PourObservation) -> None``. It is called after
+every pour of a sequence, in order: the episode's first pour (``selected=True``: it is shown
+only because it spilled, so it is not a random sample of the world's pours) and then each retry
+(``selected=False``: a retry is poured whatever its outcome). A policy without ``observe`` is
+frozen. Env users call the same hook themselves, from ``PourObservation.from_info`` after
+``reset`` and each ``step`` of ``PouringSpill-v1``. ``pouring_env.evaluation.evaluate`` runs
+every policy frozen (it never calls the hook), as the published benchmark did.
+
+A sequence is ``n_episodes`` spill scenarios of one world drawn without replacement by the
+sequence's index, retried in order by one policy instance; every policy sees the same scenarios
+and the same marble arrangements (common random numbers: the retry seeds are the harness's,
+with the sequence index as the seed). A finished sequence is written to its own file at once
+(atomically), so a killed run loses at most the sequences in flight and resumes with the same
+command.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final, Protocol, runtime_checkable
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from pouring_env.evaluation import Episode, run_attempts, start_episode
+from pouring_env.params import PourParams
+from pouring_env.records import AttemptRecord
+from pouring_env.seeding import stream
+from pouring_env.sim import SimConfig
+from pouring_env.suites import Scenario
+from pouring_env.task import DEFAULT_MAX_RETRIES, RetryPolicy
+
+SEQUENCE_TAG: Final = 71
+"""Seed tag of a sequence's scenario draw (``pouring_env.seeding``)."""
+
+
+@dataclass(frozen=True)
+class PourObservation:
+    """One pour a policy saw.
+
+    Attributes:
+        params: What was poured.
+        spilled, rv, spilled_fraction: Its outcome.
+        selected: True for an episode's first pour (shown because it spilled); False for a retry.
+        episode: The episode's index in its sequence (0-based).
+        attempt: 0 for the first pour, k for the k-th retry.
+    """
+
+    params: PourParams
+    spilled: bool
+    rv: float
+    spilled_fraction: float
+    selected: bool
+    episode: int = 0
+    attempt: int = 0
+
+    @classmethod
+    def from_info(cls, info: Mapping[str, Any], episode: int = 0) -> PourObservation:
+        """The pour a ``PouringSpill-v1`` ``reset`` (``info["retries_left"]`` at its maximum, no
+        ``retry_params``) or ``step`` (``retry_params``) reported."""
+        first = "retry_params" not in info
+        p = info["original_params"] if first else info["retry_params"]
+        return cls(
+            PourParams(p["rc"], p["fu"], p["rd"]),
+            bool(info["spilled"]),
+            float(info["rv"]),
+            float(info["spilled_fraction"]),
+            selected=first,
+            episode=episode,
+        )
+
+
+@runtime_checkable
+class Adaptive(Protocol):
+    """A retry policy that learns from what it sees (the hook)."""
+
+    name: str
+
+    def propose(self, trial: Any, rng: np.random.Generator) -> Any: ...
+
+    def observe(self, pour: PourObservation) -> None: ...
+
+
+def observe(policy: object, pour: PourObservation) -> bool:
+    """Give ``pour`` to ``policy``'s hook; False when it has none (a frozen policy)."""
+    hook = getattr(policy, "observe", None)
+    if not callable(hook):
+        return False
+    hook(pour)
+    return True
+
+
+def draw_sequence(pool: Sequence[Scenario], index: int, n_episodes: int, tag: int = 0) -> list[Scenario]:
+    """Sequence ``index``'s scenarios: ``n_episodes`` of ``pool`` without replacement, in order,
+    from ``stream(index, tag, SEQUENCE_TAG)`` (``tag`` keeps design and final sequences apart).
+
+    Raises:
+        ValueError: the pool holds fewer than ``n_episodes`` scenarios.
+    """
+    if not 1 <= n_episodes <= len(pool):
+        raise ValueError(f"n_episodes must be in [1, {len(pool)}] (the pool's scenarios), got {n_episodes}")
+    picks = stream(index, tag, SEQUENCE_TAG).choice(len(pool), size=n_episodes, replace=False)
+    return [pool[int(i)] for i in picks]
+
+
+def run_sequence(
+    policy: RetryPolicy,
+    scenarios: Sequence[Scenario],
+    index: int,
+    config: SimConfig,
+    max_retries: int = DEFAULT_MAX_RETRIES,
+) -> list[Episode]:
+    """One policy instance through the scenarios in order, its hook called after every pour."""
+    episodes = []
+    for k, sc in enumerate(scenarios):
+        ep = start_episode(policy.name, index, sc, max_retries)
+        observe(policy, PourObservation(sc.params, True, sc.rv, sc.spilled_fraction, True, k, 0))
+
+        def seen(ep: Episode, rec: AttemptRecord, k: int = k) -> None:
+            if not rec.declined and not rec.invalid:
+                params = PourParams(rec.rc, rec.fu, rec.rd)
+                observe(
+                    policy,
+                    PourObservation(params, rec.spilled, rec.rv, rec.spilled_fraction, False, k, rec.attempt),
+                )
+
+        run_attempts(
+            {policy.name: policy},
+            {(policy.name, index, sc.trial): ep},
+            max_retries,
+            None,
+            1,
+            "process",
+            config,
+            False,
+            seen,
+        )
+        episodes.append(ep)
+    return episodes
+
+
+def sequence_path(out_dir: Path, policy: str, index: int) -> Path:
+    return out_dir / policy / f"sequence-{index:03d}.json"
+
+
+def _write_sequence(path: Path, episodes: Sequence[Episode]) -> None:
+    payload = {
+        "episodes": [
+            {"trial": ep.trial, "return": ep.episode_return, "attempts": [a.to_json() for a in ep.attempts]}
+            for ep in episodes
+        ]
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(payload) + "\n")
+    os.replace(tmp, path)
+
+
+def read_sequence(path: Path) -> list[dict[str, Any]]:
+    """A finished sequence's episodes (trial, return, attempts as records' JSON)."""
+    return list(json.loads(path.read_text())["episodes"])
+
+
+PolicyFactory = Callable[[], RetryPolicy]
+
+
+def _one(args: tuple[PolicyFactory, str, Sequence[Scenario], int, SimConfig, int, Path]) -> str:
+    factory, name, scenarios, index, config, max_retries, out_dir = args
+    policy = factory()
+    episodes = run_sequence(policy, scenarios, index, config, max_retries)
+    _write_sequence(sequence_path(out_dir, name, index), episodes)
+    return name
+
+
+def run_sequences(
+    factories: Mapping[str, PolicyFactory],
+    pool: Sequence[Scenario],
+    indices: Sequence[int],
+    config: SimConfig,
+    out_dir: Path,
+    n_episodes: int = 30,
+    tag: int = 0,
+    max_retries: int = DEFAULT_MAX_RETRIES,
+    workers: int = 1,
+    progress: bool = True,
+) -> dict[str, list[list[float]]]:
+    """Every policy through every sequence (skipping those already written); returns each
+    policy's returns, one list per sequence, episodes in order.
+
+    Args:
+        factories: Name -> a function making a fresh policy (picklable for ``workers`` > 1).
+        pool: The scenarios sequences draw from (the world's spills).
+        indices: The sequences to run (common to every policy).
+        config: The world's simulator settings.
+        out_dir: ``out_dir/<policy>/sequence-<i>.json``.
+        n_episodes, tag, max_retries: The sequences' shape (``draw_sequence``).
+        workers: Sequences run side by side (one process each).
+    """
+    jobs = [
+        (factory, name, draw_sequence(pool, i, n_episodes, tag), i, config, max_retries, out_dir)
+        for name, factory in factories.items()
+        for i in indices
+        if not sequence_path(out_dir, name, i).exists()
+    ]
+    bar = tqdm(total=len(jobs), desc="sequences", unit="sequence", disable=not progress)
+    if workers <= 1 or len(jobs) <= 1:
+        for job in jobs:
+            _one(job)
+            bar.update(1)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            for _ in ex.map(_one, jobs):
+                bar.update(1)
+    bar.close()
+    return {
+        name: [[e["return"] for e in read_sequence(sequence_path(out_dir, name, i))] for i in indices]
+        for name in factories
+    }

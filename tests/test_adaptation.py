@@ -1,0 +1,85 @@
+"""The ``observe`` hook and sequences of episodes (``pouring_env.adaptation``), on a toy policy."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import pouring_env  # noqa: F401  (registers the envs)
+from pouring_env.adaptation import (
+    Adaptive,
+    PourObservation,
+    draw_sequence,
+    observe,
+    run_sequence,
+    run_sequences,
+    sequence_path,
+)
+from pouring_env.baselines import RepeatUnchanged
+from pouring_env.params import PourParams
+from pouring_env.sim import SimConfig
+from pouring_env.suites import Scenario
+from pouring_env.task import FailedTrial, Proposal
+
+FAST = SimConfig(max_sim_time_s=0.4)  # pours cut short: nothing leaves the source, nothing spills
+POOL = [Scenario(t, PourParams(0.8, 0.9, 0.7), 0.3, 0.2) for t in range(5)]
+
+
+class Counting:
+    """A toy adaptive policy: repeats the pour and keeps what it observed."""
+
+    name = "counting"
+
+    def __init__(self) -> None:
+        self.seen: list[PourObservation] = []
+
+    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
+        return Proposal.change(trial, reason=f"after {len(self.seen)} pours")
+
+    def observe(self, pour: PourObservation) -> None:
+        self.seen.append(pour)
+
+
+def test_the_hook_sees_every_pour_in_order_first_pours_marked_selected() -> None:
+    policy = Counting()
+    assert isinstance(policy, Adaptive) and not isinstance(RepeatUnchanged(), Adaptive)
+    scenarios = draw_sequence(POOL, 0, 3)
+    episodes = run_sequence(policy, scenarios, 0, FAST, max_retries=2)
+    assert [ep.trial for ep in episodes] == [sc.trial for sc in scenarios]
+    # nothing spills in the cut-short pours: each episode is its first pour and one clean retry
+    assert [(o.episode, o.attempt, o.selected, o.spilled) for o in policy.seen] == [
+        (k, a, a == 0, a == 0) for k in range(3) for a in (0, 1)
+    ]
+    assert episodes[2].attempts[0].reason == "after 5 pours"  # it proposed after seeing 5
+    assert not observe(RepeatUnchanged(), policy.seen[0])  # a frozen policy has no hook
+
+
+def test_sequences_share_scenarios_and_resume(tmp_path: Path) -> None:
+    a, b = draw_sequence(POOL, 1, 4), draw_sequence(POOL, 1, 4, tag=1)
+    assert a == draw_sequence(POOL, 1, 4) and len({s.trial for s in a}) == 4 and a != b
+    with pytest.raises(ValueError, match=r"n_episodes must be in \[1, 5\]"):
+        draw_sequence(POOL, 0, 6)
+    factories = {"counting": Counting, "repeat": RepeatUnchanged}
+    out = run_sequences(factories, POOL, [0, 1], FAST, tmp_path, n_episodes=2, max_retries=1, progress=False)
+    assert {k: len(v) for k, v in out.items()} == {"counting": 2, "repeat": 2}
+    assert out["counting"] == out["repeat"]  # the same pours: both repeat them (common random numbers)
+    written = sequence_path(tmp_path, "repeat", 1).stat().st_mtime_ns
+    again = run_sequences(
+        factories, POOL, [0, 1], FAST, tmp_path, n_episodes=2, max_retries=1, progress=False
+    )
+    assert again == out and sequence_path(tmp_path, "repeat", 1).stat().st_mtime_ns == written
+
+
+def test_env_users_call_the_same_hook() -> None:
+    env = gym.make("PouringSpill-v1", sim_config=FAST, simulated_resets=True, only_spill=False)
+    policy = Counting()
+    _, info = env.reset(seed=0, options={"params": {"rc": 1.0, "fu": 0.5, "rd": 1.0}})
+    observe(policy, PourObservation.from_info(info))
+    _, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
+    observe(policy, PourObservation.from_info(info))
+    first, retry = policy.seen
+    assert first.selected and first.params == PourParams(1.0, 0.5, 1.0)
+    assert not retry.selected and np.allclose(retry.params.as_array(), [1.25, 0.65, 1.0])
