@@ -9,6 +9,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import pandas as pd
 import pytest
 
 import pouring_env  # noqa: F401  (registers the envs)
@@ -98,3 +99,23 @@ def test_a_world_env_steps_in_that_world() -> None:
     assert info["marble_count"] == marble_count(0.9, 90)
     _, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
     assert info["world"] == "big-marbles" and info["marble_count"] == marble_count(0.65, 90)  # FU mid-range
+
+
+def test_shift_curves_and_the_paired_change() -> None:
+    from causal_agent.world_shift import BINS, binned_rates, shift
+
+    rng = np.random.default_rng(0)
+    n = 400
+    base = pd.DataFrame({"trial": np.arange(n), **{v: rng.uniform(BINS[v][0], BINS[v][-1], n) for v in BINS}})
+    shipped = base.assign(spilled=base["rd"] < 0.9)
+    world = base.assign(spilled=base["rd"] < 1.1)  # spills more, and only more
+    rows = binned_rates(world, "rd", BINS["rd"])
+    assert [r["p"] for r in rows] == [1.0, 1.0, 1.0, 1.0, 0.0]
+    assert sum(r["n"] for r in rows) == n and all(r["ci"][0] < r["ci"][1] for r in rows)  # Wilson
+    out = shift(world, shipped, resamples=500)
+    d = out["paired_difference"]
+    assert d["became_clean"] == 0 and d["became_spill"] == int(
+        ((base["rd"] >= 0.9) & (base["rd"] < 1.1)).sum()
+    )
+    assert d["mean"] == pytest.approx(d["became_spill"] / n) and d["ci"][0] > 0
+    assert out["curves"]["rd"]["shipped"][2]["p"] == 0.0 and out["curves"]["rd"]["world"][2]["p"] == 1.0

@@ -1,0 +1,134 @@
+"""How far each world moves the pour, and what the move costs the frozen agent (issue 28, section
+1), measured before any adaptation run.
+
+Per world (``pouring_env.worlds``):
+
+* ``val`` pours: the first 1,000 trials of ``data/val``'s draw (seed 3: the same parameters and
+  marble seeds, trial by trial), simulated in the world. Against the shipped world's own pours
+  of those trials: the spill rate, paired (the same trials), and P(S | do(RC)), P(S | do(FU)),
+  P(S | do(RD)) binned (RC, FU, RD are drawn independently of everything, so conditioning on
+  them is intervening) and P(S | RV) binned, each with Wilson intervals.
+* ``train`` pours: the first 2,000 trials of ``data/train``'s draw (seed 1) in the world: the data
+  of the model fitted in that world (the adaptation benchmark's upper bound).
+* The frozen agent (the shipped ensemble) and the agent fitted on the world's ``train`` pours,
+  both ``DEFAULT_AGENT``'s kind (greedy-v2), on the world's first 100 ``val`` spills, paired.
+  A world is kept when the fitted agent's mean return exceeds the frozen one's by at least
+  ``KEEP_GAP`` (0.05): there the frozen model is wrong enough to matter.
+
+Datasets go to ``<root>/<world>/{val,train}`` (checksummed shards, resumable); episodes to
+``<root>/<world>/records.jsonl`` (resumable).
+"""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+import pandas as pd
+
+from causal_agent.policies import DEFAULT_AGENT, Context, make_policy
+from pouring_env.analysis import RESAMPLES, analyse, bootstrap_mean_ci, wilson_interval
+from pouring_env.dataset import generate, load_dataset
+from pouring_env.evaluation import outcomes, run_episodes
+from pouring_env.suites import spill_scenarios
+from pouring_env.task import DEFAULT_MAX_RETRIES
+from pouring_env.worlds import SHIPPED, get_world
+
+VAL_SEED: Final = 3
+"""data/val's seed: a world's val pours are data/val's trials, simulated in that world."""
+TRAIN_SEED: Final = 1
+"""data/train's seed."""
+VAL_POURS: Final = 1000
+TRAIN_POURS: Final = 2000
+AGENT_SPILLS: Final = 100
+KEEP_GAP: Final = 0.05
+BINS: Final[dict[str, list[float]]] = {
+    "rc": [0.5, 0.8, 1.0, 1.2, 1.5, 2.0],
+    "fu": [0.3, 0.5, 0.6, 0.7, 0.8, 1.0],
+    "rd": [0.5, 0.8, 0.9, 1.0, 1.1, 1.5],
+    "rv": [0.0, 0.5, 0.75, 1.0, 1.25, 2.0],
+}
+"""The bins of the shift curves (those of the simulator's convergence check)."""
+
+
+def rate(spilled: np.ndarray) -> dict[str, Any]:
+    """A spill rate with its Wilson interval."""
+    k, n = int(np.sum(spilled)), len(spilled)
+    return {"n": n, "p": k / n if n else float("nan"), "ci": list(wilson_interval(k, n))}
+
+
+def binned_rates(df: pd.DataFrame, column: str, edges: list[float]) -> list[dict[str, Any]]:
+    """P(S | column in bin) per bin (the last bin closed), with Wilson intervals."""
+    x, s = df[column].to_numpy(dtype=float), df["spilled"].to_numpy(dtype=bool)
+    out = []
+    for lo, hi in itertools.pairwise(edges):
+        inside = (x >= lo) & ((x <= hi) if hi == edges[-1] else (x < hi))
+        out.append({"bin": [lo, hi], **rate(s[inside])})
+    return out
+
+
+def world_dir(root: Path, world: str, split: str) -> Path:
+    return root / world / split
+
+
+def simulate_world(root: Path, world: str, split: str, workers: int = 2) -> pd.DataFrame:
+    """The world's ``val`` or ``train`` pours, generated (or resumed) into ``root``; the shipped
+    world's are the shipped datasets' first trials (nothing simulated)."""
+    n, seed = (VAL_POURS, VAL_SEED) if split == "val" else (TRAIN_POURS, TRAIN_SEED)
+    if world == SHIPPED:
+        df = load_dataset(split).sort_values("trial")
+        return df[df["trial"] < n].reset_index(drop=True)
+    out = world_dir(root, world, split)
+    generate(n, seed, out, workers=workers, config=get_world(world).config())
+    return load_dataset(out).sort_values("trial").reset_index(drop=True)
+
+
+def shift(world_val: pd.DataFrame, shipped_val: pd.DataFrame, resamples: int = RESAMPLES) -> dict[str, Any]:
+    """The world's spill curves beside the shipped world's, and the paired change of the spill
+    rate on the same trials (bootstrap over trials of the per-trial difference)."""
+    both = world_val.merge(shipped_val, on="trial", suffixes=("", "_shipped"))
+    s_w, s_0 = both["spilled"].to_numpy(bool), both["spilled_shipped"].to_numpy(bool)
+    d = s_w.astype(float) - s_0.astype(float)
+    curves = {
+        v: {"world": binned_rates(world_val, v, BINS[v]), SHIPPED: binned_rates(shipped_val, v, BINS[v])}
+        for v in BINS
+    }
+    return {
+        "trials": len(both),
+        "spill_rate": rate(s_w),
+        "shipped_spill_rate": rate(s_0),
+        "paired_difference": {
+            "mean": float(d.mean()),
+            "ci": bootstrap_mean_ci(d, np.random.default_rng(0), resamples),
+            "became_spill": int((d > 0).sum()),
+            "became_clean": int((d < 0).sum()),
+        },
+        "curves": curves,
+    }
+
+
+def agent_gap(root: Path, world: str, workers: int = 2, spills: int = AGENT_SPILLS) -> dict[str, Any]:
+    """The frozen agent and the agent fitted on the world's train pours, on its first ``spills``
+    val spills (common random numbers), and whether the world is kept (``KEEP_GAP``)."""
+    config = get_world(world).config()
+    frozen = make_policy(DEFAULT_AGENT)  # the shipped ensemble
+    context = Context(models_dir=root / world / "models", train_data=world_dir(root, world, "train"))
+    fitted = make_policy(f"{DEFAULT_AGENT}~{TRAIN_POURS}", context)  # fitted on the world's pours
+    scenarios = spill_scenarios(world_dir(root, world, "val"), spills)
+    policies = {p.name: p for p in (frozen, fitted)}
+    episodes = run_episodes(
+        policies, scenarios, seeds=1, records=root / world / "records.jsonl", workers=workers, config=config
+    )
+    trials = [sc.trial for sc in scenarios]
+    stats = analyse(outcomes(episodes), list(policies), trials, DEFAULT_MAX_RETRIES)
+    gap = stats[fitted.name]["paired"][frozen.name]
+    return {
+        "spills": len(scenarios),
+        "policies": {"frozen": frozen.name, "fitted": fitted.name},
+        "frozen": {k: stats[frozen.name][k] for k in ("mean_return", "return_ci", "first_retry_success")},
+        "fitted": {k: stats[fitted.name][k] for k in ("mean_return", "return_ci", "first_retry_success")},
+        "fitted_minus_frozen": gap,
+        "kept": bool(gap["mean"] >= KEEP_GAP),
+    }
