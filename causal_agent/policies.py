@@ -12,6 +12,9 @@ The grammar, ``kind[-variables][@thresholds][~rows]``:
   default of ``pouring-spill explain``), ``causal-v2-static``, ``greedy-v2-static`` (without
   learning from the episode's pours); ``@k``: pessimism k; ``~n``: the ensemble fitted on the first
   n training pours;
+* ``adaptive-v2`` (greedy-v2 whose model follows its world through the ``observe`` hook: the
+  moved mechanisms are tested and corrected, ``causal_agent.adaptive``), ``adaptive-v2-dense``
+  (every mechanism corrected: the ablation);
 * ``causal-rd`` / ``-fu`` / ``-rc`` (the paper's per-variable agent), ``causal-auto``,
   ``causal-joint``, ``greedy-joint``; ``@0.05,0.1``: thresholds (a margin first, then the plain
   one); ``~n``: the model fitted on the first n training pours;
@@ -40,6 +43,8 @@ if TYPE_CHECKING:  # torch-backed types, imported by the factories that need the
     from causal_agent.core.ensemble import ModelEnsemble
 
 Kind = Literal[
+    "adaptive-v2",
+    "adaptive-v2-dense",
     "causal-v2",
     "greedy-v2",
     "causal-v2-static",
@@ -63,6 +68,8 @@ V2_KINDS: Final = {
     "greedy-v2-static": (False, False),
 }
 """agent v2 kinds -> (actual_causation, learn)"""
+ADAPTIVE_KINDS: Final = {"adaptive-v2": "sparse", "adaptive-v2-dense": "dense"}
+"""greedy-v2 with a model that follows its world (``causal_agent.adaptive``) -> its mode"""
 DEFAULT_AGENT: Final = "greedy-v2"
 """The agent the sealed decision rule does not beat (``benchmarks/results/sealed/results.json``,
 ``default_agent``): the default of ``pouring-spill explain``."""
@@ -129,7 +136,7 @@ def parse_policy_name(name: str) -> PolicySpec:
     rows = int(rows_text) if rows_text else None
     if rows is not None and rows < 2:
         raise ValueError(f"training rows must be >= 2 in {name!r}")
-    if spec in V2_KINDS:
+    if spec in V2_KINDS or spec in ADAPTIVE_KINDS:
         return PolicySpec(name, spec, PARAM_NAMES, rows=rows, pessimism=float(at) if at else 0.0)  # type: ignore[arg-type]
     if spec in ("repeat", "give-up"):
         return PolicySpec(name, spec)  # type: ignore[arg-type]
@@ -245,6 +252,14 @@ def _v2(spec: PolicySpec, context: Context) -> RetryPolicy:
     )
 
 
+def _adaptive(spec: PolicySpec, context: Context) -> RetryPolicy:
+    from causal_agent.adaptive import AdaptiveAgent
+
+    ensemble = budget_ensemble(spec.rows, context) if spec.rows else _shipped_ensemble()
+    mode = ADAPTIVE_KINDS[spec.kind]
+    return AdaptiveAgent(ensemble, mode=mode, name=spec.name, pessimism=spec.pessimism)  # type: ignore[arg-type]
+
+
 def _causal(spec: PolicySpec, context: Context) -> RetryPolicy:
     from causal_agent.agents import CausalRetryAgent
 
@@ -305,6 +320,7 @@ def _rl(spec: PolicySpec, context: Context) -> RetryPolicy:
 Factory = Callable[[PolicySpec, Context], RetryPolicy]
 FACTORIES: Final[dict[str, Factory]] = {
     **dict.fromkeys(V2_KINDS, _v2),
+    **dict.fromkeys(ADAPTIVE_KINDS, _adaptive),
     "causal": _causal,
     "causal-auto": _auto,
     "causal-joint": _joint,

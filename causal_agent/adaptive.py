@@ -1,0 +1,131 @@
+"""The agent v2 that follows the world it acts in: after every episode it tests which mechanisms
+of its model moved (``causal_agent.core.shift``) and corrects only those (sparse mechanism
+shift), through the ``observe`` hook of ``pouring_env.adaptation``.
+
+What it learns from: the retries of its episodes, never their first pours. A first pour is shown
+only because it spilled, so its S is selected, and through S (a child of RV) so is its RV given
+RC and FU: fitting either mechanism on first pours as if they were random samples would bias it
+towards spilling. A retry is poured whatever its outcome; its parameters were chosen from the
+earlier outcomes, which a likelihood conditional on the parameters allows.
+
+Modes:
+
+* ``sparse``: each of RV and S is tested after every episode (likelihood ratio of an offset
+  against none, p < ``alpha`` in the median member); the nodes found moved get offsets fitted
+  on all the retries so far, the others stay as shipped.
+* ``dense``: every non-root node gets an offset, tested or not (the ablation: "refit everything
+  on the new pours" in the only form a few dozen pours can support).
+
+The planner is ``ExpectedReturnAgent`` (greedy-v2's settings by default) on the corrected
+ensemble, its spill table recomputed when the correction changes.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+
+from causal_agent.core.ensemble import ModelEnsemble
+from causal_agent.core.shift import shift_test, shifted_model
+from causal_agent.expected_return import ExpectedReturnAgent, SpillTable
+from pouring_env.adaptation import PourObservation
+from pouring_env.params import RV_MAX
+from pouring_env.task import FailedTrial, PolicyInfo, Proposal
+
+Mode = Literal["sparse", "dense"]
+NODES = ("RV", "S")
+"""The mechanisms that can move (RC, FU, RD are set by the agent: their mechanisms are never used)."""
+
+
+class AdaptiveAgent:
+    """``ExpectedReturnAgent`` with a model that follows its world (module docstring).
+
+    Args:
+        ensemble: The shipped (or any fitted) ensemble to start from.
+        mode: ``sparse`` (test, then correct the moved nodes) or ``dense`` (correct all).
+        alpha: Test level of ``sparse``.
+        min_rows: Retries needed before the first test.
+        l2: Penalty of the offsets.
+        points, n_mc: The spill table's grid and Monte Carlo draws.
+        name: Policy name.
+        **agent: Settings of the planner (``ExpectedReturnAgent``; default greedy-v2's).
+    """
+
+    def __init__(
+        self,
+        ensemble: ModelEnsemble,
+        mode: Mode = "sparse",
+        alpha: float = 0.01,
+        min_rows: int = 3,
+        l2: float = 1.0,
+        points: int = 25,
+        n_mc: int = 400,
+        name: str | None = None,
+        **agent: Any,
+    ) -> None:
+        if mode not in ("sparse", "dense"):
+            raise ValueError(f"mode must be 'sparse' or 'dense', got {mode!r}")
+        if not 0.0 < alpha < 1.0:
+            raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+        self.base = ensemble
+        self.mode: Mode = mode
+        self.alpha, self.min_rows, self.l2 = alpha, min_rows, l2
+        self.points, self.n_mc = points, n_mc
+        self.agent_kwargs = {"actual_causation": False, **agent}
+        self.name = name or f"adaptive-{mode}"
+        self.planner = ExpectedReturnAgent(ensemble, name=self.name, **self.agent_kwargs)
+        self.info = PolicyInfo(training_pours=self.planner.info.training_pours)
+        self.rows: dict[str, list[float]] = {n: [] for n in ("RC", "FU", "RD", "RV", "S")}
+        self.moved: tuple[str, ...] = ()
+        self.history: list[dict[str, Any]] = []
+        self._fitted_rows = 0
+
+    # ------------------------------------------------------------------ the hook
+    def observe(self, pour: PourObservation) -> None:
+        """Keep a retry's pour; at an episode's first pour, update the model from the retries."""
+        if pour.selected:
+            self.update(episode=pour.episode)
+            return
+        p = pour.params
+        for node, value in (
+            ("RC", p.rc),
+            ("FU", p.fu),
+            ("RD", p.rd),
+            ("RV", float(np.clip(pour.rv, 0.0, RV_MAX))),
+            ("S", float(pour.spilled)),
+        ):
+            self.rows[node].append(value)
+
+    def update(self, episode: int = -1) -> None:
+        """Test and correct from the retries seen so far (nothing new: nothing to do)."""
+        n = len(self.rows["S"])
+        if n < self.min_rows or n == self._fitted_rows:
+            return
+        rows = {k: np.asarray(v) for k, v in self.rows.items()}
+        tests = {
+            node: float(np.median([shift_test(m, node, rows, self.l2).p_value for m in self.base.members]))
+            for node in NODES
+        }
+        moved = tuple(NODES) if self.mode == "dense" else tuple(n for n in NODES if tests[n] < self.alpha)
+        self.history.append({"episode": episode, "retries": n, "p_values": tests, "moved": list(moved)})
+        self._fitted_rows = n
+        if not moved and not self.moved:
+            return  # nothing moved, nothing was corrected: the planner stays the shipped one
+        self.moved = moved
+        if not moved:
+            self.planner = ExpectedReturnAgent(self.base, name=self.name, **self.agent_kwargs)
+            return
+        members = [shifted_model(m, list(moved), rows, self.l2) for m in self.base.members]
+        extra = {k: v for k, v in self.base.extra.items() if k != "spill_table"}
+        ensemble = ModelEnsemble(members, extra)
+        table = SpillTable.compute(ensemble, self.points, self.n_mc)
+        self.planner = ExpectedReturnAgent(ensemble, table=table, name=self.name, **self.agent_kwargs)
+
+    # ------------------------------------------------------------------ RetryPolicy
+    def propose(self, trial: FailedTrial, rng: np.random.Generator | None = None) -> Proposal:
+        prop = self.planner.propose(trial, rng)
+        moved = "+".join(self.moved) or "none"
+        return Proposal(
+            prop.params, prop.changed, f"{prop.reason}; moved: {moved}", prop.predicted_spill, prop.details
+        )

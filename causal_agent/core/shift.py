@@ -1,0 +1,122 @@
+"""Sparse mechanism shift: which mechanisms of a fitted model moved in new data, and a small
+correction of only those, so every other mechanism keeps what it learned from its own data.
+
+A shifted mechanism is the fitted one plus an affine offset of its location (Gaussian) or logit
+(Bernoulli) in the mechanism's normalized parent inputs: 1 + k parameters for k parents, fitted
+by penalized maximum likelihood on the new rows while the network stays frozen. The test of a
+node is the likelihood ratio of that offset against none, 2 (l1 - l0), referred to chi-squared
+with 1 + k degrees of freedom (conservative: the penalty shrinks l1).
+
+Written by hand: the libraries that test for distribution shift (e.g. alibi-detect) test the
+joint or marginal distributions; a per-mechanism test and correction of a fitted causal model is
+what invariance under sparse mechanism shift asks for and none of them does.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.stats import chi2
+from torch import nn
+
+from causal_agent.core.mechanisms import Mechanism
+from causal_agent.core.model import CausalModel
+
+
+class ShiftedMechanism(Mechanism):
+    """``base`` with an affine offset on its first output (location or logit); the base network
+    is shared and frozen."""
+
+    def __init__(self, base: Mechanism) -> None:
+        if base.family == "mixture":
+            raise ValueError(f"{base.variable.name}: a mixture mechanism has no single location to shift")
+        nn.Module.__init__(self)
+        self.variable, self.parents, self.family = base.variable, base.parents, base.family
+        self.components = base.components
+        self.y_mid, self.y_half = base.y_mid, base.y_half
+        self.net = base.net
+        for p in self.net.parameters():
+            p.requires_grad_(False)
+        self.register_buffer("p_mid", base.p_mid.clone())  # type: ignore[operator]
+        self.register_buffer("p_half", base.p_half.clone())  # type: ignore[operator]
+        self.offset = nn.Linear(max(1, len(self.parents)), 1)
+        nn.init.zeros_(self.offset.weight)
+        nn.init.zeros_(self.offset.bias)
+
+    def forward(self, parents: torch.Tensor) -> torch.Tensor:
+        x = self._inputs(parents)
+        out = self.net(x)
+        return torch.cat([out[..., :1] + self.offset(x), out[..., 1:]], -1)
+
+
+@dataclass(frozen=True)
+class ShiftTest:
+    """One node's test: the likelihood-ratio statistic, its degrees of freedom and p-value, and
+    the rows it was computed on."""
+
+    node: str
+    statistic: float
+    df: int
+    p_value: float
+    rows: int
+
+
+def fit_shift(
+    mechanism: Mechanism, y: np.ndarray, parents: np.ndarray, l2: float = 1.0, steps: int = 200
+) -> tuple[ShiftedMechanism, float]:
+    """The offset that best explains ``y`` given ``parents`` (rows, k) on top of ``mechanism``
+    (L2 penalty ``l2`` on the offset), and the log-likelihood it gains over no offset."""
+    shifted = ShiftedMechanism(mechanism)
+    yt = torch.as_tensor(np.asarray(y, dtype=np.float32))
+    xt = torch.as_tensor(np.asarray(parents, dtype=np.float32).reshape(len(yt), -1))
+    with torch.no_grad():
+        l0 = float(mechanism.log_prob(yt, xt).sum())
+    params = list(shifted.offset.parameters())
+    opt = torch.optim.LBFGS(params, lr=0.5, max_iter=steps, line_search_fn="strong_wolfe")
+
+    def closure() -> torch.Tensor:
+        opt.zero_grad()
+        penalty = sum((p**2).sum() for p in params)
+        loss = -shifted.log_prob(yt, xt).sum() + l2 * penalty
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    shifted.eval()
+    with torch.no_grad():
+        l1 = float(shifted.log_prob(yt, xt).sum())
+    return shifted, max(0.0, l1 - l0)
+
+
+def _columns(model: CausalModel, node: str, rows: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    y = np.asarray(rows[node], dtype=np.float32)
+    cols = [np.asarray(rows[p], dtype=np.float32) for p in model.parents[node]]
+    x = np.stack(cols, 1) if cols else np.zeros((len(y), 0), dtype=np.float32)
+    return y, x
+
+
+def shift_test(model: CausalModel, node: str, rows: Mapping[str, np.ndarray], l2: float = 1.0) -> ShiftTest:
+    """Whether ``node``'s mechanism moved in ``rows`` (the node's and its parents' values)."""
+    y, x = _columns(model, node, rows)
+    _, gain = fit_shift(model.mechanisms[node], y, x, l2)
+    df = 1 + len(model.parents[node])
+    stat = 2.0 * gain
+    return ShiftTest(node, stat, df, float(chi2.sf(stat, df)), len(y))
+
+
+def shifted_model(
+    model: CausalModel, nodes: list[str], rows: Mapping[str, np.ndarray], l2: float = 1.0
+) -> CausalModel:
+    """A copy of ``model`` whose ``nodes`` carry offsets fitted on ``rows``; the other mechanisms
+    are the original objects, unchanged."""
+    out = copy.copy(model)
+    out.mechanisms = dict(model.mechanisms)
+    out.extra = dict(model.extra)
+    for node in nodes:
+        y, x = _columns(model, node, rows)
+        out.mechanisms[node], _ = fit_shift(model.mechanisms[node], y, x, l2)
+    return out

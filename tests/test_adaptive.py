@@ -1,0 +1,71 @@
+"""Sparse mechanism shift (``causal_agent.core.shift``) and the adaptive agent on it: a moved
+mechanism is found and corrected, an unmoved one is left alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from causal_agent.adaptive import AdaptiveAgent
+from causal_agent.core.shift import shift_test, shifted_model
+from causal_agent.expected_return import load_shipped_ensemble
+from pouring_env.adaptation import PourObservation
+from pouring_env.dataset import load_dataset
+from pouring_env.params import PourParams
+from pouring_env.task import FailedTrial
+
+
+@pytest.fixture(scope="module")
+def val_rows() -> dict[str, np.ndarray]:
+    df = load_dataset("val").sort_values("trial").head(60)  # random pours of the shipped world
+    return {
+        "RC": df["rc"].to_numpy(),
+        "FU": df["fu"].to_numpy(),
+        "RD": df["rd"].to_numpy(),
+        "RV": df["rv"].clip(0, 2).to_numpy(),
+        "S": df["spilled"].to_numpy(dtype=float),
+    }
+
+
+def test_the_test_finds_the_mechanism_that_moved(val_rows: dict[str, np.ndarray]) -> None:
+    model = load_shipped_ensemble().members[0]
+    same = {n: shift_test(model, n, val_rows).p_value for n in ("RV", "S")}
+    assert min(same.values()) > 0.01  # the shipped world's own pours: nothing moved
+    spills_more = {**val_rows, "S": np.maximum(val_rows["S"], (val_rows["RD"] < 1.1).astype(float))}
+    assert shift_test(model, "S", spills_more).p_value < 1e-4
+    assert shift_test(model, "RV", spills_more).p_value > 0.01  # RV's mechanism did not move
+    pours_less = {**val_rows, "RV": val_rows["RV"] * 0.8}
+    assert shift_test(model, "RV", pours_less).p_value < 1e-4
+    # the correction moves only the shifted node; the others are the same objects
+    shifted = shifted_model(model, ["S"], spills_more)
+    assert (
+        shifted.mechanisms["RV"] is model.mechanisms["RV"]
+        and shifted.mechanisms["S"] is not model.mechanisms["S"]
+    )
+    do = {"RC": np.array([1.0]), "FU": np.array([0.6]), "RD": np.array([1.0])}
+    assert shifted.prob("S", do, n_mc=200)[0] > model.prob("S", do, n_mc=200)[0] + 0.1
+
+
+def test_the_adaptive_agent_learns_from_retries_only(val_rows: dict[str, np.ndarray]) -> None:
+    agent = AdaptiveAgent(load_shipped_ensemble(), points=5, n_mc=50, min_rows=10)
+    s = np.maximum(val_rows["S"], (val_rows["RD"] < 1.1).astype(float))  # a world that spills more
+    for k in range(len(s)):
+        params = PourParams(val_rows["RC"][k], val_rows["FU"][k], val_rows["RD"][k])
+        # first pours (selected on their spill) carry every spill of the world: ignored
+        agent.observe(PourObservation(params, True, float(val_rows["RV"][k]), 0.3, selected=True, episode=k))
+    assert agent.rows["S"] == [] and agent.moved == ()
+    for k in range(len(s)):
+        params = PourParams(val_rows["RC"][k], val_rows["FU"][k], val_rows["RD"][k])
+        agent.observe(
+            PourObservation(params, bool(s[k]), float(val_rows["RV"][k]), 0.0, selected=False, episode=k)
+        )
+    trial = FailedTrial(rc=1.0, fu=0.6, rd=1.0, rv=0.6, spilled=True, retries_left=5)
+    before = agent.propose(trial, np.random.default_rng(0))
+    agent.observe(PourObservation(PourParams(1.0, 0.6, 1.0), True, 0.6, 0.3, selected=True, episode=60))
+    assert agent.moved == ("S",) and agent.history[-1]["retries"] == len(s)
+    after = agent.propose(trial, np.random.default_rng(0))
+    assert "moved: S" in after.reason and "moved: none" in before.reason
+    dense = AdaptiveAgent(load_shipped_ensemble(), mode="dense", points=5, n_mc=50)
+    with pytest.raises(ValueError, match="mode must be"):
+        AdaptiveAgent(load_shipped_ensemble(), mode="refit")  # type: ignore[arg-type]
+    assert dense.name == "adaptive-dense"
