@@ -224,3 +224,65 @@ def run_sequences(
         name: [[e["return"] for e in read_sequence(sequence_path(out_dir, name, i))] for i in indices]
         for name in factories
     }
+
+
+def adaptation_summary(
+    returns: Mapping[str, Sequence[Sequence[float]]],
+    frozen: str,
+    upper: str,
+    early: int = 10,
+    resamples: int = 10_000,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Each policy's mean return over episodes 1-``early`` and the rest, with 95% bootstrap
+    intervals over sequences (the unit resampled; every policy ran the same sequences, so one
+    set of resampled sequence indices serves every policy and difference), its paired difference
+    from ``frozen`` and its regret against ``upper`` (upper minus it), per phase.
+
+    Args:
+        returns: Policy -> one list of episode returns per sequence (the same sequences, in the
+            same order, for every policy: ``run_sequences``).
+
+    Raises:
+        ValueError: policies ran different numbers of sequences or episodes, or ``frozen`` /
+            ``upper`` is missing.
+    """
+    arrays = {name: np.asarray(r, dtype=float) for name, r in returns.items()}
+    shapes = {a.shape for a in arrays.values()}
+    if len(shapes) != 1 or len(next(iter(shapes))) != 2:
+        raise ValueError(f"every policy must have the same sequences and episodes, got shapes {shapes}")
+    for name in (frozen, upper):
+        if name not in arrays:
+            raise ValueError(f"{name!r} must be among the policies {sorted(arrays)}")
+    n_seq, n_ep = next(iter(shapes))
+    if not 1 <= early < n_ep:
+        raise ValueError(f"early must be in [1, {n_ep - 1}], got {early}")
+    idx = np.random.default_rng(seed).integers(0, n_seq, size=(resamples, n_seq))
+    phases = {f"episodes 1-{early}": slice(0, early), f"episodes {early + 1}-{n_ep}": slice(early, n_ep)}
+
+    def stat(per_seq: np.ndarray) -> dict[str, Any]:
+        boot = per_seq[idx].mean(1)
+        return {
+            "mean": float(per_seq.mean()),
+            "ci": [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))],
+        }
+
+    out: dict[str, Any] = {
+        "sequences": n_seq,
+        "episodes": n_ep,
+        "frozen": frozen,
+        "upper": upper,
+        "policies": {},
+    }
+    for name, a in arrays.items():
+        row: dict[str, Any] = {}
+        for phase, sl in phases.items():
+            mine = a[:, sl].mean(1)
+            row[phase] = {
+                "return": stat(mine),
+                "minus_frozen": stat(mine - arrays[frozen][:, sl].mean(1)),
+                "regret": stat(arrays[upper][:, sl].mean(1) - mine),
+            }
+        row["per_episode"] = a.mean(0).tolist()
+        out["policies"][name] = row
+    return out

@@ -83,3 +83,23 @@ def test_env_users_call_the_same_hook() -> None:
     first, retry = policy.seen
     assert first.selected and first.params == PourParams(1.0, 0.5, 1.0)
     assert not retry.selected and np.allclose(retry.params.as_array(), [1.25, 0.65, 1.0])
+
+
+def test_the_summary_splits_phases_pairs_and_measures_regret() -> None:
+    from pouring_env.adaptation import adaptation_summary
+
+    rng = np.random.default_rng(0)
+    n_seq, n_ep = 20, 30
+    noise = rng.normal(0, 0.05, (n_seq, n_ep))
+    ramp = np.clip(0.3 + 0.04 * np.arange(n_ep), 0, 0.7)
+    returns = {"frozen": 0.3 + noise, "upper": 0.7 + noise, "adaptive": ramp + noise}
+    out = adaptation_summary(returns, "frozen", "upper", resamples=1000)
+    late = out["policies"]["adaptive"]["episodes 11-30"]
+    early = out["policies"]["adaptive"]["episodes 1-10"]
+    assert late["minus_frozen"]["ci"][0] > 0.3 and abs(late["regret"]["mean"]) < 0.02
+    assert early["regret"]["mean"] > 0.15 and early["regret"]["ci"][0] > 0  # it learned, later
+    assert out["policies"]["upper"]["episodes 11-30"]["regret"]["ci"] == [0.0, 0.0]  # itself
+    with pytest.raises(ValueError, match="same sequences"):
+        adaptation_summary({**returns, "short": returns["frozen"][:5]}, "frozen", "upper")
+    with pytest.raises(ValueError, match="must be among"):
+        adaptation_summary(returns, "frozen", "oracle")

@@ -1,0 +1,119 @@
+"""Issue 28's adaptation benchmark (pre-registered in ``benchmarks/PROTOCOL.md``): in each kept
+world, sequences of 30 spill episodes (5 retries each, the task's reward) retried by one policy
+instance that may learn through the ``observe`` hook (``pouring_env.adaptation``); common random
+numbers across policies; bootstrap over sequences.
+
+Policies: the frozen shipped agent (greedy-v2), the adaptive agent (adaptive-v2) and its ablation
+(adaptive-v2-dense), BFS on the shipped model, the best RL policy of issue 27 (frozen) when its
+run exists, and the upper bound: greedy-v2 fitted on 2,000 of the world's own pours.
+
+Resumable: a finished sequence is a file; the same command continues. ``--stage design`` runs
+the design sequences (tag 0), ``--stage final`` the final ones (tag 1), on the same pools.
+
+Run: ``python -m benchmarks.adaptation --stage design --sequences 20 --workers 2``
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Any, Literal
+
+import tyro
+
+from benchmarks.common import command_line, machine, write_json
+from causal_agent.policies import DEFAULT_AGENT, Context, make_policy
+from causal_agent.world_shift import TRAIN_POURS, world_dir
+from pouring_env.adaptation import adaptation_summary, run_sequences
+from pouring_env.suites import spill_scenarios
+from pouring_env.worlds import WORLDS, get_world
+
+UPPER = f"{DEFAULT_AGENT}~{TRAIN_POURS}"
+
+
+@dataclass
+class Args:
+    stage: Literal["design", "final"] = "design"
+    worlds: tuple[str, ...] = ()
+    """default: the worlds kept by benchmarks/results/worlds/shift.json"""
+    policies: tuple[str, ...] = (DEFAULT_AGENT, "adaptive-v2", "adaptive-v2-dense", "bfs-rc+fu+rd", UPPER)
+    rl: str | None = None
+    """an RL policy name (e.g. rl-sac-sb3-s0@10000) to add, loaded from --rl-dir"""
+    rl_dir: Path = Path("benchmarks/results/rl-v3")
+    sequences: int = 20
+    episodes: int = 30
+    workers: int = 2
+    root: Path = Path("data/worlds")
+    shift: Path = Path("benchmarks/results/worlds/shift.json")
+    out: Path = Path("benchmarks/results/adaptation")
+
+
+def kept_worlds(shift: Path) -> tuple[str, ...]:
+    result = json.loads(shift.read_text())
+    return tuple(w for w, r in result["worlds"].items() if r.get("agents", {}).get("kept"))
+
+
+def plot(summaries: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(summaries), figsize=(4.5 * len(summaries), 3.8), squeeze=False)
+    for ax, (world, s) in zip(axes[0], summaries.items(), strict=True):
+        for name, row in s["policies"].items():
+            ax.plot(range(1, len(row["per_episode"]) + 1), row["per_episode"], label=name)
+        ax.set_title(world)
+        ax.set_xlabel("episode in the sequence")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel(f"mean return over {next(iter(summaries.values()))['sequences']} sequences")
+    axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(args: Args) -> dict[str, Any]:
+    worlds = args.worlds or kept_worlds(args.shift)
+    tag = 0 if args.stage == "design" else 1
+    summaries: dict[str, Any] = {}
+    for w in worlds:
+        world = get_world(w)
+        context = Context(
+            rl_dir=args.rl_dir,
+            models_dir=args.root / w / "models",
+            train_data=world_dir(args.root, w, "train"),
+        )
+        names = [*args.policies, *([args.rl] if args.rl else [])]
+        for n in names:  # fit and cache the upper bound's model once, before the workers need it
+            make_policy(n, context)
+        factories = {n: partial(make_policy, n, context) for n in names}
+        pool = spill_scenarios(world_dir(args.root, w, "val"))
+        returns = run_sequences(
+            factories,
+            pool,
+            list(range(args.sequences)),
+            world.config(),
+            args.out / args.stage / w,
+            n_episodes=args.episodes,
+            tag=tag,
+            workers=args.workers,
+        )
+        summaries[w] = adaptation_summary(returns, DEFAULT_AGENT, UPPER)
+        write_json(
+            args.out / f"{args.stage}.json",
+            {
+                "command": command_line(),
+                "machine": machine(),
+                "worlds": summaries,
+                "changes": {x: WORLDS[x].changes for x in summaries},
+            },
+        )
+        plot(summaries, args.out / f"{args.stage}.png")
+    return summaries
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
