@@ -38,7 +38,9 @@ class FakeSim:
     def __init__(self, spills: Callable[[PourParams, int], bool], fail: set[int] | None = None) -> None:
         self.spills, self.fail, self.calls = spills, fail or set(), 0
 
-    def __call__(self, params: PourParams, seed: int, config: Any, n_full: int, on_check: Any = None):
+    def __call__(
+        self, params: PourParams, seed: int, config: Any, n_full: int | None = None, on_check: Any = None
+    ):
         call = self.calls
         self.calls += 1
         if call in self.fail:

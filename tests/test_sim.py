@@ -95,9 +95,11 @@ def test_settings_added_later_keep_the_shipped_hash_until_set() -> None:
     shipped = SimConfig()
     assert shipped.config_hash() == "4fa8789008b4d727"  # the shipped datasets' (MuJoCo 4.0.1)
     for name, default in ADDED_FIELDS.items():
-        changed = dataclasses.replace(
-            shipped, **{name: type(default)(not default) if isinstance(default, bool) else default * 2}
-        )
+        if isinstance(default, bool):
+            value: object = not default
+        else:  # a valid other value (the marble radius has an upper bound)
+            value = default * 2 if isinstance(default, int) else default * 1.2
+        changed = dataclasses.replace(shipped, **{name: value})
         assert changed.config_hash() != shipped.config_hash(), name
 
 
