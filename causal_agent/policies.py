@@ -20,8 +20,9 @@ The grammar, ``kind[-variables][@thresholds][~rows]``:
   one); ``~n``: the model fitted on the first n training pours;
 * ``greedy-<vars>``, ``bfs-<vars>`` (search on the shipped model), ``random-<vars>``,
   ``corner-<vars>`` (``<vars>``: ``rc+fu+rd`` or a subset), ``repeat``, ``give-up``;
-* ``rl-<algo>[-<config>][-s<seed>][-stochastic][@pours]``: a run of ``benchmarks/rl_train.py``
-  (``causal_agent.rl``).
+* ``rl-<algo>[-<config>][-s<seed>][-stochastic][-online][@pours]``: a run of
+  ``benchmarks/rl_train.py`` (``causal_agent.rl``); ``-online``: it goes on learning from its
+  sequence's pours (``OnlineRL``, SAC only).
 """
 
 from __future__ import annotations
@@ -86,6 +87,7 @@ class RLSpec:
     config: str = "default"
     stochastic: bool = False
     snapshot: int | None = None
+    online: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,6 +145,8 @@ def parse_policy_name(name: str) -> PolicySpec:
     thresholds = tuple(float(t) for t in at.split(",")) if at else ()
     if spec.startswith("rl-"):
         parts = spec.split("-")[1:]
+        online = parts[-1] == "online"
+        parts = parts[:-1] if online else parts
         stochastic = parts[-1] == "stochastic"
         parts = parts[:-1] if stochastic else parts
         seeds = [int(x[1:]) for x in parts[1:] if x[:1] == "s" and x[1:].isdigit()]
@@ -153,6 +157,7 @@ def parse_policy_name(name: str) -> PolicySpec:
             configs[0] if configs else "default",
             stochastic,
             int(at) if at else None,
+            online,
         )
         return PolicySpec(name, "rl", PARAM_NAMES, rl=rl)
     if spec in ("causal-auto", "causal-joint", "greedy-joint"):
@@ -307,7 +312,7 @@ def _rl(spec: PolicySpec, context: Context) -> RetryPolicy:
 
     assert spec.rl is not None
     r = spec.rl
-    return load_policy(
+    policy = load_policy(
         r.algo,
         r.seed,
         context.rl_dir or DEFAULT_RL_DIR,
@@ -315,6 +320,11 @@ def _rl(spec: PolicySpec, context: Context) -> RetryPolicy:
         deterministic=not r.stochastic,
         snapshot=r.snapshot,
     )
+    if r.online:
+        from causal_agent.rl import OnlineRL
+
+        return OnlineRL(policy)
+    return policy
 
 
 Factory = Callable[[PolicySpec, Context], RetryPolicy]

@@ -12,8 +12,12 @@ import json
 from pathlib import Path
 from typing import Any, Final
 
+import numpy as np
+
 from pouring_env.adapters import RLRetryPolicy
+from pouring_env.params import PARAM_RANGES
 from pouring_env.paths import SOURCE_ROOT
+from pouring_env.task import FailedTrial, Proposal, RetryEpisode
 
 ALGO_NAMES: Final = ("ppo", "sac")
 DEFAULT_RL_DIR: Final = SOURCE_ROOT / "benchmarks" / "results" / "rl-v2"
@@ -320,3 +324,84 @@ def load_policy(
         training_wall_s=float(state["wall_s"]),
         deterministic=deterministic,
     )
+
+
+class OnlineRL(RLRetryPolicy):
+    """A trained off-policy SB3 agent (SAC) that goes on learning from the pours of its own
+    sequence through the ``observe`` hook (``pouring_env.adaptation``): every retry becomes a
+    transition (observation, action, the task's reward, next observation, end of episode, as
+    ``PouringSpill-v1`` would give it) in a replay buffer that starts empty, followed by
+    ``gradient_steps`` SB3 updates once it holds ``learning_starts`` transitions.
+
+    Raises:
+        TypeError: the model has no replay buffer (PPO: on-policy, it cannot learn from a few
+            dozen transitions without a rollout of ``n_steps``).
+    """
+
+    def __init__(
+        self,
+        policy: RLRetryPolicy,
+        gradient_steps: int = 1,
+        learning_starts: int = 8,
+        seed: int = 0,
+        name: str | None = None,
+    ) -> None:
+        model = policy.predictor
+        if not hasattr(model, "replay_buffer") or not hasattr(model, "train"):
+            raise TypeError("online fine-tuning needs an off-policy SB3 model with a replay buffer (SAC)")
+        super().__init__(
+            model,
+            policy.correct,
+            policy.action_scaled,
+            policy.max_retries,
+            name or f"{policy.name}-online",
+            policy.info.training_pours,
+            policy.info.training_wall_s,
+            deterministic=policy.deterministic,
+        )
+        from stable_baselines3.common.logger import configure
+
+        model.set_logger(configure(None, []))  # type: ignore[attr-defined]  # train() logs
+        model.set_random_seed(seed)  # type: ignore[attr-defined]
+        self.gradient_steps, self.learning_starts = gradient_steps, learning_starts
+        self.episode: RetryEpisode | None = None
+        self._pending: tuple[np.ndarray, np.ndarray] | None = None
+        self.updates = 0
+
+    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
+        prop = super().propose(trial, rng)
+        assert prop.params is not None
+        action = [
+            2 * (prop.params[n] - PARAM_RANGES[n][0]) / (PARAM_RANGES[n][1] - PARAM_RANGES[n][0]) - 1
+            for n in self.correct
+        ]
+        self._pending = (trial.to_observation(self.max_retries), np.asarray(action, dtype=np.float32))
+        return prop
+
+    def observe(self, pour: Any) -> None:
+        """A first pour starts the episode's bookkeeping; a retry is a transition, then updates."""
+        if pour.selected:
+            self.episode = RetryEpisode(
+                pour.params,
+                rv=pour.rv,
+                spilled=True,
+                spilled_fraction=pour.spilled_fraction,
+                max_retries=self.max_retries,
+            )
+            self._pending = None
+            return
+        if self.episode is None or self._pending is None:
+            return
+        t = self.episode.record(
+            pour.params, spilled=pour.spilled, spilled_fraction=pour.spilled_fraction, rv=pour.rv
+        )
+        obs, action = self._pending
+        self._pending = None
+        buffer = self.predictor.replay_buffer  # type: ignore[attr-defined]
+        done = np.array([t.terminated or t.truncated])  # the end is part of the task (v1)
+        buffer.add(
+            obs[None], self.episode.observation()[None], action[None], np.array([t.reward]), done, [{}]
+        )
+        if buffer.size() >= self.learning_starts:
+            self.predictor.train(gradient_steps=self.gradient_steps, batch_size=self.predictor.batch_size)  # type: ignore[attr-defined]
+            self.updates += self.gradient_steps

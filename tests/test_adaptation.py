@@ -103,3 +103,39 @@ def test_the_summary_splits_phases_pairs_and_measures_regret() -> None:
         adaptation_summary({**returns, "short": returns["frozen"][:5]}, "frozen", "upper")
     with pytest.raises(ValueError, match="must be among"):
         adaptation_summary(returns, "frozen", "oracle")
+
+
+def test_an_rl_agent_fine_tunes_online_on_its_sequence() -> None:
+    pytest.importorskip("stable_baselines3")
+    import torch
+    from stable_baselines3 import PPO, SAC
+
+    from causal_agent.rl import OnlineRL
+    from pouring_env.adapters import RLRetryPolicy
+    from pouring_env.envs import ScenarioBank
+
+    bank = ScenarioBank(ScenarioBank.from_dataset("train").rows, FAST.config_hash())
+    env = gym.make("PouringSpill-v1", sim_config=FAST, scenarios=bank)
+    sac = SAC("MlpPolicy", env, policy_kwargs={"net_arch": [8]}, batch_size=4, seed=0)
+    online = OnlineRL(RLRetryPolicy(sac, name="tiny-sac"), learning_starts=2)
+    before = {k: v.clone() for k, v in sac.policy.state_dict().items()}
+    episodes = run_sequence(online, draw_sequence(POOL, 0, 4), 0, FAST, max_retries=1)
+    # nothing spills in cut-short pours: one retry per episode, each a transition
+    assert online.name == "tiny-sac-online" and sac.replay_buffer.size() == len(episodes) == 4
+    assert online.updates == 3  # from the second transition on
+    after = sac.policy.state_dict()
+    assert any(not torch.equal(before[k], after[k]) for k in before)  # it learned
+    with pytest.raises(TypeError, match="replay buffer"):
+        OnlineRL(RLRetryPolicy(PPO("MlpPolicy", env, n_steps=8, batch_size=4)))
+
+
+def test_policy_names_for_adaptation_parse() -> None:
+    from causal_agent.policies import parse_policy_name
+
+    spec = parse_policy_name("rl-sac-sb3-s1-online@2000")
+    assert spec.rl is not None and (spec.rl.algo, spec.rl.config, spec.rl.seed) == ("sac", "sb3", 1)
+    assert spec.rl.online and not spec.rl.stochastic and spec.rl.snapshot == 2000
+    both = parse_policy_name("rl-sac-s0-stochastic-online")
+    assert both.rl is not None and both.rl.online and both.rl.stochastic and both.rl.config == "default"
+    assert parse_policy_name("adaptive-v2~2000").rows == 2000
+    assert parse_policy_name("adaptive-v2-dense").kind == "adaptive-v2-dense"
