@@ -101,7 +101,7 @@ def main(args: Args) -> dict[str, Any]:
             tag=tag,
             workers=args.workers,
         )
-        summaries[w] = adaptation_summary(returns, DEFAULT_AGENT, UPPER)
+        summaries[w] = adaptation_summary(returns, DEFAULT_AGENT, UPPER if UPPER in names else None)
         write_json(
             args.out / f"{args.stage}.json",
             {

@@ -1,8 +1,15 @@
 """Return against training pours for every policy that learns, on the design split of data/val:
 the data-efficiency picture an RL researcher looks for first (issue 13's first figure).
 
-- RL: every snapshot an ``benchmarks.rl_train`` run kept (``model-{n}p.zip`` under ``--rl-dir``),
-  deterministic actions, at the pours its training had spent.
+- RL on ``PouringSpill-v0`` (the sealed v2's runs, ``--rl-dir``): every snapshot kept, deterministic
+  actions, at the pours its training had spent (resets included).
+- RL on ``PouringSpill-v1`` (issue 27's runs, ``--rl-v1-dir``): every snapshot whose val-design
+  episodes its stage has recorded (``causal_agent.rl_search``; read from those records, nothing
+  run here).
+
+The x axis is the simulator pours of data each used: for the agents, their training pours; for
+RL, its training pours plus the 6,000 pours of ``data/train`` its episodes start from (the
+scenarios are that dataset's spills).
 - Model-based: the agent v2 with and without the actual-causation restriction and BFS, each with
   its model fitted on the first n training pours (``~n``; all 6,000 is the shipped model).
 
@@ -30,8 +37,10 @@ import tyro
 from benchmarks.common import BUDGETS, MODELS_DIR, command_line, machine, write_json
 from causal_agent.policies import Context, make_policy
 from causal_agent.rl import snapshot_pours
+from causal_agent.rl_search import evaluated_snapshots
+from pouring_env.analysis import analyse
 from pouring_env.dataset import load_dataset
-from pouring_env.evaluation import evaluate
+from pouring_env.evaluation import episodes_from_records, evaluate, outcomes
 from pouring_env.suites import SUITES
 from pouring_env.task import RetryPolicy, policy_info
 
@@ -43,6 +52,7 @@ MODEL_BASED = ("causal-v2", "greedy-v2", "bfs-rc+fu+rd")
 @dataclass
 class Args:
     rl_dir: Path = Path("benchmarks/results/rl-v2")
+    rl_v1_dir: Path = Path("benchmarks/results/rl-v3")
     budgets: tuple[int, ...] = BUDGETS
     n_trials: int = 200
     """the first n scenarios of the suite val-design (all 200)"""
@@ -91,7 +101,19 @@ def run(args: Args) -> dict[str, Any]:
         compare=False,
         resamples=2000,
     )
-    stats = evaluation.stats
+    stats = dict(evaluation.stats)
+    bank = len(load_dataset("data/train"))
+    for label, points in curves.items():  # RL's x: its training pours plus the bank's
+        if label.startswith("rl-"):
+            curves[label] = [(pours + bank, name) for pours, name in points]
+    v1_names, v1_records = evaluated_snapshots(args.rl_v1_dir) if not args.quick else ({}, [])
+    if v1_names:
+        scenarios = SUITE.scenarios(args.n_trials)
+        episodes = episodes_from_records(v1_records, scenarios, SUITE.max_retries, list(v1_names))
+        trials = [sc.trial for sc in scenarios]
+        stats.update(analyse(outcomes(episodes), list(v1_names), trials, SUITE.max_retries, resamples=2000))
+        for name, (run_name, steps) in v1_names.items():
+            curves.setdefault(f"rl-v1-{run_name}", []).append((steps + bank, name))
     result = {
         "command": command_line(),
         "machine": machine(),
@@ -99,7 +121,7 @@ def run(args: Args) -> dict[str, Any]:
         "curves": {
             label: [
                 {
-                    "training_pours": pours,
+                    "pours_of_data": pours,
                     "policy": name,
                     "mean_return": stats[name]["mean_return"],
                     "ci": stats[name]["return_ci"],
@@ -114,32 +136,54 @@ def run(args: Args) -> dict[str, Any]:
     return result
 
 
+FAMILY_COLOURS = {
+    "causal-v2": "tab:blue",
+    "greedy-v2": "tab:cyan",
+    "bfs-rc+fu+rd": "tab:green",
+    "rl-ppo": "tab:brown",  # PouringSpill-v0 runs
+    "rl-sac": "tab:gray",
+    "rl-v1-ppo": "tab:orange",  # PouringSpill-v1 runs
+    "rl-v1-sac": "tab:red",
+}
+"""One colour per family (an algorithm's runs share it, told apart by their markers)."""
+
+
+def family(label: str) -> str:
+    for key in sorted(FAMILY_COLOURS, key=len, reverse=True):
+        if label.startswith(key):
+            return key
+    return label
+
+
 def plot(result: dict[str, Any], path: Path) -> None:
-    fig, ax = plt.subplots(figsize=(7, 4.8))
+    fig, ax = plt.subplots(figsize=(8, 5.2))
     labels = {
         "causal-v2": "agent v2",
         "greedy-v2": "agent v2 without actual causation",
         "bfs-rc+fu+rd": "BFS (same model)",
     }
-    for i, (label, points) in enumerate(result["curves"].items()):
-        x = np.array([p["training_pours"] for p in points], dtype=float)
+    markers: dict[str, int] = {}
+    for label, points in result["curves"].items():
+        fam = family(label)
+        k = markers[fam] = markers.get(fam, -1) + 1
+        x = np.array([p["pours_of_data"] for p in points], dtype=float)
         m = np.array([p["mean_return"] for p in points])
         lo, hi = np.array([p["ci"][0] for p in points]), np.array([p["ci"][1] for p in points])
-        style = "--" if label.startswith("rl-") else "-"
         ax.errorbar(
             x,
             m,
             yerr=[m - lo, hi - m],
-            marker="osD^v"[i % 5],
-            ls=style,
+            marker="osD^vPX*"[k % 8],
+            ls="--" if label.startswith("rl-") else "-",
+            color=FAMILY_COLOURS.get(fam),
             capsize=3,
             label=labels.get(label, label),
         )
     ax.axhline(0, color="0.5", lw=0.8)
     ax.set_xscale("log")
-    ax.set_xlabel("training pours (simulator calls)")
+    ax.set_xlabel("simulator pours of data used (RL: its training pours + the 6,000 of data/train)")
     ax.set_ylabel(f"mean episode return on {result['spill_trials']['n']} val spills (95% CI)")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=6, ncol=2)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

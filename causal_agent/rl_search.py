@@ -31,7 +31,7 @@ from causal_agent.rl import SEARCH, SEARCH_STEPS, TIE, V1_RL_DIR, choose_config,
 from causal_agent.rl_training import Run, train
 from pouring_env.analysis import analyse
 from pouring_env.evaluation import episodes_from_records, outcomes, run_episodes
-from pouring_env.records import RecordStore, read_attempts
+from pouring_env.records import AttemptRecord, RecordStore, read_attempts
 from pouring_env.suites import SUITES, Suite
 
 Stage = Literal["search", "seeds", "long"]
@@ -192,3 +192,24 @@ def seeds_report(chosen: dict[str, str], out_dir: Path = V1_RL_DIR) -> dict[str,
         out["mean_at_10000"][algo] = sum(finals) / len(finals)
     out["better"] = max(out["mean_at_10000"], key=lambda a: out["mean_at_10000"][a])
     return out
+
+
+def evaluated_snapshots(out_dir: Path = V1_RL_DIR) -> tuple[dict[str, tuple[str, int]], list[AttemptRecord]]:
+    """Every snapshot of the runs under ``out_dir`` whose val-design episodes are all recorded:
+    policy name (``rl-sac-sb3-s0-2000p``) -> (run, retry steps), and their records (for
+    ``episodes_from_records``; nothing is simulated)."""
+    names: dict[str, tuple[str, int]] = {}
+    records: list[AttemptRecord] = []
+    scenarios = SUITE.scenarios()
+    for path in sorted(out_dir.glob(f"*/{RECORDS}")):
+        recs = list(read_attempts(RecordStore(path)))
+        for name in dict.fromkeys(r.policy for r in recs):
+            mine = [r for r in recs if r.policy == name]
+            try:
+                episodes_from_records(mine, scenarios, SUITE.max_retries, [name])
+            except ValueError:
+                continue  # its evaluation has not finished
+            steps = int(name.rsplit("-", 1)[1].removesuffix("p"))
+            names[name] = (path.parent.name, steps)
+            records += mine
+    return names, records

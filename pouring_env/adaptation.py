@@ -229,7 +229,7 @@ def run_sequences(
 def adaptation_summary(
     returns: Mapping[str, Sequence[Sequence[float]]],
     frozen: str,
-    upper: str,
+    upper: str | None,
     early: int = 10,
     resamples: int = 10_000,
     seed: int = 0,
@@ -237,7 +237,7 @@ def adaptation_summary(
     """Each policy's mean return over episodes 1-``early`` and the rest, with 95% bootstrap
     intervals over sequences (the unit resampled; every policy ran the same sequences, so one
     set of resampled sequence indices serves every policy and difference), its paired difference
-    from ``frozen`` and its regret against ``upper`` (upper minus it), per phase.
+    from ``frozen`` and its regret against ``upper`` (upper minus it; None: no regret), per phase.
 
     Args:
         returns: Policy -> one list of episode returns per sequence (the same sequences, in the
@@ -252,7 +252,7 @@ def adaptation_summary(
     if len(shapes) != 1 or len(next(iter(shapes))) != 2:
         raise ValueError(f"every policy must have the same sequences and episodes, got shapes {shapes}")
     for name in (frozen, upper):
-        if name not in arrays:
+        if name is not None and name not in arrays:
             raise ValueError(f"{name!r} must be among the policies {sorted(arrays)}")
     n_seq, n_ep = next(iter(shapes))
     if not 1 <= early < n_ep:
@@ -281,8 +281,9 @@ def adaptation_summary(
             row[phase] = {
                 "return": stat(mine),
                 "minus_frozen": stat(mine - arrays[frozen][:, sl].mean(1)),
-                "regret": stat(arrays[upper][:, sl].mean(1) - mine),
             }
+            if upper is not None:
+                row[phase]["regret"] = stat(arrays[upper][:, sl].mean(1) - mine)
         row["per_episode"] = a.mean(0).tolist()
         out["policies"][name] = row
     return out

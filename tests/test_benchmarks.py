@@ -283,7 +283,7 @@ def test_learning_curves_quick(tmp_path: Path) -> None:
     )
     assert set(res["curves"]) == {"causal-v2", "greedy-v2", "bfs-rc+fu+rd"}
     point = res["curves"]["causal-v2"][0]
-    assert point["training_pours"] == 6000 and point["ci"][0] <= point["mean_return"] <= point["ci"][1]
+    assert point["pours_of_data"] == 6000 and point["ci"][0] <= point["mean_return"] <= point["ci"][1]
     assert (tmp_path / "quick" / "learning_curves.png").stat().st_size > 1000
 
 

@@ -128,3 +128,17 @@ def test_the_search_space_and_its_rules() -> None:
         choose_config({"a": 0.5}, order)
     assert not plateaued([0.5, 0.5]) and plateaued([0.1, 0.50, 0.505, 0.51])
     assert not plateaued([0.50, 0.505, 0.52])
+
+
+def test_evaluated_snapshots_are_those_with_every_episode_recorded(tmp_path: Path) -> None:
+    from causal_agent.rl_search import RECORDS, SUITE, evaluated_snapshots
+    from pouring_env.records import AttemptRecord, RecordStore
+
+    trials = [sc.trial for sc in SUITE.scenarios()]
+    (tmp_path / "sac-sb3-s0").mkdir()
+    with RecordStore(tmp_path / "sac-sb3-s0" / RECORDS) as store:
+        for name, n in (("rl-sac-sb3-s0-2000p", len(trials)), ("rl-sac-sb3-s0-3000p", 10)):
+            for t in trials[:n]:  # a declined first retry ends an episode
+                store.append(AttemptRecord(policy=name, seed=0, trial=t, attempt=1, declined=True).to_json())
+    names, records = evaluated_snapshots(tmp_path)
+    assert names == {"rl-sac-sb3-s0-2000p": ("sac-sb3-s0", 2000)} and len(records) == len(trials)
