@@ -7,8 +7,10 @@ Run, in order (each stage reads the previous one's choice):
     python -m benchmarks.rl_search --stage search   # 12 sets x 2,000 steps, val-design
     python -m benchmarks.rl_search --stage seeds    # the chosen sets, seeds 0-2, 10,000 steps
     python -m benchmarks.rl_search --stage long     # the better algorithm, to the plateau or 50,000
+    python -m benchmarks.rl_search --stage sealed   # the pre-registered rows on the sealed set
 
-Writes ``<out-dir>/search.json`` / ``.md``, ``seeds.json`` / ``.md`` and ``long.json``.
+Writes ``<out-dir>/search.json`` / ``.md``, ``seeds.json``, ``long.json`` and ``sealed.json``
+(its episodes go to the sealed benchmark's records file).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from causal_agent.rl_search import (
     Stage,
     long_job,
     run_jobs,
+    sealed_rows,
     search_jobs,
     search_report,
     seeds_jobs,
@@ -39,6 +42,7 @@ class Args:
     parallel: int = 2
     """jobs side by side (one core each)"""
     out_dir: Path = V1_RL_DIR
+    sealed_records: Path = Path("benchmarks/results/sealed/records.jsonl")
     report_only: bool = False
     """write the stage's report from what has run (no training or pours)"""
 
@@ -90,6 +94,11 @@ def main(args: Args) -> None:
         result = {"command": command_line(), "machine": machine(), **seeds_report(chosen, out)}
         write_json(out / "seeds.json", result)
         print(json.dumps(result["mean_at_10000"], indent=2), "better:", result["better"])
+        return
+    if args.stage == "sealed":
+        result = {"command": command_line(), "machine": machine(), **sealed_rows(out, args.sealed_records)}
+        write_json(out / "sealed.json", result)
+        print(json.dumps(result["rows"], indent=2))
         return
     better = json.loads((out / "seeds.json").read_text())["better"]
     done = run_jobs([long_job(better, chosen[better], out)], 1)[0]

@@ -34,7 +34,7 @@ from pouring_env.evaluation import episodes_from_records, outcomes, run_episodes
 from pouring_env.records import AttemptRecord, RecordStore, read_attempts
 from pouring_env.suites import SUITES, Suite
 
-Stage = Literal["search", "seeds", "long"]
+Stage = Literal["search", "seeds", "long", "sealed"]
 SUITE: Final = SUITES["val-design"]
 SEEDS: Final = (0, 1, 2)
 SEEDS_STEPS: Final = 10_000
@@ -213,3 +213,50 @@ def evaluated_snapshots(out_dir: Path = V1_RL_DIR) -> tuple[dict[str, tuple[str,
             names[name] = (path.parent.name, steps)
             records += mine
     return names, records
+
+
+SEALED_SUITE: Final = "sealed-v2"
+
+
+def sealed_names(out_dir: Path = V1_RL_DIR) -> list[str]:
+    """The pre-registered sealed rows: each algorithm's chosen set, seeds 0-2 at 10,000 retry
+    steps, and the long run's last evaluated snapshot (``seeds.json``, ``long.json``).
+
+    Raises:
+        FileNotFoundError: a stage before this one has not finished.
+    """
+    for stage in ("search", "seeds", "long"):
+        if not (out_dir / f"{stage}.json").exists():
+            raise FileNotFoundError(
+                f"run the stage {stage!r} first: python -m benchmarks.rl_search --stage {stage}"
+            )
+    chosen = json.loads((out_dir / "search.json").read_text())["chosen"]
+    better = json.loads((out_dir / "seeds.json").read_text())["better"]
+    last = json.loads((out_dir / "long.json").read_text())["marks"][-1]
+    names = [f"{policy_name(a, s, c)}@{SEEDS_STEPS}" for a, c in chosen.items() for s in SEEDS]
+    return [*names, f"{policy_name(better, 0, chosen[better])}@{last}"]
+
+
+def sealed_rows(out_dir: Path, records: Path, workers: int = 2) -> dict[str, Any]:
+    """The sealed rows run (resumable, into the sealed records file) and read by the protocol's
+    decision rule against ``causal-v2`` (pre-registered) and ``greedy-v2`` (post hoc)."""
+    from pouring_env.analysis import verdict
+    from pouring_env.evaluation import evaluate
+
+    context = Context(rl_dir=out_dir)
+    policies = {}
+    for name in sealed_names(out_dir):
+        p = make_policy(name, context)
+        policies[p.name] = p
+    ev = evaluate(policies, SEALED_SUITE, records=records, workers=workers)
+    rows: dict[str, Any] = {}
+    for name in policies:
+        row = {
+            k: ev.stats[name][k] for k in ("mean_return", "return_ci", "first_retry_success", "mean_pours")
+        }
+        for agent in ("causal-v2", "greedy-v2"):
+            d = ev.versus_published[name][agent]  # the RL row minus the agent
+            delta = {"mean": -d["mean"], "ci": [-d["ci"][1], -d["ci"][0]]}  # the agent minus it
+            row[f"{agent}_minus_it"] = {**delta, "verdict": verdict(delta["ci"])}
+        rows[name] = row
+    return {"suite": SEALED_SUITE, "rows": rows}

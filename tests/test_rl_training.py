@@ -142,3 +142,20 @@ def test_evaluated_snapshots_are_those_with_every_episode_recorded(tmp_path: Pat
                 store.append(AttemptRecord(policy=name, seed=0, trial=t, attempt=1, declined=True).to_json())
     names, records = evaluated_snapshots(tmp_path)
     assert names == {"rl-sac-sb3-s0-2000p": ("sac-sb3-s0", 2000)} and len(records) == len(trials)
+
+
+def test_the_sealed_rows_are_the_pre_registered_snapshots(tmp_path: Path) -> None:
+    from causal_agent.rl_search import sealed_names
+
+    with pytest.raises(FileNotFoundError, match="stage 'search'"):
+        sealed_names(tmp_path)
+    (tmp_path / "search.json").write_text(json.dumps({"chosen": {"ppo": "fast", "sac": "utd4"}}))
+    (tmp_path / "seeds.json").write_text(json.dumps({"better": "sac"}))
+    with pytest.raises(FileNotFoundError, match="stage 'long'"):
+        sealed_names(tmp_path)
+    (tmp_path / "long.json").write_text(json.dumps({"marks": [10000, 15000, 20000, 25000]}))
+    assert sealed_names(tmp_path) == [
+        *(f"rl-ppo-fast-s{s}@10000" for s in (0, 1, 2)),
+        *(f"rl-sac-utd4-s{s}@10000" for s in (0, 1, 2)),
+        "rl-sac-utd4-s0@25000",
+    ]
