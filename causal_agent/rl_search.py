@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, Final, Literal
 
 from causal_agent.policies import Context, make_policy
-from causal_agent.rl import SEARCH, SEARCH_STEPS, TIE, V1_RL_DIR, choose_config, policy_name
+from causal_agent.rl import SEARCH, SEARCH_STEPS, SNAPSHOTS, TIE, V1_RL_DIR, choose_config, policy_name
 from causal_agent.rl_training import Run, train
 from pouring_env.analysis import analyse
 from pouring_env.evaluation import episodes_from_records, outcomes, run_episodes
@@ -119,7 +119,10 @@ def seeds_jobs(chosen: dict[str, str], out_dir: Path = V1_RL_DIR) -> list[Job]:
 
 
 def long_job(algo: str, config: str, out_dir: Path = V1_RL_DIR) -> Job:
-    return Job(Run(algo, config, 0, LONG_MARKS[-1], out_dir=out_dir), LONG_MARKS, plateau=PLATEAU)
+    marks = tuple(sorted({*SNAPSHOTS, *LONG_MARKS}))  # every evaluated mark needs its snapshot
+    return Job(
+        Run(algo, config, 0, LONG_MARKS[-1], snapshots=marks, out_dir=out_dir), LONG_MARKS, plateau=PLATEAU
+    )
 
 
 def _episodes(runs_marks: Sequence[tuple[Run, int]]) -> tuple[list[str], Any]:

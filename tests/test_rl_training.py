@@ -118,6 +118,10 @@ def test_the_search_space_and_its_rules() -> None:
     assert len({c["clip_range"] for c in SEARCH["ppo"].values()}) >= 3
     assert len({c["n_steps"] for c in SEARCH["ppo"].values()}) >= 3
     assert len({c.get("target_entropy", "auto") for c in SEARCH["sac"].values()}) >= 3
+    from causal_agent.rl_search import long_job, seeds_jobs
+
+    for job in [*seeds_jobs({"ppo": "fast", "sac": "sb3"}), long_job("sac", "sb3")]:
+        assert set(job.marks) <= set(job.run.snapshots)  # every evaluated mark keeps its model
     jobs = search_jobs()
     assert len(jobs) == 12 and {j.run.steps for j in jobs} == {2000} and {j.run.seed for j in jobs} == {0}
     order = ["a", "b", "c"]
