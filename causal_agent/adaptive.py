@@ -1,4 +1,4 @@
-"""The agent v2 that follows the world it acts in: after every episode it tests which mechanisms
+"""The agent v2 that follows the world it acts in: between episodes it tests which mechanisms
 of its model moved (``causal_agent.core.shift``) and corrects only those (sparse mechanism
 shift), through the ``observe`` hook of ``pouring_env.adaptation``.
 
@@ -10,9 +10,10 @@ earlier outcomes, which a likelihood conditional on the parameters allows.
 
 Modes:
 
-* ``sparse``: each of RV and S is tested after every episode (likelihood ratio of an offset
-  against none, p < ``alpha`` in the median member); the nodes found moved get offsets fitted
-  on all the retries so far, the others stay as shipped.
+* ``sparse``: each of RV and S is tested at the start of an episode once the retries seen have
+  grown by half since the last test (likelihood ratio of an offset against none, p < ``alpha``
+  in the median member); the nodes found moved get offsets fitted on all the retries so far,
+  the others stay as shipped.
 * ``dense``: every non-root node gets an offset, tested or not (the ablation: "refit everything
   on the new pours" in the only form a few dozen pours can support).
 
@@ -47,7 +48,11 @@ class AdaptiveAgent:
         alpha: Test level of ``sparse``.
         min_rows: Retries needed before the first test.
         l2: Penalty of the offsets.
-        points, n_mc: The spill table's grid and Monte Carlo draws.
+        growth: Test and refit only when the retries seen have grown by this factor since the
+            last time (1.5: after about 3, 5, 8, 12, 18, 27 and 41 retries): the spill table of a
+            corrected ensemble costs about 10 s on one core, too much for every episode.
+        points, n_mc: The spill table's grid and Monte Carlo draws (RV is nearly deterministic
+            given RC and FU, so 100 draws carry little noise).
         name: Policy name.
         **agent: Settings of the planner (``ExpectedReturnAgent``; default greedy-v2's).
     """
@@ -59,8 +64,9 @@ class AdaptiveAgent:
         alpha: float = 0.01,
         min_rows: int = 3,
         l2: float = 1.0,
+        growth: float = 1.5,
         points: int = 25,
-        n_mc: int = 400,
+        n_mc: int = 100,
         name: str | None = None,
         **agent: Any,
     ) -> None:
@@ -70,7 +76,9 @@ class AdaptiveAgent:
             raise ValueError(f"alpha must be in (0, 1), got {alpha}")
         self.base = ensemble
         self.mode: Mode = mode
-        self.alpha, self.min_rows, self.l2 = alpha, min_rows, l2
+        if growth < 1.0:
+            raise ValueError(f"growth must be >= 1, got {growth}")
+        self.alpha, self.min_rows, self.l2, self.growth = alpha, min_rows, l2, growth
         self.points, self.n_mc = points, n_mc
         self.agent_kwargs = {"actual_causation": False, **agent}
         self.name = name or f"adaptive-{mode}"
@@ -100,7 +108,7 @@ class AdaptiveAgent:
     def update(self, episode: int = -1) -> None:
         """Test and correct from the retries seen so far (nothing new: nothing to do)."""
         n = len(self.rows["S"])
-        if n < self.min_rows or n == self._fitted_rows:
+        if n < self.min_rows or n == self._fitted_rows or n < self.growth * self._fitted_rows:
             return
         rows = {k: np.asarray(v) for k, v in self.rows.items()}
         tests = {
