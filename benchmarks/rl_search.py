@@ -27,6 +27,7 @@ from causal_agent.rl import V1_RL_DIR
 from causal_agent.rl_search import (
     Stage,
     long_job,
+    progress_table,
     run_jobs,
     sealed_rows,
     search_jobs,
@@ -44,7 +45,8 @@ class Args:
     out_dir: Path = V1_RL_DIR
     sealed_records: Path = Path("benchmarks/results/sealed/records.jsonl")
     report_only: bool = False
-    """write the stage's report from what has run (no training or pours)"""
+    """write progress.md (every run so far) and the stage's report from what has run (no
+    training or pours; the report needs the whole stage)"""
 
 
 def _fmt(ci: list[float]) -> str:
@@ -78,6 +80,22 @@ def search_markdown(result: dict[str, Any]) -> str:
 
 
 def main(args: Args) -> None:
+    out = args.out_dir
+    out.mkdir(parents=True, exist_ok=True)
+    if args.report_only:  # what has finished so far, whatever the stage
+        (out / "progress.md").write_text(progress_table(out))
+        print((out / "progress.md").read_text())
+        if args.stage in ("long", "sealed"):
+            return  # these stages write their results as they run
+        try:
+            _stage(args)
+        except FileNotFoundError as err:
+            print(f"stage {args.stage} not finished: {err}")
+        return
+    _stage(args)
+
+
+def _stage(args: Args) -> None:
     out = args.out_dir
     if args.stage == "search":
         if not args.report_only:

@@ -263,3 +263,25 @@ def sealed_rows(out_dir: Path, records: Path, workers: int = 2) -> dict[str, Any
             row[f"{agent}_minus_it"] = {**delta, "verdict": verdict(delta["ci"])}
         rows[name] = row
     return {"suite": SEALED_SUITE, "rows": rows}
+
+
+def progress_table(out_dir: Path = V1_RL_DIR) -> str:
+    """Every run under ``out_dir``: retry steps, pours, wall time, and the val-design returns of
+    its evaluated snapshots (what has finished, at any moment)."""
+    names, records = evaluated_snapshots(out_dir)
+    returns: dict[str, list[str]] = {}
+    if names:
+        scenarios = SUITE.scenarios()
+        episodes = episodes_from_records(records, scenarios, SUITE.max_retries, list(names))
+        by_name: dict[str, list[float]] = {}
+        for ep in episodes:
+            by_name.setdefault(ep.policy, []).append(ep.episode_return)
+        for name, (run, steps) in names.items():
+            returns.setdefault(run, []).append(f"{steps}: {sum(by_name[name]) / len(by_name[name]):+.3f}")
+    lines = ["| run | retry steps | pours | wall (h) | val-design return at |", "|---|---|---|---|---|"]
+    for state_path in sorted(out_dir.glob("*/state.json")):
+        s = json.loads(state_path.read_text())
+        run = state_path.parent.name
+        evaluated = ", ".join(returns.get(run, [])) or "-"
+        lines.append(f"| {run} | {s['steps']} | {s['pours']} | {s['wall_s'] / 3600:.2f} | {evaluated} |")
+    return "\n".join(lines) + "\n"
