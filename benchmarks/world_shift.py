@@ -46,10 +46,15 @@ def plot(result: dict[str, Any], path: Path) -> None:
             (w, r["shift"]["curves"][var]["world"], colours(i))
             for i, (w, r) in enumerate(result["worlds"].items())
         ]
-        for k, (name, rows, colour) in enumerate(series):
+        for k, (name, all_rows, colour) in enumerate(series):
+            rows = [b for b in all_rows if b["n"] > 0]  # an empty bin has no rate
             x = [(b["bin"][0] + b["bin"][1]) / 2 + 0.01 * (k - len(series) / 2) for b in rows]
             y = [b["p"] for b in rows]
-            err = [[b["p"] - b["ci"][0] for b in rows], [b["ci"][1] - b["p"] for b in rows]]
+            # clipped at 0: at p = 1 the Wilson bound is 1 - 1e-16 in floating point
+            err = [
+                [max(0.0, b["p"] - b["ci"][0]) for b in rows],
+                [max(0.0, b["ci"][1] - b["p"]) for b in rows],
+            ]
             ax.errorbar(x, y, yerr=err, marker="o", ms=3, capsize=2, color=colour, label=name)
         ax.set_xlabel(var.upper() + (" (observed)" if var == "rv" else " (intervened: drawn at random)"))
         ax.grid(alpha=0.3)
