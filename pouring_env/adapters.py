@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName
+from pouring_env.params import PARAM_NAMES, ParamName, from_unit, to_unit
 from pouring_env.task import DEFAULT_MAX_RETRIES, FailedTrial, PolicyInfo, Proposal, RetryPolicy
 
 
@@ -59,10 +59,7 @@ class RetryPolicyPredictor:
             params = proposal.params or trial.params()
             values = [params[n] for n in self.correct]
             if self.normalized:  # the inverse of PouringSpill-v1's affine map
-                values = [
-                    2 * (v - PARAM_RANGES[n][0]) / (PARAM_RANGES[n][1] - PARAM_RANGES[n][0]) - 1
-                    for n, v in zip(self.correct, values, strict=True)
-                ]
+                values = [float(to_unit(n, v)) for n, v in zip(self.correct, values, strict=True)]
             actions.append(values)
         act = np.asarray(actions, dtype=np.float32)
         return (act if batched else act[0]), state
@@ -121,8 +118,7 @@ class RLRetryPolicy:
         action = np.asarray(action, dtype=float).reshape(-1)
         new = {}
         for name, a in zip(self.correct, action, strict=True):
-            lo, hi = PARAM_RANGES[name]
-            new[name] = lo + (np.clip(a, -1.0, 1.0) + 1.0) / 2.0 * (hi - lo) if self.action_scaled else a
+            new[name] = float(from_unit(name, a)) if self.action_scaled else a
         # the env keeps uncorrected variables at their original values
         if trial.original is not None:
             for name, value in zip(PARAM_NAMES, trial.original, strict=True):

@@ -58,6 +58,19 @@ RV_MAX: Final = 2.0
 0.5). RV's range is [0, RV_MAX]; observations, the causal model's RV node and queries clip to it."""
 
 
+def from_unit(name: ParamName, a: ArrayLike) -> np.ndarray:
+    """The physical value of ``name`` at ``a`` in [-1, 1] (clipped to it), mapped affinely onto its
+    range (-1 the low end, +1 the high end): the action map of ``PouringSpill-v1``."""
+    lo, hi = PARAM_RANGES[name]
+    return lo + (np.clip(a, -1.0, 1.0) + 1.0) / 2.0 * (hi - lo)
+
+
+def to_unit(name: ParamName, value: ArrayLike) -> np.ndarray:
+    """The inverse of ``from_unit``: ``value`` of ``name`` as a point of [-1, 1]."""
+    lo, hi = PARAM_RANGES[name]
+    return 2 * (np.asarray(value, dtype=float) - lo) / (hi - lo) - 1
+
+
 def normalized_changes(
     new: Mapping[str, ArrayLike], old: Mapping[str, float], names: Sequence[ParamName] = PARAM_NAMES
 ) -> np.ndarray:

@@ -16,7 +16,7 @@ from gymnasium import spaces
 
 from pouring_env.dataset import MANIFEST, load_dataset
 from pouring_env.envs.pouring_spill_v0 import PouringSpillEnv, human_render_problem
-from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName, PourParams
+from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName, PourParams, from_unit
 from pouring_env.paths import dataset_dir
 from pouring_env.sim import SimConfig
 from pouring_env.task import DEFAULT_CHANGE_COST, DEFAULT_MAX_RETRIES, DEFAULT_POUR_COST
@@ -172,8 +172,6 @@ class PouringSpillV1Env(PouringSpillEnv):
                 )
         k = len(self.correct)
         self.action_space = spaces.Box(-1.0, 1.0, (k,), dtype=np.float32)
-        self._low = np.array([PARAM_RANGES[n][0] for n in self.correct])
-        self._high = np.array([PARAM_RANGES[n][1] for n in self.correct])
         if human_render_problem() is not None:  # no window here: check_env must not try one
             self.metadata = {**self.metadata, "render_modes": ["rgb_array"]}
         self._first_record: dict[str, Any] | None = None
@@ -195,7 +193,7 @@ class PouringSpillV1Env(PouringSpillEnv):
             raise ValueError(f"action values must be finite, in [-1, 1], got {arr.tolist()}")
         clipped = np.clip(arr, -1.0, 1.0)
         names = [n for n, a, c in zip(self.correct, arr, clipped, strict=True) if a != c]
-        return self._low + (clipped + 1.0) / 2.0 * (self._high - self._low), names
+        return np.array([from_unit(n, c) for n, c in zip(self.correct, clipped, strict=True)]), names
 
     # ------------------------------------------------------------------ API
     def reset(
