@@ -15,7 +15,7 @@ from typing import Any, Final
 import numpy as np
 
 from pouring_env.adapters import RLRetryPolicy
-from pouring_env.params import PARAM_RANGES
+from pouring_env.params import to_unit
 from pouring_env.paths import SOURCE_ROOT
 from pouring_env.task import FailedTrial, Proposal, RetryEpisode
 
@@ -54,77 +54,65 @@ CHUNK_STEPS: Final = 500
 """Retry steps between checkpoints of a v1 run: every PPO ``n_steps`` below divides it, so a
 chunk ends on a rollout boundary and snapshots fall exactly on their marks."""
 
+_PPO: Final = {"n_epochs": 10, "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0}
+"""What every PPO set shares unless it says otherwise (SB3's defaults)."""
+_SAC: Final = {
+    "learning_rate": 3e-4,
+    "batch_size": 256,
+    "learning_starts": 100,
+    "gamma": 0.99,
+    "train_freq": 1,
+    "gradient_steps": 1,
+    "buffer_size": 100_000,
+}
+"""SB3's SAC defaults as RL Zoo uses them for the MuJoCo tasks (learning_starts 10,000 of 1e6 steps
+there: 1%, so 100 here), which every SAC set starts from."""
+
 SEARCH: Final[dict[str, dict[str, dict[str, Any]]]] = {
     # Pre-registered in benchmarks/PROTOCOL.md (issue 27) before any run. Complete keyword
-    # arguments of the SB3 class (the training code adds seed and device only). PPO n_steps must
-    # divide CHUNK_STEPS; where a source's value does not, the nearest divisor is taken (noted).
+    # arguments of the SB3 class (the training code adds seed and device only), each set written
+    # as what it changes from the shared values. PPO n_steps must divide CHUNK_STEPS; where a
+    # source's value does not, the nearest divisor is taken (noted).
     "ppo": {
         # the sealed v2 run's "default" (n_steps 64 -> 50)
         "prev": {
+            **_PPO,
             "n_steps": 50,
             "batch_size": 50,
-            "n_epochs": 10,
             "learning_rate": 3e-4,
             "gamma": 0.9,
-            "gae_lambda": 0.95,
-            "clip_range": 0.2,
-            "ent_coef": 0.0,
             "policy_kwargs": {"net_arch": [64, 64]},
         },
         # RL Zoo's tuned Pendulum-v1 (n_steps 1024 x 4 envs -> 500 x 1, batch 64 -> 100)
         "pendulum": {
+            **_PPO,
             "n_steps": 500,
             "batch_size": 100,
-            "n_epochs": 10,
             "learning_rate": 1e-3,
             "gamma": 0.9,
-            "gae_lambda": 0.95,
-            "clip_range": 0.2,
-            "ent_coef": 0.0,
             "use_sde": True,
             "sde_sample_freq": 4,
         },
         # SB3's defaults, which RL Zoo uses for the MuJoCo tasks (n_steps 2048 -> 500, batch 64 -> 100)
-        "sb3": {
-            "n_steps": 500,
-            "batch_size": 100,
-            "n_epochs": 10,
-            "learning_rate": 3e-4,
-            "gamma": 0.99,
-            "gae_lambda": 0.95,
-            "clip_range": 0.2,
-            "ent_coef": 0.0,
-        },
+        "sb3": {**_PPO, "n_steps": 500, "batch_size": 100, "learning_rate": 3e-4, "gamma": 0.99},
         # the benchmark's own discount (undiscounted returns), short rollouts
-        "undiscounted": {
-            "n_steps": 100,
-            "batch_size": 50,
-            "n_epochs": 10,
-            "learning_rate": 3e-4,
-            "gamma": 1.0,
-            "gae_lambda": 0.95,
-            "clip_range": 0.2,
-            "ent_coef": 0.0,
-        },
+        "undiscounted": {**_PPO, "n_steps": 100, "batch_size": 50, "learning_rate": 3e-4, "gamma": 1.0},
         # larger steps: learning rate 1e-3, clip 0.3
         "fast": {
+            **_PPO,
             "n_steps": 100,
             "batch_size": 50,
-            "n_epochs": 10,
             "learning_rate": 1e-3,
             "gamma": 0.99,
-            "gae_lambda": 0.95,
             "clip_range": 0.3,
-            "ent_coef": 0.0,
         },
         # smaller steps, more exploration: learning rate 1e-4, clip 0.1, entropy bonus 0.01
         "careful": {
+            **_PPO,
             "n_steps": 250,
             "batch_size": 50,
-            "n_epochs": 10,
             "learning_rate": 1e-4,
             "gamma": 1.0,
-            "gae_lambda": 0.95,
             "clip_range": 0.1,
             "ent_coef": 0.01,
         },
@@ -132,68 +120,21 @@ SEARCH: Final[dict[str, dict[str, dict[str, Any]]]] = {
     "sac": {
         # the sealed v2 run's "default" (one update per step)
         "prev": {
-            "learning_rate": 3e-4,
+            **_SAC,
             "batch_size": 64,
             "learning_starts": 128,
             "gamma": 0.9,
-            "train_freq": 1,
-            "gradient_steps": 1,
-            "buffer_size": 100_000,
             "policy_kwargs": {"net_arch": [64, 64]},
         },
-        # SB3's defaults, which RL Zoo uses for the MuJoCo tasks (learning_starts 10,000 of 1e6
-        # steps there: 1%, so 100 here)
-        "sb3": {
-            "learning_rate": 3e-4,
-            "batch_size": 256,
-            "learning_starts": 100,
-            "gamma": 0.99,
-            "train_freq": 1,
-            "gradient_steps": 1,
-            "buffer_size": 100_000,
-        },
+        "sb3": dict(_SAC),
         # RL Zoo's Pendulum-v1: SB3's defaults with learning rate 1e-3
-        "pendulum": {
-            "learning_rate": 1e-3,
-            "batch_size": 256,
-            "learning_starts": 100,
-            "gamma": 0.99,
-            "train_freq": 1,
-            "gradient_steps": 1,
-            "buffer_size": 100_000,
-        },
+        "pendulum": {**_SAC, "learning_rate": 1e-3},
         # the benchmark's own discount
-        "undiscounted": {
-            "learning_rate": 3e-4,
-            "batch_size": 256,
-            "learning_starts": 100,
-            "gamma": 1.0,
-            "train_freq": 1,
-            "gradient_steps": 1,
-            "buffer_size": 100_000,
-        },
+        "undiscounted": {**_SAC, "gamma": 1.0},
         # a higher entropy target (-1 against the default -dim(A) = -3): more exploration
-        "explore": {
-            "learning_rate": 3e-4,
-            "batch_size": 256,
-            "learning_starts": 100,
-            "gamma": 0.9,
-            "train_freq": 1,
-            "gradient_steps": 1,
-            "buffer_size": 100_000,
-            "target_entropy": -1.0,
-        },
+        "explore": {**_SAC, "gamma": 0.9, "target_entropy": -1.0},
         # more updates per pour (4), the pours being the cost; a lower entropy target (-6)
-        "utd4": {
-            "learning_rate": 3e-4,
-            "batch_size": 256,
-            "learning_starts": 100,
-            "gamma": 0.99,
-            "train_freq": 1,
-            "gradient_steps": 4,
-            "buffer_size": 100_000,
-            "target_entropy": -6.0,
-        },
+        "utd4": {**_SAC, "gradient_steps": 4, "target_entropy": -6.0},
     },
 }
 """Issue 27's search space on ``PouringSpill-v1`` (``benchmarks/rl_search.py``): six sets per
@@ -371,10 +312,7 @@ class OnlineRL(RLRetryPolicy):
     def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
         prop = super().propose(trial, rng)
         assert prop.params is not None
-        action = [
-            2 * (prop.params[n] - PARAM_RANGES[n][0]) / (PARAM_RANGES[n][1] - PARAM_RANGES[n][0]) - 1
-            for n in self.correct
-        ]
+        action = [float(to_unit(n, prop.params[n])) for n in self.correct]
         self._pending = (trial.to_observation(self.max_retries), np.asarray(action, dtype=np.float32))
         return prop
 
