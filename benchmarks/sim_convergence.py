@@ -19,9 +19,7 @@ Run: ``python -m benchmarks.sim_convergence --configs reference shipped fast`` (
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import json
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,20 +29,13 @@ import tyro
 from tqdm import tqdm
 
 from benchmarks.common import LEVERS, command_line, machine, write_json
-from pouring_env.analysis import bootstrap_mean_ci, wilson_interval
+from pouring_env.analysis import SPILL_CURVE_BINS, bin_masks, bootstrap_mean_ci, wilson_interval
 from pouring_env.dataset import TrialTask, map_trials, trial_params
 from pouring_env.records import RecordStore
 from pouring_env.sim import SimConfig, reference_config
 
 CONFIGS: dict[str, SimConfig] = {"reference": reference_config(SimConfig()), **LEVERS}
 """The reference (of the shipped configuration) and every lever of ``benchmarks.sim_levers``."""
-
-BINS: dict[str, list[float]] = {
-    "rc": [0.5, 0.8, 1.0, 1.2, 1.5, 2.0],
-    "fu": [0.3, 0.5, 0.6, 0.7, 0.8, 1.0],
-    "rd": [0.5, 0.8, 0.9, 1.0, 1.1, 1.5],
-    "rv": [0.0, 0.5, 0.75, 1.0, 1.25, 2.0],
-}
 
 
 @dataclass
@@ -95,15 +86,6 @@ def simulate(name: str, config: SimConfig, args: Args) -> dict[int, dict[str, An
     return done
 
 
-def _bins(values: np.ndarray, edges: list[float]) -> Iterator[tuple[str, np.ndarray]]:
-    for lo, hi in itertools.pairwise(edges):
-        last = hi == edges[-1]
-        yield (
-            f"[{lo}, {hi}{']' if last else ')'}",
-            (values >= lo) & ((values <= hi) if last else (values < hi)),
-        )
-
-
 def compare(ref: dict[int, dict[str, Any]], cand: dict[int, dict[str, Any]], seed: int) -> dict[str, Any]:
     """The candidate against the reference on the trials both simulated validly."""
     trials = sorted(t for t in ref.keys() & cand.keys() if "spilled" in ref[t] and "spilled" in cand[t])
@@ -125,7 +107,7 @@ def compare(ref: dict[int, dict[str, Any]], cand: dict[int, dict[str, Any]], see
         rows = []
         x_ref, x_can = (rv_ref, rv_can) if var == "rv" else (params[:, k], params[:, k])
         for (label, in_ref_bin), (_, in_can_bin) in zip(
-            _bins(x_ref, BINS[var]), _bins(x_can, BINS[var]), strict=True
+            bin_masks(x_ref, SPILL_CURVE_BINS[var]), bin_masks(x_can, SPILL_CURVE_BINS[var]), strict=True
         ):
             kr, nr = int(s_ref[in_ref_bin].sum()), int(in_ref_bin.sum())
             kc, nc = int(s_can[in_can_bin].sum()), int(in_can_bin.sum())

@@ -18,7 +18,8 @@ from typing import Any, Literal
 import tyro
 
 from benchmarks.common import command_line, machine, write_json
-from causal_agent.world_shift import BINS, KEEP_GAP, agent_gap, shift, simulate_world
+from causal_agent.world_shift import KEEP_GAP, agent_gap, shift, simulate_world
+from pouring_env.analysis import SPILL_CURVE_BINS
 from pouring_env.worlds import SHIPPED, WORLDS
 
 
@@ -40,7 +41,7 @@ def plot(result: dict[str, Any], path: Path) -> None:
 
     fig, axes = plt.subplots(1, 4, figsize=(16, 3.8), sharey=True)
     colours = plt.get_cmap("tab10")
-    for ax, var in zip(axes, BINS, strict=True):
+    for ax, var in zip(axes, SPILL_CURVE_BINS, strict=True):
         first = next(iter(result["worlds"].values()))["shift"]["curves"][var][SHIPPED]
         series = [(SHIPPED, first, "black")] + [
             (w, r["shift"]["curves"][var]["world"], colours(i))

@@ -21,7 +21,6 @@ Datasets go to ``<root>/<world>/{val,train}`` (checksummed shards, resumable); e
 
 from __future__ import annotations
 
-import itertools
 from pathlib import Path
 from typing import Any, Final
 
@@ -29,7 +28,14 @@ import numpy as np
 import pandas as pd
 
 from causal_agent.policies import DEFAULT_AGENT, Context, make_policy
-from pouring_env.analysis import RESAMPLES, analyse, bootstrap_mean_ci, wilson_interval
+from pouring_env.analysis import (
+    RESAMPLES,
+    SPILL_CURVE_BINS,
+    analyse,
+    binned_rates,
+    bootstrap_mean_ci,
+    spill_rate,
+)
 from pouring_env.dataset import generate, load_dataset
 from pouring_env.evaluation import outcomes, run_episodes
 from pouring_env.suites import spill_scenarios
@@ -44,29 +50,6 @@ VAL_POURS: Final = 1000
 TRAIN_POURS: Final = 2000
 AGENT_SPILLS: Final = 100
 KEEP_GAP: Final = 0.05
-BINS: Final[dict[str, list[float]]] = {
-    "rc": [0.5, 0.8, 1.0, 1.2, 1.5, 2.0],
-    "fu": [0.3, 0.5, 0.6, 0.7, 0.8, 1.0],
-    "rd": [0.5, 0.8, 0.9, 1.0, 1.1, 1.5],
-    "rv": [0.0, 0.5, 0.75, 1.0, 1.25, 2.0],
-}
-"""The bins of the shift curves (those of the simulator's convergence check)."""
-
-
-def rate(spilled: np.ndarray) -> dict[str, Any]:
-    """A spill rate with its Wilson interval."""
-    k, n = int(np.sum(spilled)), len(spilled)
-    return {"n": n, "p": k / n if n else float("nan"), "ci": list(wilson_interval(k, n))}
-
-
-def binned_rates(df: pd.DataFrame, column: str, edges: list[float]) -> list[dict[str, Any]]:
-    """P(S | column in bin) per bin (the last bin closed), with Wilson intervals."""
-    x, s = df[column].to_numpy(dtype=float), df["spilled"].to_numpy(dtype=bool)
-    out = []
-    for lo, hi in itertools.pairwise(edges):
-        inside = (x >= lo) & ((x <= hi) if hi == edges[-1] else (x < hi))
-        out.append({"bin": [lo, hi], **rate(s[inside])})
-    return out
 
 
 def world_dir(root: Path, world: str, split: str) -> Path:
@@ -92,13 +75,16 @@ def shift(world_val: pd.DataFrame, shipped_val: pd.DataFrame, resamples: int = R
     s_w, s_0 = both["spilled"].to_numpy(bool), both["spilled_shipped"].to_numpy(bool)
     d = s_w.astype(float) - s_0.astype(float)
     curves = {
-        v: {"world": binned_rates(world_val, v, BINS[v]), SHIPPED: binned_rates(shipped_val, v, BINS[v])}
-        for v in BINS
+        v: {
+            "world": binned_rates(world_val, v, SPILL_CURVE_BINS[v]),
+            SHIPPED: binned_rates(shipped_val, v, SPILL_CURVE_BINS[v]),
+        }
+        for v in SPILL_CURVE_BINS
     }
     return {
         "trials": len(both),
-        "spill_rate": rate(s_w),
-        "shipped_spill_rate": rate(s_0),
+        "spill_rate": spill_rate(s_w),
+        "shipped_spill_rate": spill_rate(s_0),
         "paired_difference": {
             "mean": float(d.mean()),
             "ci": bootstrap_mean_ci(d, np.random.default_rng(0), resamples),

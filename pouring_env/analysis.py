@@ -20,8 +20,9 @@ computed from those over the suite's scenarios:
 
 from __future__ import annotations
 
+import itertools
 import zlib
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Final
 
@@ -66,6 +67,42 @@ def wilson_interval(successes: float, n: int, z: float = 1.96) -> tuple[float, f
     centre = (p + z**2 / (2 * n)) / denom
     half = z * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denom
     return (float(max(0.0, centre - half)), float(min(1.0, centre + half)))
+
+
+SPILL_CURVE_BINS: Final[dict[str, list[float]]] = {
+    "rc": [0.5, 0.8, 1.0, 1.2, 1.5, 2.0],
+    "fu": [0.3, 0.5, 0.6, 0.7, 0.8, 1.0],
+    "rd": [0.5, 0.8, 0.9, 1.0, 1.1, 1.5],
+    "rv": [0.0, 0.5, 0.75, 1.0, 1.25, 2.0],
+}
+"""Bins of the binned spill curves P(S | X in bin): the simulator's convergence check and the
+worlds' shift curves."""
+
+
+def bin_masks(values: np.ndarray, edges: Sequence[float]) -> Iterator[tuple[str, np.ndarray]]:
+    """Each bin of ``edges`` as its label and the mask of ``values`` inside it (bins closed on the
+    left, the last one on both sides)."""
+    for lo, hi in itertools.pairwise(edges):
+        last = hi == edges[-1]
+        yield (
+            f"[{lo}, {hi}{']' if last else ')'}",
+            (values >= lo) & ((values <= hi) if last else (values < hi)),
+        )
+
+
+def spill_rate(spilled: np.ndarray) -> dict[str, Any]:
+    """A spill rate with its Wilson interval."""
+    k, n = int(np.sum(spilled)), len(spilled)
+    return {"n": n, "p": k / n if n else float("nan"), "ci": list(wilson_interval(k, n))}
+
+
+def binned_rates(df: pd.DataFrame, column: str, edges: Sequence[float]) -> list[dict[str, Any]]:
+    """P(S | column in bin) per bin of ``edges`` (``bin_masks``), with Wilson intervals."""
+    x, s = df[column].to_numpy(dtype=float), df["spilled"].to_numpy(dtype=bool)
+    return [
+        {"bin": [lo, hi], **spill_rate(s[inside])}
+        for (lo, hi), (_, inside) in zip(itertools.pairwise(edges), bin_masks(x, edges), strict=True)
+    ]
 
 
 def bootstrap_mean_ci(

@@ -102,7 +102,9 @@ def test_a_world_env_steps_in_that_world() -> None:
 
 
 def test_shift_curves_and_the_paired_change() -> None:
-    from causal_agent.world_shift import BINS, binned_rates, shift
+    from causal_agent.world_shift import shift
+    from pouring_env.analysis import SPILL_CURVE_BINS as BINS
+    from pouring_env.analysis import binned_rates
 
     rng = np.random.default_rng(0)
     n = 400
