@@ -27,7 +27,16 @@ from pathlib import Path
 from typing import Any, Final, Literal
 
 from causal_agent.policies import Context, make_policy
-from causal_agent.rl import SEARCH, SEARCH_STEPS, SNAPSHOTS, TIE, V1_RL_DIR, choose_config, policy_name
+from causal_agent.rl import (
+    SEARCH,
+    SEARCH_STEPS,
+    SNAPSHOTS,
+    TIE,
+    V1_RL_DIR,
+    choose_config,
+    policy_name,
+    snapshot_path,
+)
 from causal_agent.rl_training import Run, train
 from pouring_env.analysis import analyse
 from pouring_env.evaluation import episodes_from_records, outcomes, run_episodes
@@ -127,14 +136,18 @@ def long_job(algo: str, config: str, out_dir: Path = V1_RL_DIR) -> Job:
 
 def _episodes(runs_marks: Sequence[tuple[Run, int]]) -> tuple[list[str], Any]:
     """The recorded val-design episodes of these snapshots, as one outcomes table."""
-    names, recs = [], []
+    names: list[str] = []
+    files: dict[Path, list[AttemptRecord]] = {}  # each run's records read once, for all its marks
     for run, mark in runs_marks:
         path = run.dir / RECORDS
         if not path.exists():
             raise FileNotFoundError(f"no val-design records for {run.dir}: run its stage first")
-        state = json.loads((run.dir / f"model-{mark}p.json").read_text())
+        if path not in files:
+            files[path] = list(read_attempts(RecordStore(path)))
+        state = json.loads(snapshot_path(run.dir, mark).with_suffix(".json").read_text())
         names.append(f"{policy_name(run.algo, run.seed, run.config)}-{state['pours']}p")
-        recs += [r for r in read_attempts(RecordStore(path)) if r.policy == names[-1]]
+    wanted = set(names)
+    recs = [r for rs in files.values() for r in rs if r.policy in wanted]
     episodes = episodes_from_records(recs, SUITE.scenarios(), SUITE.max_retries, names)
     return names, outcomes(episodes)
 
