@@ -24,9 +24,17 @@ from typing import Any, Literal
 import tyro
 
 from benchmarks.common import command_line, machine, write_json
+from causal_agent.adaptive import moved_markdown, moved_shares
 from causal_agent.policies import DEFAULT_AGENT, Context, make_policy
 from causal_agent.world_shift import TRAIN_POURS, world_dir
-from pouring_env.adaptation import adaptation_summary, run_sequences
+from pouring_env.adaptation import (
+    adaptation_markdown,
+    adaptation_summary,
+    read_history,
+    run_sequences,
+    sequence_path,
+    sequence_pours,
+)
 from pouring_env.suites import spill_scenarios
 from pouring_env.worlds import WORLDS, get_world
 
@@ -77,6 +85,7 @@ def plot(summaries: dict[str, Any], path: Path) -> None:
 
 def main(args: Args) -> dict[str, Any]:
     worlds = args.worlds or kept_worlds(args.shift)
+    reference = json.loads(args.shift.read_text())["worlds"] if args.shift.exists() else {}
     tag = 0 if args.stage == "design" else 1
     summaries: dict[str, Any] = {}
     for w in worlds:
@@ -91,17 +100,28 @@ def main(args: Args) -> dict[str, Any]:
             make_policy(n, context)
         factories = {n: partial(make_policy, n, context) for n in names}
         pool = spill_scenarios(world_dir(args.root, w, "val"))
+        out = args.out / args.stage / w
+        indices = list(range(args.sequences))
         returns = run_sequences(
             factories,
             pool,
-            list(range(args.sequences)),
+            indices,
             world.config(),
-            args.out / args.stage / w,
+            out,
             n_episodes=args.episodes,
             tag=tag,
             workers=args.workers,
         )
-        summaries[w] = adaptation_summary(returns, DEFAULT_AGENT, UPPER if UPPER in names else None)
+        summary = adaptation_summary(returns, DEFAULT_AGENT, UPPER if UPPER in names else None)
+        summary["pours"] = {n: sequence_pours(out, n, indices) for n in names}
+        histories = {n: [read_history(sequence_path(out, n, i)) for i in indices] for n in names}
+        summary["moved"] = {
+            n: moved_shares([h or [] for h in hs])
+            for n, hs in histories.items()
+            if any(h is not None for h in hs)
+        }
+        summary["reference"] = reference.get(w, {}).get("mechanisms", {}).get("moved")
+        summaries[w] = summary
         write_json(
             args.out / f"{args.stage}.json",
             {
@@ -111,8 +131,32 @@ def main(args: Args) -> dict[str, Any]:
                 "changes": {x: WORLDS[x].changes for x in summaries},
             },
         )
+        (args.out / f"{args.stage}.md").write_text(markdown(args, summaries))
         plot(summaries, args.out / f"{args.stage}.png")
+    print((args.out / f"{args.stage}.md").read_text())
     return summaries
+
+
+def markdown(args: Args, summaries: dict[str, Any]) -> str:
+    moved = {
+        w: {"changes": WORLDS[w].changes, "reference": s["reference"] or [], "moved": s["moved"]}
+        for w, s in summaries.items()
+    }
+    return "\n".join(
+        [
+            f"# Adaptation in shifted worlds: {args.stage} sequences (issue 28)",
+            "",
+            f"Command: `{command_line()}`; {args.sequences} sequences of {args.episodes} spill episodes "
+            "per world and policy, 95% bootstrap intervals over sequences.",
+            "",
+            adaptation_markdown(summaries),
+            "Which mechanism moved: the reference is the two-sample test on 1,000 unselected pours "
+            "per world (`benchmarks/results/worlds/shift.json`); the policies' verdicts are their "
+            "last test of each sequence, made from its retries.",
+            "",
+            moved_markdown(moved),
+        ]
+    )
 
 
 if __name__ == "__main__":

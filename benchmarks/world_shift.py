@@ -18,7 +18,7 @@ from typing import Any, Literal
 import tyro
 
 from benchmarks.common import command_line, machine, write_json
-from causal_agent.world_shift import KEEP_GAP, agent_gap, shift, simulate_world
+from causal_agent.world_shift import KEEP_GAP, agent_gap, mechanism_reference, shift, simulate_world
 from pouring_env.analysis import SPILL_CURVE_BINS
 from pouring_env.worlds import SHIPPED, WORLDS
 
@@ -108,7 +108,9 @@ def main(args: Args) -> dict[str, Any]:
     result: dict[str, Any] = {"command": command_line(), "machine": machine(), "worlds": {}}
     for w in args.worlds:
         entry: dict[str, Any] = {"changes": WORLDS[w].changes, "mechanism": WORLDS[w].mechanism}
-        entry["shift"] = shift(simulate_world(args.root, w, "val", args.workers), shipped_val)
+        world_val = simulate_world(args.root, w, "val", args.workers)
+        entry["shift"] = shift(world_val, shipped_val)
+        entry["mechanisms"] = mechanism_reference(world_val, shipped_val)
         if args.stage == "all":
             simulate_world(args.root, w, "train", args.workers)
             entry["agents"] = agent_gap(args.root, w, args.workers)

@@ -23,6 +23,7 @@ ensemble, its spill table recomputed when the correction changes.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from typing import Any, Literal
 
 import numpy as np
@@ -31,12 +32,81 @@ from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.core.shift import shift_test, shifted_model
 from causal_agent.expected_return import ExpectedReturnAgent, SpillTable
 from pouring_env.adaptation import PourObservation
+from pouring_env.analysis import wilson_interval
 from pouring_env.params import RV_MAX
 from pouring_env.task import FailedTrial, PolicyInfo, Proposal
 
 Mode = Literal["sparse", "dense"]
 NODES = ("RV", "S")
 """The mechanisms that can move (RC, FU, RD are set by the agent: their mechanisms are never used)."""
+
+
+def pour_rows(
+    rc: Sequence[float],
+    fu: Sequence[float],
+    rd: Sequence[float],
+    rv: Sequence[float],
+    spilled: Sequence[bool],
+) -> dict[str, np.ndarray]:
+    """Pours as the model's rows (RV clipped to the model's range, as in the training data)."""
+    return {
+        "RC": np.asarray(rc, dtype=float),
+        "FU": np.asarray(fu, dtype=float),
+        "RD": np.asarray(rd, dtype=float),
+        "RV": np.clip(np.asarray(rv, dtype=float), 0.0, RV_MAX),
+        "S": np.asarray(spilled, dtype=float),
+    }
+
+
+def mechanism_tests(
+    ensemble: ModelEnsemble, rows: Mapping[str, np.ndarray], l2: float = 1.0
+) -> dict[str, float]:
+    """Each of ``NODES``' shift test (``shift_test``) on ``rows``: the median p-value over the
+    ensemble's members (the agent's test, and the reference it is checked against)."""
+    return {
+        node: float(np.median([shift_test(m, node, rows, l2).p_value for m in ensemble.members]))
+        for node in NODES
+    }
+
+
+def moved_markdown(worlds: Mapping[str, Mapping[str, Any]]) -> str:
+    """Per world: the physics changed, the mechanisms that moved on 1,000 unselected pours (the
+    reference, ``causal_agent.world_shift.mechanism_reference``) and how often each adaptive
+    policy named each at the end of its sequences (``moved_shares``).
+
+    Args:
+        worlds: World -> ``{"changes": ..., "reference": [moved nodes], "moved": {policy: shares}}``.
+    """
+    lines = [
+        "| world | physics changed | moved (reference, 1,000 pours) | policy | "
+        + " | ".join(f"found {n} moved (95% CI)" for n in NODES)
+        + " |",
+        "|---|---|---|---|" + "---|" * len(NODES),
+    ]
+    for world, w in worlds.items():
+        changes = ", ".join(f"{k} {v}" for k, v in w["changes"].items())
+        reference = "+".join(w["reference"]) or "none"
+        for policy, shares in w["moved"].items():
+            cells = " | ".join(
+                f"{shares[n]['moved']}/{shares[n]['sequences']} "
+                f"({shares[n]['ci'][0]:.2f}-{shares[n]['ci'][1]:.2f})"
+                for n in NODES
+            )
+            lines.append(f"| {world} | {changes} | {reference} | {policy} | {cells} |")
+    return "\n".join(lines) + "\n"
+
+
+def moved_shares(histories: Sequence[Sequence[Mapping[str, Any]]]) -> dict[str, Any]:
+    """Over sequences, how often each of ``NODES`` was found moved at the sequence's last test
+    (Wilson intervals); a sequence that never tested (too few retries) counts as none moved."""
+    last = [set(h[-1]["moved"]) if h else set() for h in histories]
+    n = len(last)
+    out: dict[str, Any] = {}
+    for node in NODES:
+        k = sum(node in m for m in last)
+        share = k / n if n else float("nan")
+        out[node] = {"moved": k, "sequences": n, "share": share, "ci": list(wilson_interval(k, n))}
+    return out
 
 
 class AdaptiveAgent:
@@ -96,14 +166,8 @@ class AdaptiveAgent:
             self.update(episode=pour.episode)
             return
         p = pour.params
-        for node, value in (
-            ("RC", p.rc),
-            ("FU", p.fu),
-            ("RD", p.rd),
-            ("RV", float(np.clip(pour.rv, 0.0, RV_MAX))),
-            ("S", float(pour.spilled)),
-        ):
-            self.rows[node].append(value)
+        for node, value in pour_rows([p.rc], [p.fu], [p.rd], [pour.rv], [pour.spilled]).items():
+            self.rows[node].append(float(value[0]))
 
     def update(self, episode: int = -1) -> None:
         """Test and correct from the retries seen so far (nothing new: nothing to do)."""
@@ -111,10 +175,7 @@ class AdaptiveAgent:
         if n < self.min_rows or n == self._fitted_rows or n < self.growth * self._fitted_rows:
             return
         rows = {k: np.asarray(v) for k, v in self.rows.items()}
-        tests = {
-            node: float(np.median([shift_test(m, node, rows, self.l2).p_value for m in self.base.members]))
-            for node in NODES
-        }
+        tests = mechanism_tests(self.base, rows, self.l2)
         moved = tuple(NODES) if self.mode == "dense" else tuple(n for n in NODES if tests[n] < self.alpha)
         self.history.append({"episode": episode, "retries": n, "p_values": tests, "moved": list(moved)})
         self._fitted_rows = n

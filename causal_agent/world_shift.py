@@ -10,6 +10,11 @@ Per world (``pouring_env.worlds``):
   them is intervening) and P(S | RV) binned, each with Wilson intervals.
 * ``train`` pours: the first 2,000 trials of ``data/train``'s draw (seed 1) in the world: the data
   of the model fitted in that world (the adaptation benchmark's upper bound).
+* Which mechanisms moved, on plenty of unselected data: the adaptive agent's own test
+  (``causal_agent.adaptive.mechanism_tests``, the shipped ensemble) on the world's 1,000 val
+  pours, and on the shipped world's (the control: there nothing moved), with the paired change
+  of RV on the same trials. It is the reference the adaptive agent's verdicts, made from a few
+  dozen retries, are checked against.
 * The frozen agent (the shipped ensemble) and the agent fitted on the world's ``train`` pours,
   both ``DEFAULT_AGENT``'s kind (greedy-v2), on the world's first 100 ``val`` spills, paired.
   A world is kept when the fitted agent's mean return exceeds the frozen one's by at least
@@ -92,6 +97,47 @@ def shift(world_val: pd.DataFrame, shipped_val: pd.DataFrame, resamples: int = R
             "became_clean": int((d < 0).sum()),
         },
         "curves": curves,
+    }
+
+
+def mechanism_reference(
+    world_val: pd.DataFrame, shipped_val: pd.DataFrame, alpha: float = 0.01
+) -> dict[str, Any]:
+    """Which of RV and S moved, on 1,000 unselected pours per world: the agent's own test of the
+    shipped ensemble (``mechanism_tests``) on the world's val pours and on the shipped world's
+    (the control), and the two-sample test of the world's pours against the shipped world's
+    (``two_sample_shift_test``, median p over members; the reference: moved when p <
+    ``alpha``), with the paired change of RV on the same trials."""
+    from causal_agent.adaptive import NODES, mechanism_tests, pour_rows
+    from causal_agent.core.shift import two_sample_shift_test
+    from causal_agent.expected_return import load_shipped_ensemble
+
+    ensemble = load_shipped_ensemble()
+
+    def rows(df: pd.DataFrame) -> dict[str, np.ndarray]:
+        return pour_rows(df["rc"], df["fu"], df["rd"], df["rv"], df["spilled"])
+
+    world, shipped = rows(world_val), rows(shipped_val)
+    two_sample = {
+        node: float(
+            np.median([two_sample_shift_test(m, node, world, shipped).p_value for m in ensemble.members])
+        )
+        for node in NODES
+    }
+    both = world_val.merge(shipped_val, on="trial", suffixes=("", "_shipped"))
+    d_rv = (both["rv"] - both["rv_shipped"]).to_numpy(float)
+    return {
+        "alpha": alpha,
+        "agent_test": {
+            "world": mechanism_tests(ensemble, world),
+            SHIPPED: mechanism_tests(ensemble, shipped),
+        },
+        "two_sample": two_sample,
+        "moved": [n for n in NODES if two_sample[n] < alpha],
+        "rv_paired_change": {
+            "mean": float(d_rv.mean()),
+            "ci": bootstrap_mean_ci(d_rv, np.random.default_rng(0), RESAMPLES),
+        },
     }
 
 

@@ -10,11 +10,16 @@ frozen. Env users call the same hook themselves, from ``PourObservation.from_inf
 every policy frozen (it never calls the hook), as the published benchmark did.
 
 A sequence is ``n_episodes`` spill scenarios of one world drawn without replacement by the
-sequence's index, retried in order by one policy instance; every policy sees the same scenarios
-and the same marble arrangements (common random numbers: the retry seeds are the harness's,
-with the sequence index as the seed). A finished sequence is written to its own file at once
-(atomically), so a killed run loses at most the sequences in flight and resumes with the same
-command.
+sequence's index, retried in order by one policy instance. Every policy sees the same scenarios
+and the same marble arrangements (common random numbers): a retry's marbles are the harness's
+``retry_seed(trial, SEQUENCE_SEED, attempt)``, so they depend on the scenario and the attempt,
+not on the sequence. A frozen policy's episode therefore depends on its scenario alone, and
+``run_sequences`` simulates each distinct scenario once per frozen policy (sequences of 30
+drawn from a pool of a few hundred spills share many), assembling its sequences from those
+episodes. A finished sequence is written to its own file at once (atomically), with the
+policy's ``history`` when it keeps one (a JSON list, e.g. the mechanisms an adaptive agent found
+moved); a killed run loses at most the sequences in flight (a frozen policy's episodes are
+resumed from its records) and resumes with the same command.
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ from typing import Any, Final, Protocol, runtime_checkable
 import numpy as np
 from tqdm.auto import tqdm
 
-from pouring_env.evaluation import Episode, run_attempts, start_episode
+from pouring_env.evaluation import Episode, run_attempts, run_episodes, start_episode
 from pouring_env.params import PourParams
 from pouring_env.records import AttemptRecord
 from pouring_env.seeding import stream
@@ -40,6 +45,9 @@ from pouring_env.task import DEFAULT_MAX_RETRIES, RetryPolicy
 
 SEQUENCE_TAG: Final = 71
 """Seed tag of a sequence's scenario draw (``pouring_env.seeding``)."""
+SEQUENCE_SEED: Final = 0
+"""The harness seed of every episode of every sequence (``run_episodes``' first seed), so that a
+scenario's retries see the same marbles in every sequence and for every policy."""
 
 
 @dataclass(frozen=True)
@@ -114,14 +122,13 @@ def draw_sequence(pool: Sequence[Scenario], index: int, n_episodes: int, tag: in
 def run_sequence(
     policy: RetryPolicy,
     scenarios: Sequence[Scenario],
-    index: int,
     config: SimConfig,
     max_retries: int = DEFAULT_MAX_RETRIES,
 ) -> list[Episode]:
     """One policy instance through the scenarios in order, its hook called after every pour."""
     episodes = []
     for k, sc in enumerate(scenarios):
-        ep = start_episode(policy.name, index, sc, max_retries)
+        ep = start_episode(policy.name, SEQUENCE_SEED, sc, max_retries)
         observe(policy, PourObservation(sc.params, True, sc.rv, sc.spilled_fraction, True, k, 0))
 
         def seen(ep: Episode, rec: AttemptRecord, k: int = k) -> None:
@@ -134,7 +141,7 @@ def run_sequence(
 
         run_attempts(
             {policy.name: policy},
-            {(policy.name, index, sc.trial): ep},
+            {(policy.name, SEQUENCE_SEED, sc.trial): ep},
             max_retries,
             None,
             1,
@@ -151,13 +158,16 @@ def sequence_path(out_dir: Path, policy: str, index: int) -> Path:
     return out_dir / policy / f"sequence-{index:03d}.json"
 
 
-def _write_sequence(path: Path, episodes: Sequence[Episode]) -> None:
-    payload = {
+def _write_sequence(path: Path, episodes: Sequence[Episode], history: list[Any] | None = None) -> None:
+    payload: dict[str, Any] = {
+        "seed": SEQUENCE_SEED,
         "episodes": [
             {"trial": ep.trial, "return": ep.episode_return, "attempts": [a.to_json() for a in ep.attempts]}
             for ep in episodes
-        ]
+        ],
     }
+    if history is not None:
+        payload["history"] = history
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(payload) + "\n")
@@ -169,15 +179,49 @@ def read_sequence(path: Path) -> list[dict[str, Any]]:
     return list(json.loads(path.read_text())["episodes"])
 
 
+def read_history(path: Path) -> list[Any] | None:
+    """The ``history`` its policy kept over a finished sequence (None: it keeps none)."""
+    history = json.loads(path.read_text()).get("history")
+    return None if history is None else list(history)
+
+
 PolicyFactory = Callable[[], RetryPolicy]
 
 
 def _one(args: tuple[PolicyFactory, str, Sequence[Scenario], int, SimConfig, int, Path]) -> str:
     factory, name, scenarios, index, config, max_retries, out_dir = args
     policy = factory()
-    episodes = run_sequence(policy, scenarios, index, config, max_retries)
-    _write_sequence(sequence_path(out_dir, name, index), episodes)
+    episodes = run_sequence(policy, scenarios, config, max_retries)
+    history = getattr(policy, "history", None)
+    _write_sequence(sequence_path(out_dir, name, index), episodes, None if history is None else list(history))
     return name
+
+
+def _frozen_sequences(
+    policy: RetryPolicy,
+    name: str,
+    sequences: Mapping[int, Sequence[Scenario]],
+    config: SimConfig,
+    max_retries: int,
+    out_dir: Path,
+    workers: int,
+    progress: bool,
+) -> None:
+    """A frozen policy's sequences from one episode per distinct scenario (module docstring)."""
+    unique = {sc.trial: sc for scenarios in sequences.values() for sc in scenarios}
+    episodes = run_episodes(
+        {name: policy},
+        list(unique.values()),
+        max_retries=max_retries,
+        seeds=1,  # run_episodes' seed 0: SEQUENCE_SEED
+        records=out_dir / name / "episodes.jsonl",
+        workers=workers,
+        config=config,
+        progress=progress,
+    )
+    by_trial = {ep.trial: ep for ep in episodes}
+    for index, scenarios in sequences.items():
+        _write_sequence(sequence_path(out_dir, name, index), [by_trial[sc.trial] for sc in scenarios])
 
 
 def run_sequences(
@@ -202,13 +246,29 @@ def run_sequences(
         config: The world's simulator settings.
         out_dir: ``out_dir/<policy>/sequence-<i>.json``.
         n_episodes, tag, max_retries: The sequences' shape (``draw_sequence``).
-        workers: Sequences run side by side (one process each).
+        workers: Sequences of an adaptive policy run side by side (one process each); a frozen
+            policy's pours run side by side across its scenarios.
+
+    A policy is frozen when the one its factory makes has no ``observe`` hook.
     """
+    todo = {
+        name: {
+            i: draw_sequence(pool, i, n_episodes, tag)
+            for i in indices
+            if not sequence_path(out_dir, name, i).exists()
+        }
+        for name in factories
+    }
+    for name, factory in factories.items():
+        if not todo[name]:
+            continue
+        policy = factory()
+        if not callable(getattr(policy, "observe", None)):
+            _frozen_sequences(policy, name, todo.pop(name), config, max_retries, out_dir, workers, progress)
     jobs = [
-        (factory, name, draw_sequence(pool, i, n_episodes, tag), i, config, max_retries, out_dir)
-        for name, factory in factories.items()
-        for i in indices
-        if not sequence_path(out_dir, name, i).exists()
+        (factories[name], name, scenarios, i, config, max_retries, out_dir)
+        for name, sequences in todo.items()
+        for i, scenarios in sequences.items()
     ]
     bar = tqdm(total=len(jobs), desc="sequences", unit="sequence", disable=not progress)
     if workers <= 1 or len(jobs) <= 1:
@@ -287,3 +347,41 @@ def adaptation_summary(
         row["per_episode"] = a.mean(0).tolist()
         out["policies"][name] = row
     return out
+
+
+def sequence_pours(out_dir: Path, policy: str, indices: Sequence[int]) -> int:
+    """The retries ``policy`` poured over its finished sequences (declined and invalid ones not
+    counted; a frozen policy's scenarios shared by sequences count in each)."""
+    return sum(
+        not a["declined"] and not a["invalid"]
+        for i in indices
+        for e in read_sequence(sequence_path(out_dir, policy, i))
+        for a in e["attempts"]
+    )
+
+
+def adaptation_markdown(summaries: Mapping[str, Mapping[str, Any]]) -> str:
+    """One table of ``adaptation_summary`` results, a row per world and policy: the return of each
+    phase, the later phase's difference from the frozen policy and its regret (95% intervals),
+    and the retries poured (``summary["pours"]`` when present)."""
+
+    def cell(stat: Mapping[str, Any]) -> str:
+        return f"{stat['mean']:+.3f} ({stat['ci'][0]:+.3f} to {stat['ci'][1]:+.3f})"
+
+    lines: list[str] = []
+    for world, s in summaries.items():
+        early, late = (k for k in next(iter(s["policies"].values())) if k.startswith("episodes"))
+        if not lines:
+            lines += [
+                f"| world | policy | return, {early} | return, {late} | minus {s['frozen']}, {late} "
+                f"| regret, {late} | retries poured |",
+                "|---|---|---|---|---|---|---|",
+            ]
+        for name, row in s["policies"].items():
+            regret = cell(row[late]["regret"]) if "regret" in row[late] else "-"
+            pours = s.get("pours", {}).get(name, "-")
+            lines.append(
+                f"| {world} | {name} | {cell(row[early]['return'])} | {cell(row[late]['return'])} "
+                f"| {cell(row[late]['minus_frozen'])} | {regret} | {pours} |"
+            )
+    return "\n".join(lines) + "\n"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import gymnasium as gym
@@ -14,6 +15,8 @@ from pouring_env.adaptation import (
     PourObservation,
     draw_sequence,
     observe,
+    read_history,
+    read_sequence,
     run_sequence,
     run_sequences,
     sequence_path,
@@ -35,11 +38,14 @@ class Counting:
 
     def __init__(self) -> None:
         self.seen: list[PourObservation] = []
+        self.history: list[int] = []  # pours seen at each episode's start: written with a sequence
 
     def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
         return Proposal.change(trial, reason=f"after {len(self.seen)} pours")
 
     def observe(self, pour: PourObservation) -> None:
+        if pour.selected:
+            self.history.append(len(self.seen))
         self.seen.append(pour)
 
 
@@ -47,7 +53,7 @@ def test_the_hook_sees_every_pour_in_order_first_pours_marked_selected() -> None
     policy = Counting()
     assert isinstance(policy, Adaptive) and not isinstance(RepeatUnchanged(), Adaptive)
     scenarios = draw_sequence(POOL, 0, 3)
-    episodes = run_sequence(policy, scenarios, 0, FAST, max_retries=2)
+    episodes = run_sequence(policy, scenarios, FAST, max_retries=2)
     assert [ep.trial for ep in episodes] == [sc.trial for sc in scenarios]
     # nothing spills in the cut-short pours: each episode is its first pour and one clean retry
     assert [(o.episode, o.attempt, o.selected, o.spilled) for o in policy.seen] == [
@@ -71,6 +77,26 @@ def test_sequences_share_scenarios_and_resume(tmp_path: Path) -> None:
         factories, POOL, [0, 1], FAST, tmp_path, n_episodes=2, max_retries=1, progress=False
     )
     assert again == out and sequence_path(tmp_path, "repeat", 1).stat().st_mtime_ns == written
+    assert read_history(sequence_path(tmp_path, "counting", 1)) == [0, 2]
+    assert read_history(sequence_path(tmp_path, "repeat", 1)) is None  # a frozen policy keeps none
+
+
+def test_a_frozen_policy_pours_each_distinct_scenario_once(tmp_path: Path) -> None:
+    indices = list(range(4))
+    trials = [[sc.trial for sc in draw_sequence(POOL, i, 3)] for i in indices]
+    distinct = {t for seq in trials for t in seq}
+    assert len(distinct) < sum(map(len, trials))  # the sequences share scenarios
+    factories = {"counting": Counting, "repeat": RepeatUnchanged}
+    out = run_sequences(factories, POOL, indices, FAST, tmp_path, n_episodes=3, max_retries=1, progress=False)
+    poured = (tmp_path / "repeat" / "episodes.jsonl").read_text().splitlines()
+    assert sorted(json.loads(line)["trial"] for line in poured) == sorted(distinct)
+    episodes = {i: read_sequence(sequence_path(tmp_path, "repeat", i)) for i in indices}
+    assert [[e["trial"] for e in episodes[i]] for i in indices] == trials
+    adaptive = {i: read_sequence(sequence_path(tmp_path, "counting", i)) for i in indices}
+    for i in indices:  # the adaptive policy poured its own, with the same marbles
+        for mine, frozen in zip(adaptive[i], episodes[i], strict=True):
+            assert mine["attempts"][0]["rv"] == frozen["attempts"][0]["rv"]
+    assert out["counting"] == out["repeat"]
 
 
 def test_env_users_call_the_same_hook() -> None:
@@ -119,7 +145,7 @@ def test_an_rl_agent_fine_tunes_online_on_its_sequence() -> None:
     sac = SAC("MlpPolicy", env, policy_kwargs={"net_arch": [8]}, batch_size=4, seed=0)
     online = OnlineRL(RLRetryPolicy(sac, name="tiny-sac"), learning_starts=2)
     before = {k: v.clone() for k, v in sac.policy.state_dict().items()}
-    episodes = run_sequence(online, draw_sequence(POOL, 0, 4), 0, FAST, max_retries=1)
+    episodes = run_sequence(online, draw_sequence(POOL, 0, 4), FAST, max_retries=1)
     # nothing spills in cut-short pours: one retry per episode, each a transition
     assert online.name == "tiny-sac-online" and sac.replay_buffer.size() == len(episodes) == 4
     assert online.updates == 3  # from the second transition on

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from causal_agent.adaptive import AdaptiveAgent
-from causal_agent.core.shift import shift_test, shifted_model
+from causal_agent.adaptive import AdaptiveAgent, moved_shares, pour_rows
+from causal_agent.core.shift import shift_test, shifted_model, two_sample_shift_test
 from causal_agent.expected_return import load_shipped_ensemble
 from pouring_env.adaptation import PourObservation
 from pouring_env.dataset import load_dataset
@@ -44,6 +44,25 @@ def test_the_test_finds_the_mechanism_that_moved(val_rows: dict[str, np.ndarray]
     )
     do = {"RC": np.array([1.0]), "FU": np.array([0.6]), "RD": np.array([1.0])}
     assert shifted.prob("S", do, n_mc=200)[0] > model.prob("S", do, n_mc=200)[0] + 0.1
+
+
+def test_the_two_sample_test_ignores_the_models_own_misfit(val_rows: dict[str, np.ndarray]) -> None:
+    model = load_shipped_ensemble().members[0]
+    # a misfit of the model, the same in both samples: shift_test sees it, the two-sample test not
+    off = {**val_rows, "RV": val_rows["RV"] * 0.8}
+    again = {k: np.concatenate([v[30:], v[:30]]) for k, v in off.items()}  # the same pours, reordered
+    assert shift_test(model, "RV", off).p_value < 1e-4
+    assert two_sample_shift_test(model, "RV", off, again).p_value > 0.5
+    assert two_sample_shift_test(model, "RV", off, val_rows).p_value < 1e-4  # a real difference
+
+
+def test_moved_shares_count_each_sequences_last_verdict() -> None:
+    histories = [[{"moved": ["RV"]}, {"moved": ["S"]}], [{"moved": ["S", "RV"]}], []]
+    shares = moved_shares(histories)
+    assert shares["S"]["moved"] == 2 and shares["RV"]["moved"] == 1 and shares["S"]["sequences"] == 3
+    assert 0 < shares["RV"]["ci"][0] < shares["RV"]["share"] < shares["RV"]["ci"][1] < 1
+    rows = pour_rows([1.0], [0.5], [1.0], [2.7], [True])
+    assert rows["RV"][0] == 2.0 and rows["S"][0] == 1.0  # clipped to the model's range
 
 
 def test_the_adaptive_agent_learns_from_retries_only(val_rows: dict[str, np.ndarray]) -> None:

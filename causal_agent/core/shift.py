@@ -108,6 +108,25 @@ def shift_test(model: CausalModel, node: str, rows: Mapping[str, np.ndarray], l2
     return ShiftTest(node, stat, df, float(chi2.sf(stat, df)), len(y))
 
 
+def two_sample_shift_test(
+    model: CausalModel,
+    node: str,
+    rows: Mapping[str, np.ndarray],
+    reference: Mapping[str, np.ndarray],
+    l2: float = 1.0,
+) -> ShiftTest:
+    """Whether ``node``'s mechanism differs between ``rows`` and ``reference``, whatever the
+    fitted mechanism's own misfit: each sample's offset against one offset shared by both (the
+    likelihood ratio of the two fits against the pooled one, chi-squared with 1 + k degrees of
+    freedom). Where ``shift_test`` on a large sample of the fitting world itself rejects (a
+    misfit that a few dozen pours cannot show), this asks only what changed."""
+    pooled = {k: np.concatenate([np.asarray(rows[k]), np.asarray(reference[k])]) for k in rows}
+    gains = [shift_test(model, node, r, l2).statistic for r in (rows, reference, pooled)]
+    df = 1 + len(model.parents[node])
+    stat = max(0.0, gains[0] + gains[1] - gains[2])
+    return ShiftTest(node, stat, df, float(chi2.sf(stat, df)), len(next(iter(rows.values()))))
+
+
 def shifted_model(
     model: CausalModel, nodes: list[str], rows: Mapping[str, np.ndarray], l2: float = 1.0
 ) -> CausalModel:
