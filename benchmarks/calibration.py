@@ -23,7 +23,7 @@ import tyro
 
 from benchmarks.common import command_line, machine, write_json
 from causal_agent.core.discovery import DegenerateGaussianLRT
-from pouring_env.analysis import wilson_interval
+from pouring_env.analysis import binned_rates, spill_rate
 from pouring_env.dataset import TrialTask, load_dataset, map_trials, trial_params
 from pouring_env.sim import SimConfig
 
@@ -49,17 +49,7 @@ class Args:
 
 
 def _rate(s: pd.Series) -> dict:
-    k, n = int(s.sum()), len(s)
-    lo, hi = wilson_interval(k, n)
-    return {"n": n, "p": k / n if n else float("nan"), "ci": [lo, hi]}
-
-
-def binned(df: pd.DataFrame, column: str, bins: list[float]) -> list[dict]:
-    cats = pd.cut(df[column], bins, include_lowest=True)
-    out = []
-    for interval, group in df.groupby(cats, observed=False):
-        out.append({"bin": [float(interval.left), float(interval.right)], **_rate(group["spilled"])})
-    return out
+    return spill_rate(s.to_numpy(dtype=bool))
 
 
 def analyse(df: pd.DataFrame) -> dict:
@@ -68,10 +58,10 @@ def analyse(df: pd.DataFrame) -> dict:
     return {
         "trials": len(df),
         "spill_rate": _rate(df["spilled"]),
-        "p_s_given_rd": binned(df, "rd", RD_BINS),
-        "p_s_given_rd_rv_le_1": binned(fits, "rd", RD_BINS),
-        "p_s_given_fu": binned(df, "fu", FU_BINS),
-        "p_s_given_rv": binned(df, "rv", RV_BINS),
+        "p_s_given_rd": binned_rates(df, "rd", RD_BINS),
+        "p_s_given_rd_rv_le_1": binned_rates(fits, "rd", RD_BINS),
+        "p_s_given_fu": binned_rates(df, "fu", FU_BINS),
+        "p_s_given_rv": binned_rates(df, "rv", RV_BINS),
         "rd_below_0.8": _rate(df.loc[df["rd"] < 0.8, "spilled"]),
         "rd_0.8_to_1.1": _rate(df.loc[(df["rd"] >= 0.8) & (df["rd"] <= 1.1), "spilled"]),
         "rd_above_1.1": _rate(df.loc[df["rd"] > 1.1, "spilled"]),
