@@ -111,6 +111,7 @@ def main(args: Args) -> dict[str, Any]:
             n_episodes=args.episodes,
             tag=tag,
             workers=args.workers,
+            records=args.root / w / "records.jsonl",  # shared with world_shift's frozen episodes
         )
         summary = adaptation_summary(returns, DEFAULT_AGENT, UPPER if UPPER in names else None)
         summary["pours"] = {n: sequence_pours(out, n, indices) for n in names}

@@ -206,6 +206,7 @@ def _frozen_sequences(
     out_dir: Path,
     workers: int,
     progress: bool,
+    records: Path | None,
 ) -> None:
     """A frozen policy's sequences from one episode per distinct scenario (module docstring)."""
     unique = {sc.trial: sc for scenarios in sequences.values() for sc in scenarios}
@@ -214,7 +215,7 @@ def _frozen_sequences(
         list(unique.values()),
         max_retries=max_retries,
         seeds=1,  # run_episodes' seed 0: SEQUENCE_SEED
-        records=out_dir / name / "episodes.jsonl",
+        records=records or out_dir / name / "episodes.jsonl",
         workers=workers,
         config=config,
         progress=progress,
@@ -235,6 +236,7 @@ def run_sequences(
     max_retries: int = DEFAULT_MAX_RETRIES,
     workers: int = 1,
     progress: bool = True,
+    records: Path | None = None,
 ) -> dict[str, list[list[float]]]:
     """Every policy through every sequence (skipping those already written); returns each
     policy's returns, one list per sequence, episodes in order.
@@ -248,6 +250,10 @@ def run_sequences(
         n_episodes, tag, max_retries: The sequences' shape (``draw_sequence``).
         workers: Sequences of an adaptive policy run side by side (one process each); a frozen
             policy's pours run side by side across its scenarios.
+
+        records: The frozen policies' episodes (the harness's resumable records). Any run of the
+            same policies in the same world with the harness's seed 0 and the same retries may
+            share the file, its episodes being the same (default: ``out_dir/<policy>/episodes.jsonl``).
 
     A policy is frozen when the one its factory makes has no ``observe`` hook.
     """
@@ -264,7 +270,9 @@ def run_sequences(
             continue
         policy = factory()
         if not callable(getattr(policy, "observe", None)):
-            _frozen_sequences(policy, name, todo.pop(name), config, max_retries, out_dir, workers, progress)
+            _frozen_sequences(
+                policy, name, todo.pop(name), config, max_retries, out_dir, workers, progress, records
+            )
     jobs = [
         (factories[name], name, scenarios, i, config, max_retries, out_dir)
         for name, sequences in todo.items()

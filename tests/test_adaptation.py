@@ -97,6 +97,21 @@ def test_a_frozen_policy_pours_each_distinct_scenario_once(tmp_path: Path) -> No
         for mine, frozen in zip(adaptive[i], episodes[i], strict=True):
             assert mine["attempts"][0]["rv"] == frozen["attempts"][0]["rv"]
     assert out["counting"] == out["repeat"]
+    # another run sharing the frozen policy's records pours nothing new, and gets the same episodes
+    shared = tmp_path / "repeat" / "episodes.jsonl"
+    again = run_sequences(
+        {"repeat": RepeatUnchanged},
+        POOL,
+        indices,
+        FAST,
+        tmp_path / "other",
+        3,
+        0,
+        1,
+        progress=False,
+        records=shared,
+    )
+    assert again["repeat"] == out["repeat"] and len(shared.read_text().splitlines()) == len(poured)
 
 
 def test_env_users_call_the_same_hook() -> None:
