@@ -72,7 +72,16 @@ def plot(summaries: dict[str, Any], path: Path) -> None:
     fig, axes = plt.subplots(1, len(summaries), figsize=(4.5 * len(summaries), 3.8), squeeze=False)
     for ax, (world, s) in zip(axes[0], summaries.items(), strict=True):
         for name, row in s["policies"].items():
-            ax.plot(range(1, len(row["per_episode"]) + 1), row["per_episode"], label=name)
+            style = (
+                {"ls": "--"}
+                if name == s["frozen"]
+                else {"ls": ":", "color": "black"}
+                if name == s["upper"]
+                else {}
+            )
+            ax.plot(range(1, len(row["per_episode"]) + 1), row["per_episode"], label=name, **style)
+        early = next(k for k in next(iter(s["policies"].values())) if k.startswith("episodes 1-"))
+        ax.axvline(int(early.split("-")[1]) + 0.5, color="grey", lw=0.8)  # the phases' boundary
         ax.set_title(world)
         ax.set_xlabel("episode in the sequence")
         ax.grid(alpha=0.3)
