@@ -77,9 +77,14 @@ def markdown(result: dict[str, Any]) -> str:
         "",
         f"Kept: the fitted agent beats the frozen one by >= {KEEP_GAP} on the world's first 100 val spills.",
         "",
+        "Moved: the two-sample shift test of each mechanism, the world's 1,000 val pours against the "
+        "shipped world's (`causal_agent.core.shift.two_sample_shift_test`, median p over the shipped "
+        "ensemble's members; moved at p < 0.01).",
+        "",
         "| world | mechanism | spill rate (95% CI) | shipped, same trials | paired change (95% CI) "
-        "| frozen agent return | fitted agent return | fitted - frozen (95% CI) | kept |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| moved: two-sample p of RV, S | frozen agent return | fitted agent return "
+        "| fitted - frozen (95% CI) | kept |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for w, r in result["worlds"].items():
         s = r["shift"]
@@ -89,6 +94,12 @@ def markdown(result: dict[str, Any]) -> str:
             f"| {w} | {WORLDS[w].mechanism} | {sr['p']:.3f} ({sr['ci'][0]:.3f}-{sr['ci'][1]:.3f}) | "
             f"{s0['p']:.3f} | {d['mean']:+.3f} ({d['ci'][0]:+.3f} to {d['ci'][1]:+.3f}) |"
         )
+        m = r.get("mechanisms")
+        if m:
+            p = m["two_sample"]
+            row += f" {'+'.join(m['moved']) or 'none'} ({p['RV']:.2g}, {p['S']:.2g}) |"
+        else:
+            row += " |"
         g = r.get("agents")
         if g:
             gap = g["fitted_minus_frozen"]
