@@ -47,8 +47,9 @@ class Args:
     worlds: tuple[str, ...] = ()
     """default: the worlds kept by benchmarks/results/worlds/shift.json"""
     policies: tuple[str, ...] = (DEFAULT_AGENT, "adaptive-v2", "adaptive-v2-dense", "bfs-rc+fu+rd", UPPER)
-    rl: str | None = None
-    """an RL policy name (e.g. rl-sac-sb3-s0@10000) to add, loaded from --rl-dir"""
+    rl: tuple[str, ...] = ()
+    """RL policy names to add, loaded from --rl-dir: the frozen row and the online one (e.g.
+    rl-sac-sb3-s0@2000 rl-sac-sb3-s0-online@2000)"""
     rl_dir: Path = Path("benchmarks/results/rl-v3")
     sequences: int = 20
     episodes: int = 30
@@ -104,7 +105,7 @@ def main(args: Args) -> dict[str, Any]:
             models_dir=args.root / w / "models",
             train_data=world_dir(args.root, w, "train"),
         )
-        names = [*args.policies, *([args.rl] if args.rl else [])]
+        names = [*args.policies, *args.rl]
         for n in names:  # fit and cache the upper bound's model once, before the workers need it
             make_policy(n, context)
         factories = {n: partial(make_policy, n, context) for n in names}

@@ -107,7 +107,9 @@ def mechanism_reference(
     shipped ensemble (``mechanism_tests``) on the world's val pours and on the shipped world's
     (the control), and the two-sample test of the world's pours against the shipped world's
     (``two_sample_shift_test``, median p over members; the reference: moved when p <
-    ``alpha``), with the paired change of RV on the same trials."""
+    ``alpha``), with the paired change of RV on the same trials. The two samples share their
+    trials (parameters and marble seeds), so where the physics did not change they are nearly the
+    same pours and the test is conservative."""
     from causal_agent.adaptive import NODES, mechanism_tests, pour_rows
     from causal_agent.core.shift import two_sample_shift_test
     from causal_agent.expected_return import load_shipped_ensemble
