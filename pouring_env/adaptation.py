@@ -25,6 +25,7 @@ resumed from its records) and resumes with the same command.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -188,6 +189,13 @@ def read_history(path: Path) -> list[Any] | None:
 PolicyFactory = Callable[[], RetryPolicy]
 
 
+def _one_thread() -> None:
+    """A sequence worker's setting, before its policy imports torch: one thread per process (the
+    workers are as many as the cores)."""
+    os.environ["OMP_NUM_THREADS"] = "1"
+    os.environ["MKL_NUM_THREADS"] = "1"
+
+
 def _one(args: tuple[PolicyFactory, str, Sequence[Scenario], int, SimConfig, int, Path]) -> str:
     factory, name, scenarios, index, config, max_retries, out_dir = args
     policy = factory()
@@ -284,7 +292,10 @@ def run_sequences(
             _one(job)
             bar.update(1)
     else:
-        with ProcessPoolExecutor(max_workers=workers) as ex:
+        # spawned, not forked: the policies run torch, whose thread pool a forked child of a
+        # process that has used it can deadlock on (seen: two idle workers, no pour in 15 min)
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_one_thread) as ex:
             for _ in ex.map(_one, jobs):
                 bar.update(1)
     bar.close()

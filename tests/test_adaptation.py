@@ -81,6 +81,17 @@ def test_sequences_share_scenarios_and_resume(tmp_path: Path) -> None:
     assert read_history(sequence_path(tmp_path, "repeat", 1)) is None  # a frozen policy keeps none
 
 
+def test_sequences_run_side_by_side_in_spawned_workers(tmp_path: Path) -> None:
+    serial = run_sequences(
+        {"counting": Counting}, POOL, [0, 1], FAST, tmp_path / "a", 2, 0, 1, progress=False
+    )
+    parallel = run_sequences(
+        {"counting": Counting}, POOL, [0, 1], FAST, tmp_path / "b", 2, 0, 1, workers=2, progress=False
+    )
+    assert parallel == serial
+    assert read_history(sequence_path(tmp_path / "b", "counting", 1)) == [0, 2]
+
+
 def test_a_frozen_policy_pours_each_distinct_scenario_once(tmp_path: Path) -> None:
     indices = list(range(4))
     trials = [[sc.trial for sc in draw_sequence(POOL, i, 3)] for i in indices]
