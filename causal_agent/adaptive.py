@@ -39,6 +39,8 @@ from pouring_env.task import FailedTrial, PolicyInfo, Proposal
 Mode = Literal["sparse", "dense"]
 NODES = ("RV", "S")
 """The mechanisms that can move (RC, FU, RD are set by the agent: their mechanisms are never used)."""
+ALPHA = 0.01
+"""The test's level (``AdaptiveAgent``'s default)."""
 
 
 def pour_rows(
@@ -96,10 +98,12 @@ def moved_markdown(worlds: Mapping[str, Mapping[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def moved_shares(histories: Sequence[Sequence[Mapping[str, Any]]]) -> dict[str, Any]:
+def moved_shares(histories: Sequence[Sequence[Mapping[str, Any]]], alpha: float = ALPHA) -> dict[str, Any]:
     """Over sequences, how often each of ``NODES`` was found moved at the sequence's last test
-    (Wilson intervals); a sequence that never tested (too few retries) counts as none moved."""
-    last = [set(h[-1]["moved"]) if h else set() for h in histories]
+    (p < ``alpha``; Wilson intervals); a sequence that never tested (too few retries) counts as
+    none moved. The test's verdict, not what was corrected: ``dense`` corrects both nodes whatever
+    its tests say."""
+    last = [{n for n, p in h[-1]["p_values"].items() if p < alpha} if h else set() for h in histories]
     n = len(last)
     out: dict[str, Any] = {}
     for node in NODES:
@@ -131,7 +135,7 @@ class AdaptiveAgent:
         self,
         ensemble: ModelEnsemble,
         mode: Mode = "sparse",
-        alpha: float = 0.01,
+        alpha: float = ALPHA,
         min_rows: int = 3,
         l2: float = 1.0,
         growth: float = 1.5,

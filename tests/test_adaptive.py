@@ -57,7 +57,11 @@ def test_the_two_sample_test_ignores_the_models_own_misfit(val_rows: dict[str, n
 
 
 def test_moved_shares_count_each_sequences_last_verdict() -> None:
-    histories = [[{"moved": ["RV"]}, {"moved": ["S"]}], [{"moved": ["S", "RV"]}], []]
+    histories = [
+        [{"p_values": {"RV": 0.001, "S": 0.5}}, {"p_values": {"RV": 0.2, "S": 1e-5}}],
+        [{"p_values": {"RV": 0.009, "S": 0.0}}],
+        [],
+    ]
     shares = moved_shares(histories)
     assert shares["S"]["moved"] == 2 and shares["RV"]["moved"] == 1 and shares["S"]["sequences"] == 3
     assert 0 < shares["RV"]["ci"][0] < shares["RV"]["share"] < shares["RV"]["ci"][1] < 1
