@@ -81,8 +81,7 @@ def plot(summaries: dict[str, Any], path: Path) -> None:
                 else {}
             )
             ax.plot(range(1, len(row["per_episode"]) + 1), row["per_episode"], label=name, **style)
-        early = next(k for k in next(iter(s["policies"].values())) if k.startswith("episodes 1-"))
-        ax.axvline(int(early.split("-")[1]) + 0.5, color="grey", lw=0.8)  # the phases' boundary
+        ax.axvline(s["early"] + 0.5, color="grey", lw=0.8)  # the phases' boundary
         ax.set_title(world)
         ax.set_xlabel("episode in the sequence")
         ax.grid(alpha=0.3)

@@ -29,7 +29,8 @@ from typing import Any, Literal
 import numpy as np
 
 from causal_agent.core.ensemble import ModelEnsemble
-from causal_agent.core.shift import shift_test, shifted_model
+from causal_agent.core.model import CausalModel
+from causal_agent.core.shift import shift_test, shifted_model, two_sample_shift_test
 from causal_agent.expected_return import ExpectedReturnAgent, SpillTable
 from pouring_env.adaptation import PourObservation
 from pouring_env.analysis import wilson_interval
@@ -61,14 +62,21 @@ def pour_rows(
 
 
 def mechanism_tests(
-    ensemble: ModelEnsemble, rows: Mapping[str, np.ndarray], l2: float = 1.0
+    ensemble: ModelEnsemble,
+    rows: Mapping[str, np.ndarray],
+    l2: float = 1.0,
+    reference: Mapping[str, np.ndarray] | None = None,
 ) -> dict[str, float]:
-    """Each of ``NODES``' shift test (``shift_test``) on ``rows``: the median p-value over the
-    ensemble's members (the agent's test, and the reference it is checked against)."""
-    return {
-        node: float(np.median([shift_test(m, node, rows, l2).p_value for m in ensemble.members]))
-        for node in NODES
-    }
+    """Each of ``NODES``' shift test on ``rows``, the median p-value over the ensemble's members:
+    ``shift_test`` (the agent's test), or with ``reference`` rows ``two_sample_shift_test``
+    against them (the reference the agent's verdicts are checked against)."""
+
+    def p(m: CausalModel, node: str) -> float:
+        if reference is None:
+            return shift_test(m, node, rows, l2).p_value
+        return two_sample_shift_test(m, node, rows, reference, l2).p_value
+
+    return {node: float(np.median([p(m, node) for m in ensemble.members])) for node in NODES}
 
 
 def moved_markdown(worlds: Mapping[str, Mapping[str, Any]]) -> str:

@@ -10,11 +10,12 @@ Per world (``pouring_env.worlds``):
   them is intervening) and P(S | RV) binned, each with Wilson intervals.
 * ``train`` pours: the first 2,000 trials of ``data/train``'s draw (seed 1) in the world: the data
   of the model fitted in that world (the adaptation benchmark's upper bound).
-* Which mechanisms moved, on plenty of unselected data: the adaptive agent's own test
-  (``causal_agent.adaptive.mechanism_tests``, the shipped ensemble) on the world's 1,000 val
-  pours, and on the shipped world's (the control: there nothing moved), with the paired change
-  of RV on the same trials. It is the reference the adaptive agent's verdicts, made from a few
-  dozen retries, are checked against.
+* Which mechanisms moved, on plenty of unselected data (``mechanism_reference``): the two-sample
+  test of the world's 1,000 val pours against the shipped world's, with the paired change of RV
+  on the same trials; the reference the adaptive agent's verdicts, made from a few dozen
+  retries, are checked against. The agent's own one-sample test on both samples is kept beside
+  it: on 1,000 pours it rejects RV even in the shipped world (a misfit of the shipped model), so
+  it cannot be the reference.
 * The frozen agent (the shipped ensemble) and the agent fitted on the world's ``train`` pours,
   both ``DEFAULT_AGENT``'s kind (greedy-v2), on the world's first 100 ``val`` spills, paired.
   A world is kept when the fitted agent's mean return exceeds the frozen one's by at least
@@ -101,31 +102,26 @@ def shift(world_val: pd.DataFrame, shipped_val: pd.DataFrame, resamples: int = R
 
 
 def mechanism_reference(
-    world_val: pd.DataFrame, shipped_val: pd.DataFrame, alpha: float = 0.01
+    world_val: pd.DataFrame, shipped_val: pd.DataFrame, alpha: float | None = None
 ) -> dict[str, Any]:
-    """Which of RV and S moved, on 1,000 unselected pours per world: the agent's own test of the
-    shipped ensemble (``mechanism_tests``) on the world's val pours and on the shipped world's
-    (the control), and the two-sample test of the world's pours against the shipped world's
-    (``two_sample_shift_test``, median p over members; the reference: moved when p <
-    ``alpha``), with the paired change of RV on the same trials. The two samples share their
-    trials (parameters and marble seeds), so where the physics did not change they are nearly the
-    same pours and the test is conservative."""
-    from causal_agent.adaptive import NODES, mechanism_tests, pour_rows
-    from causal_agent.core.shift import two_sample_shift_test
+    """Which of RV and S moved, on 1,000 unselected pours per world: the two-sample test of the
+    world's val pours against the shipped world's (``mechanism_tests`` with ``reference``; moved
+    when p < ``alpha``, default the agent's ``ALPHA``), the agent's own one-sample test of the
+    shipped ensemble on each (the shipped world's is the control), and the paired change of RV
+    on the same trials. The two samples share their trials (parameters and marble seeds), so
+    where the physics did not change they are nearly the same pours and the test is
+    conservative."""
+    from causal_agent.adaptive import ALPHA, NODES, mechanism_tests, pour_rows
     from causal_agent.expected_return import load_shipped_ensemble
 
+    alpha = ALPHA if alpha is None else alpha
     ensemble = load_shipped_ensemble()
 
     def rows(df: pd.DataFrame) -> dict[str, np.ndarray]:
         return pour_rows(df["rc"], df["fu"], df["rd"], df["rv"], df["spilled"])
 
     world, shipped = rows(world_val), rows(shipped_val)
-    two_sample = {
-        node: float(
-            np.median([two_sample_shift_test(m, node, world, shipped).p_value for m in ensemble.members])
-        )
-        for node in NODES
-    }
+    two_sample = mechanism_tests(ensemble, world, reference=shipped)
     both = world_val.merge(shipped_val, on="trial", suffixes=("", "_shipped"))
     d_rv = (both["rv"] - both["rv_shipped"]).to_numpy(float)
     return {

@@ -349,6 +349,7 @@ def adaptation_summary(
     out: dict[str, Any] = {
         "sequences": n_seq,
         "episodes": n_ep,
+        "early": early,
         "frozen": frozen,
         "upper": upper,
         "policies": {},

@@ -146,6 +146,7 @@ def test_the_summary_splits_phases_pairs_and_measures_regret() -> None:
     ramp = np.clip(0.3 + 0.04 * np.arange(n_ep), 0, 0.7)
     returns = {"frozen": 0.3 + noise, "upper": 0.7 + noise, "adaptive": ramp + noise}
     out = adaptation_summary(returns, "frozen", "upper", resamples=1000)
+    assert out["early"] == 10 and out["episodes"] == n_ep
     late = out["policies"]["adaptive"]["episodes 11-30"]
     early = out["policies"]["adaptive"]["episodes 1-10"]
     assert late["minus_frozen"]["ci"][0] > 0.3 and abs(late["regret"]["mean"]) < 0.02
