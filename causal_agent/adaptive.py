@@ -12,10 +12,17 @@ Modes:
 
 * ``sparse``: each of RV and S is tested at the start of an episode once the retries seen have
   grown by half since the last test (likelihood ratio of an offset against none, p < ``alpha``
-  in the median member); the nodes found moved get offsets fitted on all the retries so far,
-  the others stay as shipped.
-* ``dense``: every non-root node gets an offset, tested or not (the ablation: "refit everything
-  on the new pours" in the only form a few dozen pours can support).
+  in the median member); the nodes found moved are corrected on all the retries so far, the
+  others stay as shipped.
+* ``dense``: every non-root node is corrected, tested or not (the ablation: "refit everything
+  on the new pours", warm-started from the shipped networks, the only form a few dozen pours
+  can support).
+
+A correction is, by default, the node's whole network fine-tuned on the retries with a pull
+towards its shipped weights (``core.shift.fine_tune``); the alternative, an affine offset of
+its location or logit, is the cheaper family the design started from. The defaults are issue
+28's frozen design (design try d3 of ``causal_agent.policies.ADAPTIVE_DESIGNS``, chosen on the
+design sequences: benchmarks/PROTOCOL.md).
 
 The planner is ``ExpectedReturnAgent`` (greedy-v2's settings by default) on the corrected
 ensemble, its spill table recomputed when the correction changes.
@@ -30,7 +37,7 @@ import numpy as np
 
 from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.core.model import CausalModel
-from causal_agent.core.shift import shift_test, shifted_model, two_sample_shift_test
+from causal_agent.core.shift import fine_tuned_model, shift_test, shifted_model, two_sample_shift_test
 from causal_agent.expected_return import ExpectedReturnAgent, SpillTable
 from pouring_env.adaptation import PourObservation
 from pouring_env.analysis import wilson_interval
@@ -38,10 +45,17 @@ from pouring_env.params import RV_MAX
 from pouring_env.task import FailedTrial, PolicyInfo, Proposal
 
 Mode = Literal["sparse", "dense"]
+Schedule = Literal["episode", "retry"]
+Correction = Literal["offset", "finetune"]
 NODES = ("RV", "S")
 """The mechanisms that can move (RC, FU, RD are set by the agent: their mechanisms are never used)."""
 ALPHA = 0.01
 """The test's level (``AdaptiveAgent``'s default)."""
+L2 = 0.1
+"""The offsets' penalty (``AdaptiveAgent``'s default), chosen on the design sequences' retries:
+fitted on them, 0.1 gave a lower Brier of P(S | do) on the world's 1,000 val-like pours than 1.0
+at every retry count tried in both kept worlds, and was steadier than 0.01
+(``causal_agent.adaptation_design``; benchmarks/results/adaptation/design-diagnostics.md)."""
 
 
 def pour_rows(
@@ -130,6 +144,14 @@ class AdaptiveAgent:
         alpha: Test level of ``sparse``.
         min_rows: Retries needed before the first test.
         l2: Penalty of the offsets.
+        correction: How a moved node is corrected: an ``offset`` of its location or logit
+            (``l2`` its penalty), or its whole network fine-tuned towards the retries
+            (``finetune``, ``l2sp`` its pull towards the shipped weights). The test is the
+            offset's likelihood ratio either way.
+        l2sp: The fine-tuning's penalty.
+        schedule: When to test and correct: at an episode's first pour (``episode``), or after
+            any retry too (``retry``), so that a retry that spilled where the model expected
+            none can change the episode's next retry.
         growth: Test and refit only when the retries seen have grown by this factor since the
             last time (1.5: after about 3, 5, 8, 12, 18, 27 and 41 retries): the spill table of a
             corrected ensemble costs about 10 s on one core, too much for every episode.
@@ -145,7 +167,10 @@ class AdaptiveAgent:
         mode: Mode = "sparse",
         alpha: float = ALPHA,
         min_rows: int = 3,
-        l2: float = 1.0,
+        l2: float = L2,
+        correction: Correction = "finetune",
+        l2sp: float = 3.0,
+        schedule: Schedule = "episode",
         growth: float = 1.5,
         points: int = 25,
         n_mc: int = 100,
@@ -158,9 +183,18 @@ class AdaptiveAgent:
             raise ValueError(f"alpha must be in (0, 1), got {alpha}")
         self.base = ensemble
         self.mode: Mode = mode
+        if schedule not in ("episode", "retry"):
+            raise ValueError(f"schedule must be 'episode' or 'retry', got {schedule!r}")
+        if correction not in ("offset", "finetune"):
+            raise ValueError(f"correction must be 'offset' or 'finetune', got {correction!r}")
+        if l2 < 0.0 or l2sp < 0.0:
+            raise ValueError(f"l2 and l2sp must be >= 0, got {l2} and {l2sp}")
         if growth < 1.0:
             raise ValueError(f"growth must be >= 1, got {growth}")
         self.alpha, self.min_rows, self.l2, self.growth = alpha, min_rows, l2, growth
+        self.schedule: Schedule = schedule
+        self.correction: Correction = correction
+        self.l2sp = l2sp
         self.points, self.n_mc = points, n_mc
         self.agent_kwargs = {"actual_causation": False, **agent}
         self.name = name or f"adaptive-{mode}"
@@ -173,13 +207,16 @@ class AdaptiveAgent:
 
     # ------------------------------------------------------------------ the hook
     def observe(self, pour: PourObservation) -> None:
-        """Keep a retry's pour; at an episode's first pour, update the model from the retries."""
+        """Keep a retry's pour; at an episode's first pour (and, on the ``retry`` schedule, after
+        a retry), update the model from the retries."""
         if pour.selected:
             self.update(episode=pour.episode)
             return
         p = pour.params
         for node, value in pour_rows([p.rc], [p.fu], [p.rd], [pour.rv], [pour.spilled]).items():
             self.rows[node].append(float(value[0]))
+        if self.schedule == "retry":
+            self.update(episode=pour.episode)
 
     def update(self, episode: int = -1) -> None:
         """Test and correct from the retries seen so far (nothing new: nothing to do)."""
@@ -197,7 +234,12 @@ class AdaptiveAgent:
         if not moved:
             self.planner = ExpectedReturnAgent(self.base, name=self.name, **self.agent_kwargs)
             return
-        members = [shifted_model(m, list(moved), rows, self.l2) for m in self.base.members]
+        members = [
+            shifted_model(m, list(moved), rows, self.l2)
+            if self.correction == "offset"
+            else fine_tuned_model(m, list(moved), rows, self.l2sp)
+            for m in self.base.members
+        ]
         extra = {k: v for k, v in self.base.extra.items() if k != "spill_table"}
         ensemble = ModelEnsemble(members, extra)
         table = SpillTable.compute(ensemble, self.points, self.n_mc)

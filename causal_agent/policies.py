@@ -14,7 +14,8 @@ The grammar, ``kind[-variables][@thresholds][~rows]``:
   n training pours;
 * ``adaptive-v2`` (greedy-v2 whose model follows its world through the ``observe`` hook: the
   moved mechanisms are tested and corrected, ``causal_agent.adaptive``), ``adaptive-v2-dense``
-  (every mechanism corrected: the ablation);
+  (every mechanism corrected: the ablation); ``-d<k>`` after either: design try k of issue 28's
+  design stage (``ADAPTIVE_DESIGNS``; without it, the frozen design);
 * ``causal-rd`` / ``-fu`` / ``-rc`` (the paper's per-variable agent), ``causal-auto``,
   ``causal-joint``, ``greedy-joint``; ``@0.05,0.1``: thresholds (a margin first, then the plain
   one); ``~n``: the model fitted on the first n training pours;
@@ -71,6 +72,15 @@ V2_KINDS: Final = {
 """agent v2 kinds -> (actual_causation, learn)"""
 ADAPTIVE_KINDS: Final = {"adaptive-v2": "sparse", "adaptive-v2-dense": "dense"}
 """greedy-v2 with a model that follows its world (``causal_agent.adaptive``) -> its mode"""
+ADAPTIVE_DESIGNS: Final[dict[str, dict[str, float | str]]] = {
+    "d0": {"l2": 1.0, "schedule": "episode"},
+    "d1": {"l2": 0.1, "schedule": "episode"},
+    "d2": {"l2": 0.1, "schedule": "retry"},
+    "d3": {"l2": 0.1, "schedule": "episode", "correction": "finetune", "l2sp": 3.0},
+    "d4": {"l2": 0.1, "schedule": "retry", "correction": "finetune", "l2sp": 3.0},
+}
+"""The adaptive agents' design tries on issue 28's design sequences (``AdaptiveAgent``
+settings; d0 is the pre-registered agent), kept so that the design results re-run by name."""
 DEFAULT_AGENT: Final = "greedy-v2"
 """The agent the sealed decision rule does not beat (``benchmarks/results/sealed/results.json``,
 ``default_agent``): the default of ``pouring-spill explain``."""
@@ -102,6 +112,8 @@ class PolicySpec:
     """training pours of its model (None: the shipped model)"""
     pessimism: float = 0.0
     rl: RLSpec | None = None
+    design: str | None = None
+    """an adaptive agent's design try (``ADAPTIVE_DESIGNS``; None: the frozen design)"""
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,7 +150,22 @@ def parse_policy_name(name: str) -> PolicySpec:
     rows = int(rows_text) if rows_text else None
     if rows is not None and rows < 2:
         raise ValueError(f"training rows must be >= 2 in {name!r}")
-    if spec in V2_KINDS or spec in ADAPTIVE_KINDS:
+    design = None
+    head, _, tail = spec.rpartition("-")
+    if head in ADAPTIVE_KINDS and tail[:1] == "d" and tail[1:].isdigit():
+        if tail not in ADAPTIVE_DESIGNS:
+            raise ValueError(f"unknown design {tail!r} in {name!r}; valid {sorted(ADAPTIVE_DESIGNS)}")
+        spec, design = head, tail
+    if spec in ADAPTIVE_KINDS:
+        return PolicySpec(
+            name,
+            spec,  # type: ignore[arg-type]
+            PARAM_NAMES,
+            rows=rows,
+            pessimism=float(at) if at else 0.0,
+            design=design,
+        )
+    if spec in V2_KINDS:
         return PolicySpec(name, spec, PARAM_NAMES, rows=rows, pessimism=float(at) if at else 0.0)  # type: ignore[arg-type]
     if spec in ("repeat", "give-up"):
         return PolicySpec(name, spec)  # type: ignore[arg-type]
@@ -262,7 +289,8 @@ def _adaptive(spec: PolicySpec, context: Context) -> RetryPolicy:
 
     ensemble = budget_ensemble(spec.rows, context) if spec.rows else _shipped_ensemble()
     mode = ADAPTIVE_KINDS[spec.kind]
-    return AdaptiveAgent(ensemble, mode=mode, name=spec.name, pessimism=spec.pessimism)  # type: ignore[arg-type]
+    settings = ADAPTIVE_DESIGNS[spec.design] if spec.design else {}
+    return AdaptiveAgent(ensemble, mode=mode, name=spec.name, pessimism=spec.pessimism, **settings)  # type: ignore[arg-type]
 
 
 def _causal(spec: PolicySpec, context: Context) -> RetryPolicy:

@@ -383,7 +383,8 @@ def sequence_pours(out_dir: Path, policy: str, indices: Sequence[int]) -> int:
 def adaptation_markdown(summaries: Mapping[str, Mapping[str, Any]]) -> str:
     """One table of ``adaptation_summary`` results, a row per world and policy: the return of each
     phase, the later phase's difference from the frozen policy and its regret (95% intervals),
-    and the retries poured (``summary["pours"]`` when present)."""
+    and the retries poured (``summary["pours"]`` when present); a policy's difference from
+    itself (the frozen row's, the upper bound's regret) is shown as "-", not as a zero interval."""
 
     def cell(stat: Mapping[str, Any]) -> str:
         return f"{stat['mean']:+.3f} ({stat['ci'][0]:+.3f} to {stat['ci'][1]:+.3f})"
@@ -398,10 +399,11 @@ def adaptation_markdown(summaries: Mapping[str, Mapping[str, Any]]) -> str:
                 "|---|---|---|---|---|---|---|",
             ]
         for name, row in s["policies"].items():
-            regret = cell(row[late]["regret"]) if "regret" in row[late] else "-"
+            regret = cell(row[late]["regret"]) if "regret" in row[late] and name != s["upper"] else "-"
+            minus = cell(row[late]["minus_frozen"]) if name != s["frozen"] else "-"
             pours = s.get("pours", {}).get(name, "-")
             lines.append(
                 f"| {world} | {name} | {cell(row[early]['return'])} | {cell(row[late]['return'])} "
-                f"| {cell(row[late]['minus_frozen'])} | {regret} | {pours} |"
+                f"| {minus} | {regret} | {pours} |"
             )
     return "\n".join(lines) + "\n"

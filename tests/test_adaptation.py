@@ -138,7 +138,7 @@ def test_env_users_call_the_same_hook() -> None:
 
 
 def test_the_summary_splits_phases_pairs_and_measures_regret() -> None:
-    from pouring_env.adaptation import adaptation_summary
+    from pouring_env.adaptation import adaptation_markdown, adaptation_summary
 
     rng = np.random.default_rng(0)
     n_seq, n_ep = 20, 30
@@ -152,6 +152,11 @@ def test_the_summary_splits_phases_pairs_and_measures_regret() -> None:
     assert late["minus_frozen"]["ci"][0] > 0.3 and abs(late["regret"]["mean"]) < 0.02
     assert early["regret"]["mean"] > 0.15 and early["regret"]["ci"][0] > 0  # it learned, later
     assert out["policies"]["upper"]["episodes 11-30"]["regret"]["ci"] == [0.0, 0.0]  # itself
+    rows = {
+        line.split(" | ")[1]: line.split(" | ") for line in adaptation_markdown({"w": out}).splitlines()[2:]
+    }
+    assert rows["frozen"][4] == "-" and rows["upper"][5] == "-"  # no zero-width interval shown
+    assert rows["adaptive"][4].startswith("+0.") and rows["adaptive"][5] != "-"
     with pytest.raises(ValueError, match="same sequences"):
         adaptation_summary({**returns, "short": returns["frozen"][:5]}, "frozen", "upper")
     with pytest.raises(ValueError, match="must be among"):
@@ -192,3 +197,17 @@ def test_policy_names_for_adaptation_parse() -> None:
     assert both.rl is not None and both.rl.online and both.rl.stochastic and both.rl.config == "default"
     assert parse_policy_name("adaptive-v2~2000").rows == 2000
     assert parse_policy_name("adaptive-v2-dense").kind == "adaptive-v2-dense"
+    tried = parse_policy_name("adaptive-v2-dense-d2~100")
+    assert (tried.kind, tried.design, tried.rows) == ("adaptive-v2-dense", "d2", 100)
+    assert parse_policy_name("adaptive-v2").design is None
+    with pytest.raises(ValueError, match="unknown design 'd9'"):
+        parse_policy_name("adaptive-v2-d9")
+
+
+def test_a_design_try_builds_with_its_settings() -> None:
+    from causal_agent.adaptive import AdaptiveAgent
+    from causal_agent.policies import ADAPTIVE_DESIGNS, make_policy
+
+    agent = make_policy("adaptive-v2-dense-d0")
+    assert isinstance(agent, AdaptiveAgent) and agent.mode == "dense"
+    assert (agent.l2, agent.schedule) == (ADAPTIVE_DESIGNS["d0"]["l2"], ADAPTIVE_DESIGNS["d0"]["schedule"])

@@ -3,6 +3,8 @@ mechanism is found and corrected, an unmoved one is left alone."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -92,3 +94,70 @@ def test_the_adaptive_agent_learns_from_retries_only(val_rows: dict[str, np.ndar
     with pytest.raises(ValueError, match="mode must be"):
         AdaptiveAgent(load_shipped_ensemble(), mode="refit")  # type: ignore[arg-type]
     assert dense.name == "adaptive-dense"
+
+
+def test_the_retry_schedule_corrects_within_the_episode(val_rows: dict[str, np.ndarray]) -> None:
+    s = np.maximum(val_rows["S"], (val_rows["RD"] < 1.1).astype(float))  # a world that spills more
+    agents = {
+        sched: AdaptiveAgent(load_shipped_ensemble(), points=5, n_mc=50, min_rows=40, schedule=sched)  # type: ignore[arg-type]
+        for sched in ("episode", "retry")
+    }
+    for agent in agents.values():
+        for k in range(len(s)):  # one long episode of retries, no first pour in between
+            params = PourParams(val_rows["RC"][k], val_rows["FU"][k], val_rows["RD"][k])
+            agent.observe(
+                PourObservation(
+                    params, bool(s[k]), float(val_rows["RV"][k]), 0.0, False, episode=0, attempt=k + 1
+                )
+            )
+    assert agents["episode"].history == [] and agents["episode"].moved == ()
+    retry = agents["retry"]
+    assert retry.moved == ("S",) and [h["retries"] for h in retry.history] == [40, 60]  # growth 1.5
+    with pytest.raises(ValueError, match="schedule must be"):
+        AdaptiveAgent(load_shipped_ensemble(), schedule="always")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="l2 and l2sp must be"):
+        AdaptiveAgent(load_shipped_ensemble(), l2=-1.0)
+
+
+def test_fine_tuning_corrects_the_moved_node_only(val_rows: dict[str, np.ndarray]) -> None:
+    from causal_agent.core.shift import fine_tuned_model
+
+    model = load_shipped_ensemble().members[0]
+    spills_more = {**val_rows, "S": np.maximum(val_rows["S"], (val_rows["RD"] < 1.1).astype(float))}
+    tuned = fine_tuned_model(model, ["S"], spills_more, l2sp=3.0)
+    assert tuned.mechanisms["RV"] is model.mechanisms["RV"]
+    assert all(  # the shipped network is untouched
+        (a == b).all()
+        for a, b in zip(
+            model.mechanisms["S"].net.parameters(),
+            load_shipped_ensemble().members[0].mechanisms["S"].net.parameters(),
+            strict=True,
+        )
+    )
+    do = {"RC": np.array([1.0]), "FU": np.array([0.6]), "RD": np.array([1.0])}
+    before = model.prob("S", do, n_mc=200)[0]
+    assert tuned.prob("S", do, n_mc=200)[0] > before + 0.1
+    stiff = fine_tuned_model(model, ["S"], spills_more, l2sp=1e6)  # pulled back to the shipped weights
+    assert abs(stiff.prob("S", do, n_mc=200)[0] - before) < 0.02
+
+
+def test_design_diagnostics_read_retries_and_correct(tmp_path: Path, val_rows: dict[str, np.ndarray]) -> None:
+    import json
+
+    from causal_agent.adaptation_design import brier, corrected, sequence_retries
+
+    att = [
+        {"rc": 1.0, "fu": 0.6, "rd": 1.0, "rv": 2.5, "spilled": True, "declined": False, "invalid": False},
+        {"rc": 1.2, "fu": 0.5, "rd": 1.3, "rv": 0.4, "spilled": False, "declined": True, "invalid": False},
+    ]
+    path = tmp_path / "sequence-000.json"
+    path.write_text(json.dumps({"episodes": [{"attempts": att}]}))
+    rows = sequence_retries(path)
+    assert list(rows["S"]) == [1.0] and rows["RV"][0] == 2.0  # declined skipped, RV clipped
+    ship = load_shipped_ensemble()
+    spills_more = {**val_rows, "S": np.maximum(val_rows["S"], (val_rows["RD"] < 1.1).astype(float))}
+    do = {k: val_rows[k] for k in ("RC", "FU", "RD")}
+    fitted = corrected(ship, ["S"], spills_more, {"correction": "finetune", "l2sp": 3.0})
+    assert brier(fitted, do, spills_more["S"]) < brier(ship, do, spills_more["S"]) - 0.02
+    with pytest.raises(ValueError, match="correction must be"):
+        corrected(ship, ["S"], spills_more, {"correction": "refit"})

@@ -127,6 +127,49 @@ def two_sample_shift_test(
     return ShiftTest(node, stat, df, float(chi2.sf(stat, df)), len(next(iter(rows.values()))))
 
 
+def fine_tune(
+    mechanism: Mechanism, y: np.ndarray, parents: np.ndarray, l2sp: float = 3.0, steps: int = 200
+) -> Mechanism:
+    """A copy of ``mechanism`` whose whole network is refitted on ``y`` given ``parents``, pulled
+    towards the fitted weights by ``l2sp`` times their squared distance (L2-SP, Li et al. 2018):
+    a correction of any shape, where the offset (``fit_shift``) can only tilt the fitted one."""
+    tuned = copy.deepcopy(mechanism)
+    yt = torch.as_tensor(np.asarray(y, dtype=np.float32))
+    xt = torch.as_tensor(np.asarray(parents, dtype=np.float32).reshape(len(yt), -1))
+    params = list(tuned.net.parameters())
+    start = [p.detach().clone() for p in params]
+    for p in params:
+        p.requires_grad_(True)
+    opt = torch.optim.LBFGS(params, lr=0.5, max_iter=steps, line_search_fn="strong_wolfe")
+
+    def closure() -> torch.Tensor:
+        opt.zero_grad()
+        penalty = sum(((p - q) ** 2).sum() for p, q in zip(params, start, strict=True))
+        loss = -tuned.log_prob(yt, xt).sum() + l2sp * penalty
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    for p in params:
+        p.requires_grad_(False)
+    tuned.eval()
+    return tuned
+
+
+def fine_tuned_model(
+    model: CausalModel, nodes: list[str], rows: Mapping[str, np.ndarray], l2sp: float = 3.0
+) -> CausalModel:
+    """A copy of ``model`` whose ``nodes`` are fine-tuned on ``rows`` (``fine_tune``); the other
+    mechanisms are the original objects, unchanged."""
+    out = copy.copy(model)
+    out.mechanisms = dict(model.mechanisms)
+    out.extra = dict(model.extra)
+    for node in nodes:
+        y, x = _columns(model, node, rows)
+        out.mechanisms[node] = fine_tune(model.mechanisms[node], y, x, l2sp)
+    return out
+
+
 def shifted_model(
     model: CausalModel, nodes: list[str], rows: Mapping[str, np.ndarray], l2: float = 1.0
 ) -> CausalModel:

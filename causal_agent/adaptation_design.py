@@ -1,0 +1,141 @@
+"""The measurements behind issue 28's design choices, made without simulating a pour: how well a
+correction fitted on an adaptive agent's own retries (from its design sequences) predicts the
+world, and how well the planner on it retries.
+
+* ``brier_after_correction``: Brier of P(S | do(RC, FU, RD)) on the world's 1,000 val-like pours
+  (unselected, so every pour counts) of the shipped ensemble corrected on the first n retries of
+  a sequence, for each correction setting.
+* ``planning_surrogate``: the planner's first retry on the world's first val-like spills, scored
+  by the world's fitted ensemble (the upper bound's model, 2,000 train-like pours): its P(S) and
+  its expected reward under the task's reward (reward if clean, minus P(S)). A surrogate, not a return: the
+  design results that count are the design sequences' returns.
+
+Both use design data only (data/worlds/<world>/val and train, design sequences of tag 0).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from causal_agent.adaptive import pour_rows
+from causal_agent.core.ensemble import ModelEnsemble
+from causal_agent.core.shift import fine_tuned_model, shifted_model
+from causal_agent.expected_return import ExpectedReturnAgent, SpillTable
+from pouring_env.dataset import load_dataset
+from pouring_env.suites import spill_scenarios
+from pouring_env.task import FailedTrial
+
+Correction = Mapping[str, Any]
+"""``{"correction": "offset", "l2": x}`` or ``{"correction": "finetune", "l2sp": x}``"""
+
+
+def sequence_retries(path: Path) -> dict[str, np.ndarray]:
+    """The retries of one adaptation sequence file, in the order poured, as model rows."""
+    episodes = json.loads(path.read_text())["episodes"]
+    att = [a for ep in episodes for a in ep["attempts"] if not a["declined"] and not a["invalid"]]
+    return pour_rows(
+        [a["rc"] for a in att],
+        [a["fu"] for a in att],
+        [a["rd"] for a in att],
+        [a["rv"] for a in att],
+        [a["spilled"] for a in att],
+    )
+
+
+def corrected(
+    ensemble: ModelEnsemble, nodes: Sequence[str], rows: Mapping[str, np.ndarray], c: Correction
+) -> ModelEnsemble:
+    """``ensemble`` with ``nodes`` corrected on ``rows`` as ``c`` says (``AdaptiveAgent``'s two
+    corrections)."""
+    if c["correction"] == "offset":
+        members = [shifted_model(m, list(nodes), rows, float(c["l2"])) for m in ensemble.members]
+    elif c["correction"] == "finetune":
+        members = [fine_tuned_model(m, list(nodes), rows, float(c["l2sp"])) for m in ensemble.members]
+    else:
+        raise ValueError(f"correction must be 'offset' or 'finetune', got {c['correction']!r}")
+    return ModelEnsemble(members, {k: v for k, v in ensemble.extra.items() if k != "spill_table"})
+
+
+def _val(world_dir: Path) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    val = load_dataset(world_dir / "val")
+    do = {k.upper(): val[k].to_numpy() for k in ("rc", "fu", "rd")}
+    return do, val["spilled"].to_numpy(dtype=float)
+
+
+def brier(
+    ensemble: ModelEnsemble, do: Mapping[str, np.ndarray], spilled: np.ndarray, n_mc: int = 100
+) -> float:
+    """Brier score of the ensemble's mean P(S | do) against the pours' outcomes."""
+    p = np.mean(ensemble.prob("S", dict(do), n_mc=n_mc), 0)
+    return float(np.mean((p - spilled) ** 2))
+
+
+def brier_after_correction(
+    ensemble: ModelEnsemble,
+    world_dir: Path,
+    nodes: Sequence[str],
+    sequences: Sequence[Path],
+    counts: Sequence[int],
+    corrections: Mapping[str, Correction],
+) -> dict[str, Any]:
+    """Per sequence, retry count (its first n retries; past its end, all) and correction, the
+    Brier on the world's val-like pours; and the uncorrected ensemble's."""
+    do, spilled = _val(world_dir)
+    out: dict[str, Any] = {"uncorrected": brier(ensemble, do, spilled), "sequences": {}}
+    for path in sequences:
+        rows = sequence_retries(path)
+        per: dict[str, dict[str, float]] = {}
+        for n in counts:
+            head = {k: v[:n] for k, v in rows.items()}
+            per[str(min(n, len(rows["S"])))] = {
+                name: brier(corrected(ensemble, nodes, head, c), do, spilled)
+                for name, c in corrections.items()
+            }
+        out["sequences"][path.name] = per
+    return out
+
+
+def planning_surrogate(
+    candidates: Mapping[str, ModelEnsemble], world_dir: Path, surrogate: ModelEnsemble, spills: int = 100
+) -> dict[str, dict[str, float]]:
+    """Each candidate ensemble's planner (greedy-v2's settings) on the world's first ``spills``
+    val-like spills, its first retry scored by ``surrogate`` (module docstring; P(S) over the
+    retries it pours, expected reward over all spills, a declined one earning 0)."""
+    truth = SpillTable.cached(surrogate, 25)
+    scenarios = spill_scenarios(world_dir / "val", spills)
+    out: dict[str, dict[str, float]] = {}
+    for name, ens in candidates.items():
+        table = truth if ens is surrogate else SpillTable.compute(ens, 25, 100)
+        agent = ExpectedReturnAgent(ens, table=table, actual_causation=False)
+        p_spill, value = [], []
+        for sc in scenarios:
+            trial = FailedTrial(
+                rc=sc.params.rc,
+                fu=sc.params.fu,
+                rd=sc.params.rd,
+                rv=sc.rv,
+                spilled=True,
+                spilled_fraction=sc.spilled_fraction,
+                retries_left=5,
+            )
+            prop = agent.propose(trial, np.random.default_rng(0))
+            if prop.params is None:  # it gives up: no pour, no reward
+                value.append(0.0)
+                continue
+            at = {k: np.array([prop.params[k]]) for k in ("rc", "fu", "rd")}
+            p = float(truth.at(at).mean())  # type: ignore[arg-type]
+            change = agent.reward.change(at, {k: float(getattr(sc.params, k)) for k in ("rc", "fu", "rd")})
+            ok = float(np.asarray(agent.reward.if_clean(change)).ravel()[0])
+            p_spill.append(p)
+            value.append(ok - p)  # a spill earns 1 less than the clean pour (``Reward``)
+        out[name] = {
+            "p_spill": float(np.mean(p_spill)) if p_spill else float("nan"),
+            "declined": len(value) - len(p_spill),
+            "expected_reward": float(np.mean(value)),
+        }
+    return out
