@@ -4,19 +4,21 @@ instance that may learn through the ``observe`` hook (``pouring_env.adaptation``
 numbers across policies; bootstrap over sequences.
 
 Policies: the frozen shipped agent (greedy-v2), the adaptive agent (adaptive-v2) and its ablation
-(adaptive-v2-dense), BFS on the shipped model, the best RL policy of issue 27 (frozen) when its
-run exists, and the upper bound: greedy-v2 fitted on 2,000 of the world's own pours.
+(adaptive-v2-dense), BFS on the shipped model, the best RL policy of issue 27 frozen and
+fine-tuned online (the final stage adds them by the pre-registered rule), and the upper bound:
+greedy-v2 fitted on 2,000 of the world's own pours.
 
 Resumable: a finished sequence is a file; the same command continues. ``--stage design`` runs
 the design sequences (tag 0), ``--stage final`` the final ones (tag 1), on the same pools.
 
-Run: ``python -m benchmarks.adaptation --stage design --sequences 20 --workers 2``
+Run: ``python -m benchmarks.adaptation --stage final --workers 2`` (after issue 27's search;
+the design stage: ``--stage design --sequences 5 --policies ...``, benchmarks/PROTOCOL.md).
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import Any, Literal
@@ -48,8 +50,10 @@ class Args:
     """default: the worlds kept by benchmarks/results/worlds/shift.json"""
     policies: tuple[str, ...] = (DEFAULT_AGENT, "adaptive-v2", "adaptive-v2-dense", "bfs-rc+fu+rd", UPPER)
     rl: tuple[str, ...] = ()
-    """RL policy names to add, loaded from --rl-dir: the frozen row and the online one (e.g.
-    rl-sac-sb3-s0@2000 rl-sac-sb3-s0-online@2000)"""
+    """RL policy names to add, loaded from --rl-dir (e.g. rl-sac-sb3-s0@2000
+    rl-sac-sb3-s0-online@2000); the final stage without them adds the pre-registered two
+    (``causal_agent.rl_search.adaptation_rl_rows``), and refuses to start before issue 27's
+    search has finished"""
     rl_dir: Path = Path("benchmarks/results/rl-v3")
     sequences: int = 20
     episodes: int = 30
@@ -96,6 +100,11 @@ def main(args: Args) -> dict[str, Any]:
     worlds = args.worlds or kept_worlds(args.shift)
     reference = json.loads(args.shift.read_text())["worlds"] if args.shift.exists() else {}
     tag = 0 if args.stage == "design" else 1
+    if args.stage == "final" and not args.rl:
+        from causal_agent.rl_search import adaptation_rl_rows
+
+        args = replace(args, rl=adaptation_rl_rows(args.rl_dir))
+        print(f"RL rows (pre-registered): {', '.join(args.rl)}")
     summaries: dict[str, Any] = {}
     for w in worlds:
         world = get_world(w)

@@ -231,6 +231,32 @@ def evaluated_snapshots(out_dir: Path = V1_RL_DIR) -> tuple[dict[str, tuple[str,
     return names, records
 
 
+def adaptation_rl_rows(out_dir: Path = V1_RL_DIR) -> tuple[str, str]:
+    """Issue 28's pre-registered RL rows (``benchmarks/PROTOCOL.md``, amendment of 2026-12-18):
+    the frozen one, the best snapshot available by issue 27's rules (the seeds stage's better
+    algorithm, seed 0 at 10,000 steps, once that stage has finished; else the search's best set,
+    the higher mean return of the two chosen, at 2,000), and the online one, the same choice
+    among SAC runs (online fine-tuning needs a replay buffer).
+
+    Raises:
+        FileNotFoundError: the search stage has not finished (``search.json``).
+    """
+    if not (out_dir / "search.json").exists():
+        raise FileNotFoundError(
+            "the RL rows wait for issue 27's search: python -m benchmarks.rl_search --stage search"
+        )
+    search = json.loads((out_dir / "search.json").read_text())
+    chosen: dict[str, str] = search["chosen"]
+    if (out_dir / "seeds.json").exists():
+        best, steps = json.loads((out_dir / "seeds.json").read_text())["better"], SEEDS_STEPS
+    else:
+        score = {a: search["candidates"][a][c]["mean_return"] for a, c in chosen.items()}
+        best, steps = max(score, key=lambda a: score[a]), SEARCH_STEPS
+    frozen = f"{policy_name(best, 0, chosen[best])}@{steps}"
+    online = f"{policy_name('sac', 0, chosen['sac'])}-online@{steps}"
+    return frozen, online
+
+
 SEALED_SUITE: Final = "sealed-v2"
 
 

@@ -163,3 +163,22 @@ def test_the_sealed_rows_are_the_pre_registered_snapshots(tmp_path: Path) -> Non
         *(f"rl-sac-utd4-s{s}@10000" for s in (0, 1, 2)),
         "rl-sac-utd4-s0@25000",
     ]
+
+
+def test_the_adaptation_rl_rows_follow_the_pre_registered_rule(tmp_path: Path) -> None:
+    from causal_agent.policies import parse_policy_name
+    from causal_agent.rl_search import adaptation_rl_rows
+
+    with pytest.raises(FileNotFoundError, match="wait for issue 27's search"):
+        adaptation_rl_rows(tmp_path)
+    search = {
+        "chosen": {"ppo": "sb3", "sac": "prev"},
+        "candidates": {"ppo": {"sb3": {"mean_return": 0.26}}, "sac": {"prev": {"mean_return": 0.23}}},
+    }
+    (tmp_path / "search.json").write_text(json.dumps(search))
+    frozen, online = adaptation_rl_rows(tmp_path)  # the search's best set at 2,000; online: SAC's
+    assert (frozen, online) == ("rl-ppo-sb3-s0@2000", "rl-sac-prev-s0-online@2000")
+    spec = parse_policy_name(online)
+    assert spec.rl is not None and spec.rl.online and spec.rl.snapshot == 2000
+    (tmp_path / "seeds.json").write_text(json.dumps({"better": "sac"}))  # the seeds stage decides
+    assert adaptation_rl_rows(tmp_path) == ("rl-sac-prev-s0@10000", "rl-sac-prev-s0-online@10000")
