@@ -305,8 +305,10 @@ def sealed_rows(out_dir: Path, records: Path, workers: int = 2) -> dict[str, Any
 
 
 def progress_table(out_dir: Path = V1_RL_DIR) -> str:
-    """Every run under ``out_dir``: retry steps, pours, wall time, and the val-design returns of
-    its evaluated snapshots (what has finished, at any moment)."""
+    """Every run under ``out_dir``: retry steps, pours, wall and CPU time of its training, and the
+    val-design returns of its evaluated snapshots (what has finished, at any moment). Wall time
+    counts any time the machine paused or shared the run; CPU time (runs started since it was
+    recorded, "-" before) does not."""
     names, records = evaluated_snapshots(out_dir)
     returns: dict[str, list[str]] = {}
     if names:
@@ -317,10 +319,16 @@ def progress_table(out_dir: Path = V1_RL_DIR) -> str:
             by_name.setdefault(ep.policy, []).append(ep.episode_return)
         for name, (run, steps) in names.items():
             returns.setdefault(run, []).append(f"{steps}: {sum(by_name[name]) / len(by_name[name]):+.3f}")
-    lines = ["| run | retry steps | pours | wall (h) | val-design return at |", "|---|---|---|---|---|"]
+    lines = [
+        "| run | retry steps | pours | training wall (h) | training CPU (h) | val-design return at |",
+        "|---|---|---|---|---|---|",
+    ]
     for state_path in sorted(out_dir.glob("*/state.json")):
         s = json.loads(state_path.read_text())
         run = state_path.parent.name
         evaluated = ", ".join(returns.get(run, [])) or "-"
-        lines.append(f"| {run} | {s['steps']} | {s['pours']} | {s['wall_s'] / 3600:.2f} | {evaluated} |")
+        cpu = f"{s['cpu_s'] / 3600:.2f}" if "cpu_s" in s else "-"
+        lines.append(
+            f"| {run} | {s['steps']} | {s['pours']} | {s['wall_s'] / 3600:.2f} | {cpu} | {evaluated} |"
+        )
     return "\n".join(lines) + "\n"

@@ -207,7 +207,7 @@ def train(run: Run, progress: bool = True) -> dict[str, Any]:
     fresh = not state_path.exists()
     state: dict[str, Any] = (
         {"algo": run.algo, "config": run.config, "env": ENV_ID, "steps": 0, "pours": 0, "episodes": 0,
-         "wall_s": 0.0, "chunks": 0, "n_envs": run.n_envs, "hyperparameters": run.kwargs(),
+         "wall_s": 0.0, "cpu_s": 0.0, "chunks": 0, "n_envs": run.n_envs, "hyperparameters": run.kwargs(),
          "reward": {"change_cost": TASK_REWARD.change_cost, "pour_cost": TASK_REWARD.pour_cost},
          "bank": {"dataset": run.scenarios, "spills": len(ScenarioBank.from_dataset(run.scenarios)),
                   "pours": bank_pours(run.scenarios)}}
@@ -247,7 +247,7 @@ def train(run: Run, progress: bool = True) -> dict[str, Any]:
             start_chunk(model, run.seed, state["chunks"])
             pours_before = sum(venv.get_attr("pour_count"))
             log = EpisodeLog(bar)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             steps = min(run.chunk, run.steps - state["steps"])
             model.learn(total_timesteps=steps, reset_num_timesteps=False, callback=log, progress_bar=False)
             eps = log.episodes
@@ -255,6 +255,9 @@ def train(run: Run, progress: bool = True) -> dict[str, Any]:
             state["steps"] = int(model.num_timesteps)
             state["episodes"] += len(eps)
             state["wall_s"] += time.perf_counter() - t0
+            if "cpu_s" in state:  # this process's CPU time (with one env, the pours too), which a
+                # paused or shared machine does not inflate; absent in runs started without it
+                state["cpu_s"] += time.process_time() - c0
             state["chunks"] += 1
             state["run"] = {k: str(v) for k, v in asdict(run).items() if k != "hyperparameters"}
             line = {
@@ -266,6 +269,7 @@ def train(run: Run, progress: bool = True) -> dict[str, Any]:
                 "mean_return": float(np.mean([e["return"] for e in eps])) if eps else None,
                 "mean_length": float(np.mean([e["length"] for e in eps])) if eps else None,
                 "wall_s": state["wall_s"],
+                "cpu_s": state.get("cpu_s"),
             }
             _save(model, algo_dir, state)
             _keep_snapshots(algo_dir, state, run.snapshots)

@@ -37,6 +37,7 @@ def test_a_run_counts_retry_steps_as_pours_continues_and_loads(tmp_path: Path) -
     assert state["steps"] == state["pours"] == 2 and state["chunks"] == 1
     assert state["bank"] == {"dataset": "train", "spills": 2574, "pours": 6000}
     assert state["reward"] == {"change_cost": 0.5, "pour_cost": 0.1}
+    assert 0 < state["cpu_s"] and state["wall_s"] > 0  # both clocks recorded
     more = train(_run(tmp_path, 4), progress=False)  # continues, its replay buffer with it
     assert more["steps"] == more["pours"] == 4 and more["chunks"] == 2
     lines = (tmp_path / "sac-sb3-s0" / "progress.jsonl").read_text().splitlines()
@@ -89,7 +90,9 @@ def test_a_run_is_the_same_whether_interrupted_or_not(
     read = [
         (tmp_path / d / "sac-sb3-s0" / "progress.jsonl").read_text().splitlines() for d in ("once", "twice")
     ]
-    strip = [[{k: v for k, v in json.loads(x).items() if k != "wall_s"} for x in r] for r in read]
+    strip = [
+        [{k: v for k, v in json.loads(x).items() if k not in ("wall_s", "cpu_s")} for x in r] for r in read
+    ]
     assert strip[0] == strip[1]  # the same episodes, chunk by chunk
 
 
