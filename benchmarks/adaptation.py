@@ -30,6 +30,7 @@ from causal_agent.adaptive import moved_markdown, moved_shares
 from causal_agent.policies import DEFAULT_AGENT, Context, make_policy
 from causal_agent.world_shift import TRAIN_POURS, world_dir
 from pouring_env.adaptation import (
+    EARLY,
     adaptation_markdown,
     adaptation_summary,
     read_history,
@@ -97,6 +98,11 @@ def plot(summaries: dict[str, Any], path: Path) -> None:
 
 
 def main(args: Args) -> dict[str, Any]:
+    if args.episodes <= EARLY or args.sequences < 1:
+        raise ValueError(
+            f"--episodes must be > {EARLY} (the first phase is episodes 1-{EARLY}) and --sequences >= 1, "
+            f"got {args.episodes} and {args.sequences}"
+        )
     worlds = args.worlds or kept_worlds(args.shift)
     reference = json.loads(args.shift.read_text())["worlds"] if args.shift.exists() else {}
     tag = 0 if args.stage == "design" else 1

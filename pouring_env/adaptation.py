@@ -107,6 +107,10 @@ def observe(policy: object, pour: PourObservation) -> bool:
     return True
 
 
+EARLY: Final = 10
+"""The protocol's first phase: episodes 1-10 (``adaptation_summary``); 11-30 is the target's."""
+
+
 def draw_sequence(pool: Sequence[Scenario], index: int, n_episodes: int, tag: int = 0) -> list[Scenario]:
     """Sequence ``index``'s scenarios: ``n_episodes`` of ``pool`` without replacement, in order,
     from ``stream(index, tag, SEQUENCE_TAG)`` (``tag`` keeps design and final sequences apart).
@@ -309,7 +313,7 @@ def adaptation_summary(
     returns: Mapping[str, Sequence[Sequence[float]]],
     frozen: str,
     upper: str | None,
-    early: int = 10,
+    early: int = EARLY,
     resamples: int = 10_000,
     seed: int = 0,
 ) -> dict[str, Any]:
