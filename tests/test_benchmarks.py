@@ -324,3 +324,14 @@ def test_rl_throughput_counts_pours_per_env_step(tmp_path: Path) -> None:
     assert json.loads((tmp_path / "t.json").read_text())["rows"].keys() == set(configs)
     with pytest.raises(ValueError, match="configs must be among"):
         rl_throughput.main(rl_throughput.Args(configs=("v2",), out=tmp_path / "x.json"))
+
+
+def test_adaptation_benchmark_checks_its_arguments_before_simulating(tmp_path: Path) -> None:
+    from benchmarks import adaptation
+
+    with pytest.raises(ValueError, match="--episodes must be > 10"):
+        adaptation.main(adaptation.Args(episodes=10, out=tmp_path))
+    # the final stage waits for issue 27's search, whose choice it needs
+    with pytest.raises(FileNotFoundError, match="wait for issue 27's search"):
+        adaptation.main(adaptation.Args(stage="final", rl_dir=tmp_path, out=tmp_path))
+    assert list(tmp_path.iterdir()) == []  # nothing written
