@@ -98,9 +98,10 @@ def plot(summaries: dict[str, Any], path: Path) -> None:
 
 
 def main(args: Args) -> dict[str, Any]:
-    if args.episodes <= EARLY or args.sequences < 1:
+    if args.episodes <= EARLY or args.sequences < 2:
         raise ValueError(
-            f"--episodes must be > {EARLY} (the first phase is episodes 1-{EARLY}) and --sequences >= 1, "
+            f"--episodes must be > {EARLY} (the first phase is episodes 1-{EARLY}) and --sequences >= 2 "
+            "(the intervals are over sequences), "
             f"got {args.episodes} and {args.sequences}"
         )
     worlds = args.worlds or kept_worlds(args.shift)

@@ -327,8 +327,8 @@ def adaptation_summary(
             same order, for every policy: ``run_sequences``).
 
     Raises:
-        ValueError: policies ran different numbers of sequences or episodes, or ``frozen`` /
-            ``upper`` is missing.
+        ValueError: policies ran different numbers of sequences or episodes, fewer than 2
+            sequences, or ``frozen`` / ``upper`` is missing.
     """
     arrays = {name: np.asarray(r, dtype=float) for name, r in returns.items()}
     shapes = {a.shape for a in arrays.values()}
@@ -338,6 +338,8 @@ def adaptation_summary(
         if name is not None and name not in arrays:
             raise ValueError(f"{name!r} must be among the policies {sorted(arrays)}")
     n_seq, n_ep = next(iter(shapes))
+    if n_seq < 2:
+        raise ValueError(f"an interval over sequences needs >= 2 sequences, got {n_seq}")
     if not 1 <= early < n_ep:
         raise ValueError(f"early must be in [1, {n_ep - 1}], got {early}")
     idx = np.random.default_rng(seed).integers(0, n_seq, size=(resamples, n_seq))

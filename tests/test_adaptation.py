@@ -161,6 +161,8 @@ def test_the_summary_splits_phases_pairs_and_measures_regret() -> None:
         adaptation_summary({**returns, "short": returns["frozen"][:5]}, "frozen", "upper")
     with pytest.raises(ValueError, match="must be among"):
         adaptation_summary(returns, "frozen", "oracle")
+    with pytest.raises(ValueError, match=">= 2 sequences"):
+        adaptation_summary({k: v[:1] for k, v in returns.items()}, "frozen", "upper")
 
 
 def test_an_rl_agent_fine_tunes_online_on_its_sequence() -> None:
