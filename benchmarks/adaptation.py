@@ -35,6 +35,7 @@ from pouring_env.adaptation import (
     adaptation_summary,
     read_history,
     run_sequences,
+    sequence_calibration,
     sequence_path,
     sequence_pours,
 )
@@ -140,6 +141,7 @@ def main(args: Args) -> dict[str, Any]:
         )
         summary = adaptation_summary(returns, DEFAULT_AGENT, UPPER if UPPER in names else None)
         summary["pours"] = {n: sequence_pours(out, n, indices) for n in names}
+        summary["calibration"] = {n: sequence_calibration(out, n, indices) for n in names}
         histories = {n: [read_history(sequence_path(out, n, i)) for i in indices] for n in names}
         summary["moved"] = {
             n: moved_shares([h or [] for h in hs])

@@ -45,7 +45,7 @@ from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.expected_return import SHIPPED_ENSEMBLE_PATH, ExpectedReturnAgent
 from causal_agent.policies import Context, make_policy
 from causal_agent.pouring import NODE, POURING_VARIABLES, paper_dag, to_model_frame
-from pouring_env.analysis import analyse, wilson_interval
+from pouring_env.analysis import analyse, calibration_scores
 from pouring_env.dataset import load_dataset
 from pouring_env.evaluation import Episode, decision_calibration, outcomes, run_episodes, spill_scenarios
 from pouring_env.params import PARAM_NAMES
@@ -196,33 +196,6 @@ def episodes(
 
 
 # ---------------------------------------------------------------------- calibration
-def _calibration_scores(p: np.ndarray, y: np.ndarray, bins: int = 10) -> dict[str, Any]:
-    p = np.clip(p, 1e-6, 1 - 1e-6)
-    edges = np.linspace(0, 1, bins + 1)
-    idx = np.clip(np.digitize(p, edges) - 1, 0, bins - 1)
-    ece, curve = 0.0, []
-    for b in range(bins):
-        m = idx == b
-        if m.any():
-            ece += m.mean() * abs(p[m].mean() - y[m].mean())
-            k = int(y[m].sum())
-            curve.append(
-                {
-                    "bin": [float(edges[b]), float(edges[b + 1])],
-                    "n": int(m.sum()),
-                    "predicted": float(p[m].mean()),
-                    "observed": float(y[m].mean()),
-                    "ci": wilson_interval(k, int(m.sum())),
-                }
-            )
-    return {
-        "brier": float(np.mean((p - y) ** 2)),
-        "ece": float(ece),
-        "log_loss": float(-np.mean(y * np.log(p) + (1 - y) * np.log(1 - p))),
-        "reliability": curve,
-    }
-
-
 def calibration(
     sizes: tuple[int, ...] = (1, 2, 4, 8, 16), n_mc: int = 400, out_dir: Path = OUT
 ) -> dict[str, Any]:
@@ -242,13 +215,13 @@ def calibration(
     train = to_model_frame(load_dataset(Path("data/train")).sort_values("trial"))
     big = ModelEnsemble.fit(paper_dag(), POURING_VARIABLES, train, members=max(sizes), seed=0)
     members = big.prob("S", do, n_mc)
-    scores = {"single model (shipped)": _calibration_scores(single, y)}
+    scores = {"single model (shipped)": calibration_scores(single, y)}
     for m in sizes:
-        scores[f"ensemble of {m}"] = _calibration_scores(members[:m].mean(0), y)
+        scores[f"ensemble of {m}"] = calibration_scores(members[:m].mean(0), y)
     # the same size without resampling: every member on all rows, differing by initialization
     full = ModelEnsemble.fit(paper_dag(), POURING_VARIABLES, train, members=8, seed=0, bootstrap=False)
     full_p = full.prob("S", do, n_mc)
-    scores["8 members, no bootstrap"] = _calibration_scores(full_p.mean(0), y)
+    scores["8 members, no bootstrap"] = calibration_scores(full_p.mean(0), y)
     # the shipped file's members are the first 8 of this fit (same seeds and resamples)
     shipped = ModelEnsemble.load(SHIPPED_ENSEMBLE_PATH, POURING_VARIABLES)
     same = len(shipped) <= len(big) and np.allclose(

@@ -26,6 +26,7 @@ from causal_agent.adaptive import pour_rows
 from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.core.shift import fine_tuned_model, shifted_model
 from causal_agent.expected_return import ExpectedReturnAgent, SpillTable
+from pouring_env.analysis import calibration_scores
 from pouring_env.dataset import load_dataset
 from pouring_env.suites import spill_scenarios
 from pouring_env.task import FailedTrial
@@ -70,9 +71,10 @@ def _val(world_dir: Path) -> tuple[dict[str, np.ndarray], np.ndarray]:
 def brier(
     ensemble: ModelEnsemble, do: Mapping[str, np.ndarray], spilled: np.ndarray, n_mc: int = 100
 ) -> float:
-    """Brier score of the ensemble's mean P(S | do) against the pours' outcomes."""
+    """Brier score (``pouring_env.analysis.calibration_scores``) of the ensemble's mean P(S | do)
+    against the pours' outcomes."""
     p = np.mean(ensemble.prob("S", dict(do), n_mc=n_mc), 0)
-    return float(np.mean((p - spilled) ** 2))
+    return float(calibration_scores(p, spilled)["brier"])
 
 
 def brier_after_correction(

@@ -36,7 +36,13 @@ from typing import Any, Final, Protocol, runtime_checkable
 import numpy as np
 from tqdm.auto import tqdm
 
-from pouring_env.evaluation import Episode, run_attempts, run_episodes, start_episode
+from pouring_env.evaluation import (
+    Episode,
+    predicted_against_observed,
+    run_attempts,
+    run_episodes,
+    start_episode,
+)
 from pouring_env.params import PourParams
 from pouring_env.records import AttemptRecord
 from pouring_env.seeding import stream
@@ -386,11 +392,29 @@ def sequence_pours(out_dir: Path, policy: str, indices: Sequence[int]) -> int:
     )
 
 
+def sequence_calibration(
+    out_dir: Path, policy: str, indices: Sequence[int], first: int = EARLY
+) -> dict[str, Any] | None:
+    """``policy``'s own predicted spill at the retries it poured in episodes ``first`` + 1 on of
+    its finished sequences, against their outcomes (``evaluation.predicted_against_observed``;
+    None: it predicts nothing, e.g. RL)."""
+    pours = [
+        a
+        for i in indices
+        for e in read_sequence(sequence_path(out_dir, policy, i))[first:]
+        for a in e["attempts"]
+        if not a["declined"] and not a["invalid"] and a.get("predicted_spill") is not None
+    ]
+    return predicted_against_observed([a["predicted_spill"] for a in pours], [a["spilled"] for a in pours])
+
+
 def adaptation_markdown(summaries: Mapping[str, Mapping[str, Any]]) -> str:
     """One table of ``adaptation_summary`` results, a row per world and policy: the return of each
     phase, the later phase's difference from the frozen policy and its regret (95% intervals),
-    and the retries poured (``summary["pours"]`` when present); a policy's difference from
-    itself (the frozen row's, the upper bound's regret) is shown as "-", not as a zero interval."""
+    the retries poured (``summary["pours"]`` when present) and, with ``summary["calibration"]``
+    (``sequence_calibration``), the later phase's predicted spill against the observed. A
+    policy's difference from itself (the frozen row's, the upper bound's regret) is shown as
+    "-", not as a zero interval."""
 
     def cell(stat: Mapping[str, Any]) -> str:
         return f"{stat['mean']:+.3f} ({stat['ci'][0]:+.3f} to {stat['ci'][1]:+.3f})"
@@ -401,15 +425,22 @@ def adaptation_markdown(summaries: Mapping[str, Mapping[str, Any]]) -> str:
         if not lines:
             lines += [
                 f"| world | policy | return, {early} | return, {late} | minus {s['frozen']}, {late} "
-                f"| regret, {late} | retries poured |",
-                "|---|---|---|---|---|---|---|",
+                f"| regret, {late} | retries poured | own P(S) predicted / spilled (95% CI), {late} |",
+                "|---|---|---|---|---|---|---|---|",
             ]
         for name, row in s["policies"].items():
             regret = cell(row[late]["regret"]) if "regret" in row[late] and name != s["upper"] else "-"
             minus = cell(row[late]["minus_frozen"]) if name != s["frozen"] else "-"
             pours = s.get("pours", {}).get(name, "-")
+            cal = s.get("calibration", {}).get(name)
+            own = (
+                f"{cal['mean_predicted']:.2f} / {cal['observed']['rate']:.2f} "
+                f"({cal['observed']['ci'][0]:.2f}-{cal['observed']['ci'][1]:.2f})"
+                if cal
+                else "-"
+            )
             lines.append(
                 f"| {world} | {name} | {cell(row[early]['return'])} | {cell(row[late]['return'])} "
-                f"| {minus} | {regret} | {pours} |"
+                f"| {minus} | {regret} | {pours} | {own} |"
             )
     return "\n".join(lines) + "\n"

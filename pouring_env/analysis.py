@@ -79,6 +79,39 @@ SPILL_CURVE_BINS: Final[dict[str, list[float]]] = {
 worlds' shift curves."""
 
 
+def calibration_scores(p: np.ndarray, y: np.ndarray, bins: int = 10) -> dict[str, Any]:
+    """How well predicted probabilities ``p`` match binary outcomes ``y``: the Brier score, the
+    expected calibration error over ``bins`` equal-width bins, the log loss (``p`` clipped to
+    [1e-6, 1 - 1e-6]) and the reliability curve (per bin: its pours, mean prediction, observed
+    rate with a Wilson interval). The one definition of these metrics in the package."""
+    p = np.asarray(p, dtype=float)
+    y = np.asarray(y, dtype=float)
+    p = np.clip(p, 1e-6, 1 - 1e-6)
+    edges = np.linspace(0, 1, bins + 1)
+    idx = np.clip(np.digitize(p, edges) - 1, 0, bins - 1)
+    ece, curve = 0.0, []
+    for b in range(bins):
+        m = idx == b
+        if m.any():
+            ece += m.mean() * abs(p[m].mean() - y[m].mean())
+            k = int(y[m].sum())
+            curve.append(
+                {
+                    "bin": [float(edges[b]), float(edges[b + 1])],
+                    "n": int(m.sum()),
+                    "predicted": float(p[m].mean()),
+                    "observed": float(y[m].mean()),
+                    "ci": wilson_interval(k, int(m.sum())),
+                }
+            )
+    return {
+        "brier": float(np.mean((p - y) ** 2)),
+        "ece": float(ece),
+        "log_loss": float(-np.mean(y * np.log(p) + (1 - y) * np.log(1 - p))),
+        "reliability": curve,
+    }
+
+
 def bin_masks(values: np.ndarray, edges: Sequence[float]) -> Iterator[tuple[str, np.ndarray]]:
     """Each bin of ``edges`` as its label and the mask of ``values`` inside it (bins closed on the
     left, the last one on both sides)."""

@@ -341,26 +341,28 @@ def run_attempts(
     return list(episodes.values())
 
 
+def predicted_against_observed(predicted: Sequence[float], spilled: Sequence[bool]) -> dict[str, Any] | None:
+    """A policy's predicted spill probabilities at the pours it chose, against whether they
+    spilled: their mean, and the observed rate with its Wilson interval (None: no pour)."""
+    n = len(predicted)
+    if n != len(spilled):
+        raise ValueError(f"predicted and spilled must have the same length, got {n} and {len(spilled)}")
+    if not n:
+        return None
+    k = int(sum(bool(x) for x in spilled))
+    return {
+        "pours": n,
+        "mean_predicted": float(np.mean(predicted)),
+        "observed": {"rate": k / n, "successes": k, "n": n, "trials": n, "ci": wilson_interval(k, n)},
+    }
+
+
 def decision_calibration(episodes: Iterable[Episode]) -> dict[str, Any] | None:
     """A policy's own predicted spill probability at the retries it chose, against the spills
     observed there (a model is optimistic where its decisions put it: the optimizer's curse);
-    None when it predicts nothing."""
+    None when it predicts nothing (``predicted_against_observed``)."""
     pours = [a for ep in episodes for a in ep.attempts if not a.declined and a.predicted_spill is not None]
-    if not pours:
-        return None
-    spilled = sum(not a.clean for a in pours)
-    n = len(pours)
-    return {
-        "pours": n,
-        "mean_predicted": float(np.mean([a.predicted_spill for a in pours])),
-        "observed": {
-            "rate": spilled / n,
-            "successes": spilled,
-            "n": n,
-            "trials": n,
-            "ci": wilson_interval(spilled, n),
-        },
-    }
+    return predicted_against_observed([a.predicted_spill for a in pours], [not a.clean for a in pours])  # type: ignore[misc]
 
 
 def outcomes(episodes: Iterable[Episode]) -> pd.DataFrame:

@@ -213,3 +213,30 @@ def test_a_design_try_builds_with_its_settings() -> None:
     agent = make_policy("adaptive-v2-dense-d0")
     assert isinstance(agent, AdaptiveAgent) and agent.mode == "dense"
     assert (agent.l2, agent.schedule) == (ADAPTIVE_DESIGNS["d0"]["l2"], ADAPTIVE_DESIGNS["d0"]["schedule"])
+
+
+def test_a_policys_own_predictions_are_checked_against_its_pours(tmp_path: Path) -> None:
+    import json
+
+    from pouring_env.adaptation import sequence_calibration
+    from pouring_env.evaluation import predicted_against_observed
+
+    assert predicted_against_observed([], []) is None
+    with pytest.raises(ValueError, match="same length"):
+        predicted_against_observed([0.1], [])
+
+    def attempt(p: float | None, spilled: bool, declined: bool = False) -> dict[str, object]:
+        return {"predicted_spill": p, "spilled": spilled, "declined": declined, "invalid": False}
+
+    early = {"attempts": [attempt(0.9, True)] * 3}  # episodes 1-2 are not counted
+    late = {
+        "attempts": [attempt(0.2, True), attempt(0.2, False), attempt(None, True), attempt(0.5, False, True)]
+    }
+    path = sequence_path(tmp_path, "p", 0)
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps({"episodes": [early, early, late, late]}))
+    cal = sequence_calibration(tmp_path, "p", [0], first=2)
+    assert cal is not None and cal["pours"] == 4 and cal["mean_predicted"] == pytest.approx(0.2)
+    assert (
+        cal["observed"]["rate"] == 0.5 and 0 < cal["observed"]["ci"][0] < 0.5 < cal["observed"]["ci"][1] < 1
+    )

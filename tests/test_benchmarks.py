@@ -133,12 +133,12 @@ def test_agent_v2_episodes_quick_and_resumed(tmp_path: Path) -> None:
 
 
 def test_calibration_scores_of_perfect_and_biased_predictions() -> None:
-    from benchmarks.agent_v2 import _calibration_scores
+    from pouring_env.analysis import calibration_scores
 
     rng = np.random.default_rng(0)
     p = rng.uniform(size=20000)
     y = (rng.uniform(size=p.size) < p).astype(float)
-    good, biased = _calibration_scores(p, y), _calibration_scores(np.clip(p + 0.2, 0, 1), y)
+    good, biased = calibration_scores(p, y), calibration_scores(np.clip(p + 0.2, 0, 1), y)
     assert good["ece"] < 0.02 < 0.1 < biased["ece"]
     assert good["brier"] < biased["brier"] and good["log_loss"] < biased["log_loss"]
     assert sum(b["n"] for b in good["reliability"]) == p.size
