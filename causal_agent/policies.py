@@ -81,6 +81,9 @@ ADAPTIVE_DESIGNS: Final[dict[str, dict[str, float | str]]] = {
 }
 """The adaptive agents' design tries on issue 28's design sequences (``AdaptiveAgent``
 settings; d0 is the pre-registered agent), kept so that the design results re-run by name."""
+FROZEN_DESIGN: Final = "d3"
+"""The try frozen for the final stage (benchmarks/PROTOCOL.md): ``adaptive-v2`` without a
+suffix, ``AdaptiveAgent``'s defaults."""
 DEFAULT_AGENT: Final = "greedy-v2"
 """The agent the sealed decision rule does not beat (``benchmarks/results/sealed/results.json``,
 ``default_agent``): the default of ``pouring-spill explain``."""

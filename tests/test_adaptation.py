@@ -240,3 +240,14 @@ def test_a_policys_own_predictions_are_checked_against_its_pours(tmp_path: Path)
     assert (
         cal["observed"]["rate"] == 0.5 and 0 < cal["observed"]["ci"][0] < 0.5 < cal["observed"]["ci"][1] < 1
     )
+
+
+def test_the_plain_adaptive_agent_is_the_frozen_design() -> None:
+    from causal_agent.adaptive import AdaptiveAgent
+    from causal_agent.policies import ADAPTIVE_DESIGNS, FROZEN_DESIGN, make_policy
+
+    plain, tried = make_policy("adaptive-v2"), make_policy(f"adaptive-v2-{FROZEN_DESIGN}")
+    assert isinstance(plain, AdaptiveAgent) and isinstance(tried, AdaptiveAgent)
+    for key in ADAPTIVE_DESIGNS[FROZEN_DESIGN]:
+        assert getattr(plain, key) == getattr(tried, key)
+    assert make_policy("adaptive-v2-dense").correction == plain.correction  # type: ignore[attr-defined]
