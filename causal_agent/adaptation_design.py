@@ -15,21 +15,21 @@ Both use design data only (data/worlds/<world>/val and train, design sequences o
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from causal_agent.adaptive import pour_rows
+from causal_agent.adaptive import corrected_ensemble, pour_rows
 from causal_agent.core.ensemble import ModelEnsemble
-from causal_agent.core.shift import fine_tuned_model, shifted_model
 from causal_agent.expected_return import ExpectedReturnAgent, SpillTable
+from pouring_env.adaptation import read_sequence
 from pouring_env.analysis import calibration_scores
 from pouring_env.dataset import load_dataset
+from pouring_env.evaluation import start_episode
 from pouring_env.suites import spill_scenarios
-from pouring_env.task import FailedTrial
+from pouring_env.task import DEFAULT_MAX_RETRIES
 
 Correction = Mapping[str, Any]
 """``{"correction": "offset", "l2": x}`` or ``{"correction": "finetune", "l2sp": x}``"""
@@ -37,8 +37,7 @@ Correction = Mapping[str, Any]
 
 def sequence_retries(path: Path) -> dict[str, np.ndarray]:
     """The retries of one adaptation sequence file, in the order poured, as model rows."""
-    episodes = json.loads(path.read_text())["episodes"]
-    att = [a for ep in episodes for a in ep["attempts"] if not a["declined"] and not a["invalid"]]
+    att = [a for ep in read_sequence(path) for a in ep["attempts"] if not a["declined"] and not a["invalid"]]
     return pour_rows(
         [a["rc"] for a in att],
         [a["fu"] for a in att],
@@ -51,15 +50,11 @@ def sequence_retries(path: Path) -> dict[str, np.ndarray]:
 def corrected(
     ensemble: ModelEnsemble, nodes: Sequence[str], rows: Mapping[str, np.ndarray], c: Correction
 ) -> ModelEnsemble:
-    """``ensemble`` with ``nodes`` corrected on ``rows`` as ``c`` says (``AdaptiveAgent``'s two
-    corrections)."""
-    if c["correction"] == "offset":
-        members = [shifted_model(m, list(nodes), rows, float(c["l2"])) for m in ensemble.members]
-    elif c["correction"] == "finetune":
-        members = [fine_tuned_model(m, list(nodes), rows, float(c["l2sp"])) for m in ensemble.members]
-    else:
-        raise ValueError(f"correction must be 'offset' or 'finetune', got {c['correction']!r}")
-    return ModelEnsemble(members, {k: v for k, v in ensemble.extra.items() if k != "spill_table"})
+    """``ensemble`` with ``nodes`` corrected on ``rows`` as ``c`` says
+    (``adaptive.corrected_ensemble``, the agent's own correction)."""
+    return corrected_ensemble(
+        ensemble, nodes, rows, c["correction"], **{k: float(v) for k, v in c.items() if k != "correction"}
+    )
 
 
 def _val(world_dir: Path) -> tuple[dict[str, np.ndarray], np.ndarray]:
@@ -116,15 +111,7 @@ def planning_surrogate(
         agent = ExpectedReturnAgent(ens, table=table, actual_causation=False)
         p_spill, value = [], []
         for sc in scenarios:
-            trial = FailedTrial(
-                rc=sc.params.rc,
-                fu=sc.params.fu,
-                rd=sc.params.rd,
-                rv=sc.rv,
-                spilled=True,
-                spilled_fraction=sc.spilled_fraction,
-                retries_left=5,
-            )
+            trial = start_episode(name, 0, sc, DEFAULT_MAX_RETRIES).first_trial  # as the harness shows it
             prop = agent.propose(trial, np.random.default_rng(0))
             if prop.params is None:  # it gives up: no pour, no reward
                 value.append(0.0)

@@ -135,6 +135,32 @@ def moved_shares(histories: Sequence[Sequence[Mapping[str, Any]]], alpha: float 
     return out
 
 
+def _check_correction(correction: str) -> None:
+    if correction not in ("offset", "finetune"):
+        raise ValueError(f"correction must be 'offset' or 'finetune', got {correction!r}")
+
+
+def corrected_ensemble(
+    ensemble: ModelEnsemble,
+    nodes: Sequence[str],
+    rows: Mapping[str, np.ndarray],
+    correction: Correction,
+    l2: float = L2,
+    l2sp: float = 3.0,
+) -> ModelEnsemble:
+    """``ensemble`` with every member's ``nodes`` corrected on ``rows`` (``AdaptiveAgent``'s
+    correction: an ``offset`` with penalty ``l2``, or ``finetune`` with pull ``l2sp``); its
+    spill table dropped, since it no longer holds."""
+    _check_correction(correction)
+    members = [
+        shifted_model(m, list(nodes), rows, l2)
+        if correction == "offset"
+        else fine_tuned_model(m, list(nodes), rows, l2sp)
+        for m in ensemble.members
+    ]
+    return ModelEnsemble(members, {k: v for k, v in ensemble.extra.items() if k != "spill_table"})
+
+
 class AdaptiveAgent:
     """``ExpectedReturnAgent`` with a model that follows its world (module docstring).
 
@@ -185,8 +211,7 @@ class AdaptiveAgent:
         self.mode: Mode = mode
         if schedule not in ("episode", "retry"):
             raise ValueError(f"schedule must be 'episode' or 'retry', got {schedule!r}")
-        if correction not in ("offset", "finetune"):
-            raise ValueError(f"correction must be 'offset' or 'finetune', got {correction!r}")
+        _check_correction(correction)
         if l2 < 0.0 or l2sp < 0.0:
             raise ValueError(f"l2 and l2sp must be >= 0, got {l2} and {l2sp}")
         if growth < 1.0:
@@ -234,14 +259,7 @@ class AdaptiveAgent:
         if not moved:
             self.planner = ExpectedReturnAgent(self.base, name=self.name, **self.agent_kwargs)
             return
-        members = [
-            shifted_model(m, list(moved), rows, self.l2)
-            if self.correction == "offset"
-            else fine_tuned_model(m, list(moved), rows, self.l2sp)
-            for m in self.base.members
-        ]
-        extra = {k: v for k, v in self.base.extra.items() if k != "spill_table"}
-        ensemble = ModelEnsemble(members, extra)
+        ensemble = corrected_ensemble(self.base, moved, rows, self.correction, self.l2, self.l2sp)
         table = SpillTable.compute(ensemble, self.points, self.n_mc)
         self.planner = ExpectedReturnAgent(ensemble, table=table, name=self.name, **self.agent_kwargs)
 

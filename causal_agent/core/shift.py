@@ -15,7 +15,7 @@ what invariance under sparse mechanism shift asks for and none of them does.
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -161,12 +161,23 @@ def fine_tuned_model(
 ) -> CausalModel:
     """A copy of ``model`` whose ``nodes`` are fine-tuned on ``rows`` (``fine_tune``); the other
     mechanisms are the original objects, unchanged."""
+    return _replaced(model, nodes, rows, lambda m, y, x: fine_tune(m, y, x, l2sp))
+
+
+def _replaced(
+    model: CausalModel,
+    nodes: list[str],
+    rows: Mapping[str, np.ndarray],
+    fit: Callable[[Mechanism, np.ndarray, np.ndarray], Mechanism],
+) -> CausalModel:
+    """A copy of ``model`` whose ``nodes`` are ``fit(mechanism, y, parents)`` on ``rows``; the
+    other mechanisms are the original objects."""
     out = copy.copy(model)
     out.mechanisms = dict(model.mechanisms)
     out.extra = dict(model.extra)
     for node in nodes:
         y, x = _columns(model, node, rows)
-        out.mechanisms[node] = fine_tune(model.mechanisms[node], y, x, l2sp)
+        out.mechanisms[node] = fit(model.mechanisms[node], y, x)
     return out
 
 
@@ -175,10 +186,4 @@ def shifted_model(
 ) -> CausalModel:
     """A copy of ``model`` whose ``nodes`` carry offsets fitted on ``rows``; the other mechanisms
     are the original objects, unchanged."""
-    out = copy.copy(model)
-    out.mechanisms = dict(model.mechanisms)
-    out.extra = dict(model.extra)
-    for node in nodes:
-        y, x = _columns(model, node, rows)
-        out.mechanisms[node], _ = fit_shift(model.mechanisms[node], y, x, l2)
-    return out
+    return _replaced(model, nodes, rows, lambda m, y, x: fit_shift(m, y, x, l2)[0])
