@@ -8,6 +8,10 @@ one simulated pour and the budget is counted in retry steps. A run trains in chu
 rate and mean return). A killed run continues from its last chunk with the same call; a larger
 ``steps`` continues a finished one. Each chunk is seeded from (seed, chunk index) and starts from
 a reset (``start_chunk``), so a run gives the same agent however often it was interrupted.
+The checkpoints (``model-c<k>.zip``, ``replay-c<k>.pkl``) are not committed; each chunk also
+writes its pours as records (``pours/c<k>.jsonl.gz``, ``causal_agent.rl_replay``), which are, and
+from which a clone without the checkpoint rebuilds the same agent (``rebuild``) and trains on:
+a run of 50,000 steps goes on across sessions without a replay buffer in the repository.
 Snapshots (``model-<steps>p.zip``, the pours in the name: on v1 they are the steps) are kept at
 ``snapshots`` and load by name: ``rl-ppo-sb3-s0@2000`` with ``Context(rl_dir=...)``.
 
@@ -17,6 +21,7 @@ seed-per-chunk training loop, which a run that lasts hours on two cores needs.
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import shutil
@@ -37,6 +42,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from tqdm.auto import tqdm
 
 from causal_agent.rl import CHUNK_STEPS, SEARCH, SNAPSHOTS, V1_RL_DIR, model_path, run_dir, snapshot_path
+from causal_agent.rl_replay import PourRecorder, ReplayDiverged, ReplayVecEnv, read_chunk, write_chunk
 from pouring_env.dataset import MANIFEST
 from pouring_env.envs import ScenarioBank
 from pouring_env.paths import dataset_dir
@@ -98,8 +104,9 @@ class Run:
             )
 
     def kwargs(self) -> dict[str, Any]:
-        """The SB3 keyword arguments of the run's set (``hyperparameters`` override them)."""
-        return {**SEARCH[self.algo][self.config], **self.hyperparameters}
+        """The SB3 keyword arguments of the run's set (``hyperparameters`` override them): a deep
+        copy, since SB3 writes into the ``policy_kwargs`` it is given (``use_sde``)."""
+        return copy.deepcopy({**SEARCH[self.algo][self.config], **self.hyperparameters})
 
     @property
     def dir(self) -> Path:
@@ -189,9 +196,50 @@ def _keep_snapshots(algo_dir: Path, state: dict[str, Any], marks: Sequence[int])
             os.replace(algo_dir / "snapshot.tmp.zip", snap)
 
 
+def _without_sb3_additions(hyperparameters: dict[str, Any]) -> dict[str, Any]:
+    """A run's recorded hyperparameters less what SB3 itself wrote into them: runs started before
+    ``Run.kwargs`` copied its dict recorded SAC's ``policy_kwargs`` with SB3's ``use_sde`` added."""
+    h = copy.deepcopy(hyperparameters)
+    pk = h.get("policy_kwargs")
+    if isinstance(pk, dict) and pk.get("use_sde") == h.get("use_sde", False):
+        pk.pop("use_sde")
+    return h
+
+
 def bank_pours(scenarios: str) -> int:
     """The pours simulated to find the bank's spills: every pour of its dataset."""
     return int(json.loads((dataset_dir(scenarios) / MANIFEST).read_text())["n"])
+
+
+def chunk_steps(algo_dir: Path) -> list[int]:
+    """Retry steps of each chunk a run has finished (its ``progress.jsonl``, one line a chunk)."""
+    path = algo_dir / "progress.jsonl"
+    totals = [json.loads(line)["steps"] for line in path.read_text().splitlines()] if path.exists() else []
+    return [b - a for a, b in zip([0, *totals], totals, strict=False)]
+
+
+def rebuild(run: Run, venv: VecEnv, progress: bool = True) -> BaseAlgorithm:
+    """The agent of ``run`` as its last finished chunk left it, redone from the run's records
+    (``causal_agent.rl_replay``): a fresh model learns each chunk again, seeded as the chunk was,
+    from the recorded outcomes instead of pours. Returns it attached to ``venv``.
+
+    Raises:
+        FileNotFoundError: a chunk has no records (a run trained before they were kept).
+        ValueError: a record file is corrupt or does not match ``progress.jsonl``.
+        ReplayDiverged: the learner acted otherwise than the run did (other code or library).
+    """
+    model = new_model(run, venv)
+    sizes = chunk_steps(run.dir)
+    for chunk, steps in enumerate(tqdm(sizes, desc=f"{run.dir.name} rebuilt from records", unit="chunk",
+                                       disable=not progress)):  # fmt: skip
+        replay = ReplayVecEnv(read_chunk(run.dir, chunk, steps, run.n_envs), venv)
+        model.set_env(replay)
+        start_chunk(model, run.seed, chunk)
+        model.learn(total_timesteps=steps, reset_num_timesteps=False, progress_bar=False)
+        if not replay.finished:
+            raise ReplayDiverged(f"chunk {chunk} of {run.dir} ended with records left over")
+    model.set_env(venv)
+    return model
 
 
 def train(run: Run, progress: bool = True) -> dict[str, Any]:
@@ -199,7 +247,8 @@ def train(run: Run, progress: bool = True) -> dict[str, Any]:
 
     Raises:
         ValueError: ``n_envs`` differs from the run's, or a bad setting (``Run``).
-        FileNotFoundError: the run's state names a checkpoint that is not there.
+        FileNotFoundError: no checkpoint and a chunk without records (``rebuild``).
+        ReplayDiverged: the records do not rebuild this run (``rebuild``).
     """
     algo_dir = run.dir
     algo_dir.mkdir(parents=True, exist_ok=True)
@@ -219,25 +268,22 @@ def train(run: Run, progress: bool = True) -> dict[str, Any]:
             f"n_envs must stay {state['n_envs']} to continue {algo_dir} (rollouts and the replay buffer "
             f"are per env), got {run.n_envs}; use another out_dir for a new run"
         )
-    if not fresh and state.get("hyperparameters") != run.kwargs():
+    if not fresh and _without_sb3_additions(state.get("hyperparameters", {})) != run.kwargs():
         raise ValueError(f"{algo_dir} was trained with other hyperparameters: {state.get('hyperparameters')}")
     if state["steps"] >= run.steps:
         return state
-    if not fresh and not model_path(algo_dir, state).exists():
-        raise FileNotFoundError(
-            f"{algo_dir} has no checkpoint {state.get('model_file')} to continue from (the repository keeps "
-            "only snapshots, not checkpoints or replay buffers): train into another out_dir"
-        )
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # the pours are the work; torch's own threads would only contend
     fns = [_env_factory(run.scenarios, run.max_retries) for _ in range(run.n_envs)]
-    venv: VecEnv = SubprocVecEnv(fns) if run.n_envs > 1 else DummyVecEnv(fns)
+    venv = PourRecorder(SubprocVecEnv(fns) if run.n_envs > 1 else DummyVecEnv(fns))
     if fresh:
         model = new_model(run, venv)
-    else:
+    elif model_path(algo_dir, state).exists():  # this machine's checkpoint: the quick way on
         model = ALGOS[run.algo].load(model_path(algo_dir, state), env=venv, device="cpu")
         if isinstance(model, SAC) and "buffer_file" in state:
             model.load_replay_buffer(algo_dir / state["buffer_file"])
+    else:  # a clone keeps no checkpoints: redo the learning on the recorded pours
+        model = rebuild(run, venv, progress)
     name = run.dir.name
     bar = tqdm(
         total=run.steps, initial=state["steps"], desc=f"{name} retry steps", unit="step", disable=not progress
@@ -245,6 +291,7 @@ def train(run: Run, progress: bool = True) -> dict[str, Any]:
     try:
         while state["steps"] < run.steps:
             start_chunk(model, run.seed, state["chunks"])
+            venv.events.clear()
             pours_before = sum(venv.get_attr("pour_count"))
             log = EpisodeLog(bar)
             t0, c0 = time.perf_counter(), time.process_time()
@@ -258,6 +305,8 @@ def train(run: Run, progress: bool = True) -> dict[str, Any]:
             if "cpu_s" in state:  # this process's CPU time (with one env, the pours too), which a
                 # paused or shared machine does not inflate; absent in runs started without it
                 state["cpu_s"] += time.process_time() - c0
+            # the records first: state.json naming this chunk done is what commits it
+            write_chunk(algo_dir, state["chunks"], venv.events, run.n_envs)
             state["chunks"] += 1
             state["run"] = {k: str(v) for k, v in asdict(run).items() if k != "hyperparameters"}
             line = {

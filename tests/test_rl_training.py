@@ -4,6 +4,7 @@ search's rules (``causal_agent.rl_search``): budgets in retry steps, resumption,
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -13,6 +14,7 @@ pytest.importorskip("stable_baselines3")
 
 from causal_agent import rl_training
 from causal_agent.rl import SEARCH, choose_config, load_policy
+from causal_agent.rl_replay import ReplayDiverged, chunk_path, read_chunk, write_chunk
 from causal_agent.rl_search import evaluate_snapshot, plateaued, search_jobs
 from causal_agent.rl_training import Run, train
 from pouring_env.suites import Suite
@@ -107,8 +109,70 @@ def test_a_run_refuses_bad_settings_by_name(tmp_path: Path) -> None:
         Run("ppo", "sb3", chunk=300)  # a chunk must end on a rollout boundary
     state = train(_run(tmp_path, 2), progress=False)
     (tmp_path / "sac-sb3-s0" / state["model_file"]).unlink()  # a clone keeps no checkpoints
-    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+    chunk_path(tmp_path / "sac-sb3-s0", 0).unlink()  # and here not its records either
+    with pytest.raises(FileNotFoundError, match=r"c0000\.jsonl\.gz is missing"):
         train(_run(tmp_path, 4), progress=False)
+
+
+def _clone(src: Path, dst: Path) -> None:
+    """What a clone of the repository holds of a run: no checkpoints, no replay buffers."""
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("model-c*.zip", "*.pkl"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "run",
+    [
+        Run("sac", "sb3", 0, 4, chunk=2, hyperparameters=TINY),
+        Run("ppo", "sb3", 0, 4, chunk=2, hyperparameters={"n_steps": 2, "batch_size": 2, "n_epochs": 2,
+                                                           "policy_kwargs": {"net_arch": [8]}}),
+    ],
+    ids=["sac", "ppo"],
+)  # fmt: skip
+def test_a_clone_rebuilds_the_run_from_its_pour_records(tmp_path: Path, run: Run) -> None:
+    import torch
+    from stable_baselines3 import PPO, SAC
+
+    algo = {"sac": SAC, "ppo": PPO}[run.algo]
+    whole = replace(run, out_dir=tmp_path / "whole", steps=6)
+    part = replace(run, out_dir=tmp_path / "part")
+    train(whole, progress=False)
+    train(part, progress=False)  # two chunks of two steps
+    _clone(part.dir, tmp_path / "clone" / part.dir.name)
+    clone = replace(part, out_dir=tmp_path / "clone", steps=6)
+    records = sorted(p.name for p in (clone.dir / "pours").iterdir())
+    assert records == ["c0000.jsonl.gz", "c0001.jsonl.gz"] and not list(clone.dir.glob("*-c*.*"))
+    state = train(clone, progress=False)  # rebuilt from the records, then one chunk poured
+    assert state["steps"] == state["pours"] == 6 and state["chunks"] == 3
+    a, b = (
+        algo.load(r.dir / json.loads((r.dir / "state.json").read_text())["model_file"])
+        for r in (whole, clone)
+    )
+    sa, sb = a.policy.state_dict(), b.policy.state_dict()
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)  # the same agent, bit for bit
+    for c in range(3):  # and the same pours
+        assert chunk_path(whole.dir, c).read_bytes() == chunk_path(clone.dir, c).read_bytes()
+
+
+@pytest.mark.slow
+def test_bad_pour_records_are_refused_with_the_reason(tmp_path: Path) -> None:
+    run = _run(tmp_path / "a", 2)
+    train(run, progress=False)
+    path = chunk_path(run.dir, 0)
+    good = path.read_bytes()
+    events = read_chunk(run.dir, 0, 2, 1)
+    with pytest.raises(ValueError, match="not chunk"):
+        read_chunk(run.dir, 0, 4, 1)  # progress.jsonl says another size
+    path.write_bytes(good[:-9])  # cut short: gzip's end check fails
+    with pytest.raises(ValueError, match="corrupt"):
+        read_chunk(run.dir, 0, 2, 1)
+    # records of another run (an action changed): the rebuild stops where the learner disagrees
+    step = next(e for e in events if "action" in e)
+    step["action"] = [[0.5 * a for a in step["action"][0]]]
+    write_chunk(run.dir, 0, events, 1)
+    (run.dir / json.loads((run.dir / "state.json").read_text())["model_file"]).unlink()
+    with pytest.raises(ReplayDiverged, match="the learner chose"):
+        train(replace(run, steps=4), progress=False)
 
 
 def test_the_search_space_and_its_rules() -> None:
@@ -185,3 +249,18 @@ def test_the_adaptation_rl_rows_follow_the_pre_registered_rule(tmp_path: Path) -
     assert spec.rl is not None and spec.rl.online and spec.rl.snapshot == 2000
     (tmp_path / "seeds.json").write_text(json.dumps({"better": "sac"}))  # the seeds stage decides
     assert adaptation_rl_rows(tmp_path) == ("rl-sac-prev-s0@10000", "rl-sac-prev-s0-online@10000")
+
+
+def test_a_run_recorded_with_sb3s_additions_continues() -> None:
+    """SB3 writes ``use_sde`` into the ``policy_kwargs`` it is given: a run's kwargs are a copy, and
+    a state recorded with that addition (runs started before the copy) still matches its set."""
+    run = Run("sac", "prev")
+    kwargs = run.kwargs()
+    kwargs["policy_kwargs"]["use_sde"] = False  # what SB3's SAC does to the dict
+    assert (
+        "use_sde" not in SEARCH["sac"]["prev"]["policy_kwargs"]
+        and "use_sde" not in run.kwargs()["policy_kwargs"]
+    )
+    assert rl_training._without_sb3_additions(kwargs) == run.kwargs()
+    kwargs["policy_kwargs"]["use_sde"] = True  # not SB3's addition: another set
+    assert rl_training._without_sb3_additions(kwargs) != run.kwargs()
