@@ -273,11 +273,15 @@ def test_paper_table_uses_the_papers_definitions() -> None:
 @pytest.mark.slow
 def test_learning_curves_quick(tmp_path: Path) -> None:
     from benchmarks import learning_curves
+    from causal_agent.learning_curves import family, rl_snapshots
 
     (tmp_path / "rl" / "ppo-s3").mkdir(parents=True)
     for name in ("model-1000p.zip", "model-c4.zip", "model-3000p.json"):
         (tmp_path / "rl" / "ppo-s3" / name).write_text("")
-    assert learning_curves.rl_snapshots(tmp_path / "rl") == {"rl-ppo-s3@1000": ("ppo-s3", 1000)}
+    assert rl_snapshots(tmp_path / "rl") == {"rl-ppo-s3@1000": ("ppo-s3", 1000)}
+    # v0's SAC and v1's SAC are told apart (a colour each), a run's set never taken for a family
+    assert family("rl-sac-steady-s0") == "rl-sac" and family("rl-v1-sac-pendulum-s0") == "rl-v1-sac"
+    assert family("greedy-v2") == "greedy-v2" != family("causal-v2")
     res = learning_curves.run(
         learning_curves.Args(quick=True, out_dir=tmp_path, rl_dir=tmp_path / "none", workers=1)
     )
