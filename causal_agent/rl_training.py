@@ -42,7 +42,14 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from tqdm.auto import tqdm
 
 from causal_agent.rl import CHUNK_STEPS, SEARCH, SNAPSHOTS, V1_RL_DIR, model_path, run_dir, snapshot_path
-from causal_agent.rl_replay import PourRecorder, ReplayDiverged, ReplayVecEnv, read_chunk, write_chunk
+from causal_agent.rl_replay import (
+    PourRecorder,
+    ReplayDiverged,
+    ReplayVecEnv,
+    chunk_path,
+    read_chunk,
+    write_chunk,
+)
 from pouring_env.dataset import MANIFEST
 from pouring_env.envs import ScenarioBank
 from pouring_env.paths import dataset_dir
@@ -218,28 +225,59 @@ def chunk_steps(algo_dir: Path) -> list[int]:
     return [b - a for a, b in zip([0, *totals], totals, strict=False)]
 
 
-def rebuild(run: Run, venv: VecEnv, progress: bool = True) -> BaseAlgorithm:
+class RebuildMismatch(RuntimeError):
+    """A rebuilt agent differs from the snapshot the run kept at the same step."""
+
+
+def _same_policy(model: BaseAlgorithm, snapshot: Path) -> bool:
+    kept = ALGOS[type(model).__name__.lower()].load(snapshot, device="cpu").policy.state_dict()
+    now = model.policy.state_dict()
+    return kept.keys() == now.keys() and all(torch.equal(kept[k], now[k]) for k in kept)
+
+
+def rebuild(run: Run, venv: PourRecorder, progress: bool = True) -> tuple[BaseAlgorithm, int]:
     """The agent of ``run`` as its last finished chunk left it, redone from the run's records
     (``causal_agent.rl_replay``): a fresh model learns each chunk again, seeded as the chunk was,
-    from the recorded outcomes instead of pours. Returns it attached to ``venv``.
+    from the recorded outcomes instead of pours. A chunk without records (a run trained before
+    they were kept) is poured again, the same pours since the chunk is a function of its seed,
+    and its records are written. Wherever the run kept a snapshot, the rebuilt agent must equal
+    it. Returns the agent attached to ``venv`` and the pours simulated again.
 
     Raises:
-        FileNotFoundError: a chunk has no records (a run trained before they were kept).
         ValueError: a record file is corrupt or does not match ``progress.jsonl``.
         ReplayDiverged: the learner acted otherwise than the run did (other code or library).
+        RebuildMismatch: the rebuilt agent is not the snapshot kept at that step.
     """
     model = new_model(run, venv)
+    repoured, total = 0, 0
     sizes = chunk_steps(run.dir)
-    for chunk, steps in enumerate(tqdm(sizes, desc=f"{run.dir.name} rebuilt from records", unit="chunk",
-                                       disable=not progress)):  # fmt: skip
-        replay = ReplayVecEnv(read_chunk(run.dir, chunk, steps, run.n_envs), venv)
-        model.set_env(replay)
-        start_chunk(model, run.seed, chunk)
-        model.learn(total_timesteps=steps, reset_num_timesteps=False, progress_bar=False)
-        if not replay.finished:
-            raise ReplayDiverged(f"chunk {chunk} of {run.dir} ended with records left over")
+    for chunk, steps in enumerate(
+        tqdm(sizes, desc=f"{run.dir.name} rebuilt", unit="chunk", disable=not progress)
+    ):
+        if chunk_path(run.dir, chunk).exists():
+            replay = ReplayVecEnv(read_chunk(run.dir, chunk, steps, run.n_envs), venv)
+            model.set_env(replay)
+            start_chunk(model, run.seed, chunk)
+            model.learn(total_timesteps=steps, reset_num_timesteps=False, progress_bar=False)
+            if not replay.finished:
+                raise ReplayDiverged(f"chunk {chunk} of {run.dir} ended with records left over")
+        else:
+            model.set_env(venv)
+            start_chunk(model, run.seed, chunk)
+            venv.events.clear()
+            before = sum(venv.get_attr("pour_count"))
+            model.learn(total_timesteps=steps, reset_num_timesteps=False, progress_bar=False)
+            repoured += sum(venv.get_attr("pour_count")) - before
+            write_chunk(run.dir, chunk, venv.events, run.n_envs)
+        total += steps
+        snap = snapshot_path(run.dir, total)
+        if snap.exists() and not _same_policy(model, snap):
+            raise RebuildMismatch(
+                f"{run.dir}: the agent rebuilt to {total} steps is not its snapshot {snap.name} (the "
+                "records or the code differ from the run's); train into another out_dir"
+            )
     model.set_env(venv)
-    return model
+    return model, repoured
 
 
 def train(run: Run, progress: bool = True) -> dict[str, Any]:
@@ -247,8 +285,7 @@ def train(run: Run, progress: bool = True) -> dict[str, Any]:
 
     Raises:
         ValueError: ``n_envs`` differs from the run's, or a bad setting (``Run``).
-        FileNotFoundError: no checkpoint and a chunk without records (``rebuild``).
-        ReplayDiverged: the records do not rebuild this run (``rebuild``).
+        ReplayDiverged, RebuildMismatch: the records do not rebuild this run (``rebuild``).
     """
     algo_dir = run.dir
     algo_dir.mkdir(parents=True, exist_ok=True)
@@ -283,7 +320,8 @@ def train(run: Run, progress: bool = True) -> dict[str, Any]:
         if isinstance(model, SAC) and "buffer_file" in state:
             model.load_replay_buffer(algo_dir / state["buffer_file"])
     else:  # a clone keeps no checkpoints: redo the learning on the recorded pours
-        model = rebuild(run, venv, progress)
+        model, repoured = rebuild(run, venv, progress)
+        state["repoured"] = state.get("repoured", 0) + repoured  # not training data: the same pours
     name = run.dir.name
     bar = tqdm(
         total=run.steps, initial=state["steps"], desc=f"{name} retry steps", unit="step", disable=not progress

@@ -107,11 +107,6 @@ def test_a_run_refuses_bad_settings_by_name(tmp_path: Path) -> None:
         Run("sac", "sb3", steps=0)
     with pytest.raises(ValueError, match="multiple of n_steps"):
         Run("ppo", "sb3", chunk=300)  # a chunk must end on a rollout boundary
-    state = train(_run(tmp_path, 2), progress=False)
-    (tmp_path / "sac-sb3-s0" / state["model_file"]).unlink()  # a clone keeps no checkpoints
-    chunk_path(tmp_path / "sac-sb3-s0", 0).unlink()  # and here not its records either
-    with pytest.raises(FileNotFoundError, match=r"c0000\.jsonl\.gz is missing"):
-        train(_run(tmp_path, 4), progress=False)
 
 
 def _clone(src: Path, dst: Path) -> None:
@@ -152,6 +147,26 @@ def test_a_clone_rebuilds_the_run_from_its_pour_records(tmp_path: Path, run: Run
     assert all(torch.equal(sa[k], sb[k]) for k in sa)  # the same agent, bit for bit
     for c in range(3):  # and the same pours
         assert chunk_path(whole.dir, c).read_bytes() == chunk_path(clone.dir, c).read_bytes()
+
+
+@pytest.mark.slow
+def test_a_run_without_records_is_poured_again_and_checked_against_its_snapshots(tmp_path: Path) -> None:
+    """Runs trained before records were kept: each chunk is poured again (a function of its seed)
+    and the rebuilt agent must equal every snapshot the run kept."""
+    whole = _run(tmp_path / "whole", 4, snapshots=(2, 4))
+    train(whole, progress=False)
+    old = tmp_path / "old" / whole.dir.name
+    _clone(whole.dir, old)
+    shutil.rmtree(old / "pours")  # what a run from before the records has
+    bad = tmp_path / "bad" / whole.dir.name
+    _clone(old, bad)
+    shutil.copyfile(bad / "model-2p.zip", bad / "model-4p.zip")  # a snapshot that is not this run's
+    state = train(replace(whole, out_dir=tmp_path / "old", steps=6), progress=False)
+    assert state["repoured"] == 4 and state["steps"] == state["pours"] == 6  # repours are not data
+    for c in range(2):  # the same pours as the first time
+        assert chunk_path(old, c).read_bytes() == chunk_path(whole.dir, c).read_bytes()
+    with pytest.raises(rl_training.RebuildMismatch, match=r"is not its snapshot model-4p\.zip"):
+        train(replace(whole, out_dir=tmp_path / "bad", steps=6), progress=False)
 
 
 @pytest.mark.slow
