@@ -20,9 +20,11 @@ and a killed stage continues with the same command.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+import sys
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 from typing import Any, Final, Literal
 
@@ -102,12 +104,36 @@ def run_job(job: Job, workers: int = 1) -> dict[str, Any]:
 
 
 def run_jobs(jobs: Iterable[Job], parallel: int = 2) -> list[dict[str, Any]]:
-    """Run jobs side by side, one process each (one core: one env, one torch thread)."""
+    """Run jobs side by side, one process each (one core: one env, one torch thread).
+
+    A job that fails is reported at once, its run named, and the others go on (a lane is never
+    left idle behind it); the failures are raised together at the end.
+
+    Raises:
+        RuntimeError: some jobs failed (each run's name and error in the message).
+    """
     jobs = list(jobs)
+    results: list[dict[str, Any] | None] = [None] * len(jobs)
+    failed: list[str] = []
+
+    def done(i: int, get: Callable[[], dict[str, Any]]) -> None:
+        try:
+            results[i] = get()
+        except Exception as e:
+            failed.append(f"{jobs[i].run.dir.name}: {e!r}")
+            print(f"rl_search: {failed[-1]} (the other jobs go on)", file=sys.stderr, flush=True)
+
     if parallel <= 1 or len(jobs) <= 1:
-        return [run_job(j) for j in jobs]
-    with ProcessPoolExecutor(max_workers=parallel) as pool:
-        return list(pool.map(run_job, jobs))
+        for i, job in enumerate(jobs):
+            done(i, partial(run_job, job))
+    else:
+        with ProcessPoolExecutor(max_workers=parallel) as pool:
+            futures = {pool.submit(run_job, job): i for i, job in enumerate(jobs)}
+            for future in as_completed(futures):
+                done(futures[future], future.result)
+    if failed:
+        raise RuntimeError(f"{len(failed)} of {len(jobs)} jobs failed: " + "; ".join(failed))
+    return [r for r in results if r is not None]
 
 
 def search_jobs(out_dir: Path = V1_RL_DIR) -> list[Job]:

@@ -7,6 +7,7 @@ import json
 import shutil
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -279,3 +280,22 @@ def test_a_run_recorded_with_sb3s_additions_continues() -> None:
     assert rl_training._without_sb3_additions(kwargs) == run.kwargs()
     kwargs["policy_kwargs"]["use_sde"] = True  # not SB3's addition: another set
     assert rl_training._without_sb3_additions(kwargs) != run.kwargs()
+
+
+def _fails_for_ppo_prev(job: Any, workers: int = 1) -> dict[str, Any]:
+    """A stand-in for ``run_job`` (module level: the pool pickles it by name)."""
+    if job.run.dir.name == "ppo-prev-s0":
+        raise ValueError("trained with other hyperparameters")
+    return {"run": job.run.dir.name}
+
+
+@pytest.mark.parametrize("parallel", [1, 2])
+def test_a_failing_job_leaves_the_others_running_and_is_named(
+    parallel: int, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from causal_agent import rl_search
+
+    monkeypatch.setattr(rl_search, "run_job", _fails_for_ppo_prev)  # forked workers inherit it
+    with pytest.raises(RuntimeError, match=r"1 of 3 jobs failed: ppo-prev-s0: ValueError"):
+        rl_search.run_jobs(search_jobs()[:3], parallel=parallel)
+    assert "ppo-prev-s0" in capsys.readouterr().err  # reported when it failed, not only at the end
