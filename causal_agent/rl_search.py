@@ -334,7 +334,8 @@ def progress_table(out_dir: Path = V1_RL_DIR) -> str:
     """Every run under ``out_dir``: retry steps, pours, wall and CPU time of its training, and the
     val-design returns of its evaluated snapshots (what has finished, at any moment). Wall time
     counts any time the machine paused or shared the run; CPU time (runs started since it was
-    recorded, "-" before) does not."""
+    recorded, "-" before) does not. Pours simulated again to rebuild a run that had no records
+    (``rl_training.rebuild``) are counted apart: they are not training data."""
     names, records = evaluated_snapshots(out_dir)
     returns: dict[str, list[str]] = {}
     if names:
@@ -346,8 +347,9 @@ def progress_table(out_dir: Path = V1_RL_DIR) -> str:
         for name, (run, steps) in names.items():
             returns.setdefault(run, []).append(f"{steps}: {sum(by_name[name]) / len(by_name[name]):+.3f}")
     lines = [
-        "| run | retry steps | pours | training wall (h) | training CPU (h) | val-design return at |",
-        "|---|---|---|---|---|---|",
+        "| run | retry steps | pours | poured again to rebuild | training wall (h) | training CPU (h) "
+        "| val-design return at |",
+        "|---|---|---|---|---|---|---|",
     ]
     for state_path in sorted(out_dir.glob("*/state.json")):
         s = json.loads(state_path.read_text())
@@ -355,6 +357,7 @@ def progress_table(out_dir: Path = V1_RL_DIR) -> str:
         evaluated = ", ".join(returns.get(run, [])) or "-"
         cpu = f"{s['cpu_s'] / 3600:.2f}" if "cpu_s" in s else "-"
         lines.append(
-            f"| {run} | {s['steps']} | {s['pours']} | {s['wall_s'] / 3600:.2f} | {cpu} | {evaluated} |"
+            f"| {run} | {s['steps']} | {s['pours']} | {s.get('repoured', 0)} "
+            f"| {s['wall_s'] / 3600:.2f} | {cpu} | {evaluated} |"
         )
     return "\n".join(lines) + "\n"
