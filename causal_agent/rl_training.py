@@ -280,6 +280,32 @@ def rebuild(run: Run, venv: PourRecorder, progress: bool = True) -> tuple[BaseAl
     return model, repoured
 
 
+def restore(run: Run, progress: bool = True) -> dict[str, Any]:
+    """Rebuild a run that has no checkpoint on this machine (``rebuild``: from its records, pouring
+    again the chunks that have none) and checkpoint it; returns its ``state.json``. What the next
+    ``train`` of the run would do first, done ahead, e.g. on a core that would otherwise idle.
+
+    Raises:
+        FileNotFoundError: the run has no ``state.json``.
+        ReplayDiverged, RebuildMismatch: the records do not rebuild this run (``rebuild``).
+    """
+    state = json.loads((run.dir / "state.json").read_text())
+    if model_path(run.dir, state).exists():
+        return state
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    fns = [_env_factory(run.scenarios, run.max_retries) for _ in range(run.n_envs)]
+    venv = PourRecorder(SubprocVecEnv(fns) if run.n_envs > 1 else DummyVecEnv(fns))
+    try:
+        model, repoured = rebuild(run, venv, progress)
+        state["repoured"] = state.get("repoured", 0) + repoured  # not training data: the same pours
+        _save(model, run.dir, state)
+    finally:
+        venv.close()
+        torch.set_num_threads(threads)
+    return state
+
+
 def train(run: Run, progress: bool = True) -> dict[str, Any]:
     """Train (or continue) ``run`` to ``run.steps`` retry steps; returns its ``state.json``.
 

@@ -162,6 +162,8 @@ def test_a_run_without_records_is_poured_again_and_checked_against_its_snapshots
     bad = tmp_path / "bad" / whole.dir.name
     _clone(old, bad)
     shutil.copyfile(bad / "model-2p.zip", bad / "model-4p.zip")  # a snapshot that is not this run's
+    restored = rl_training.restore(replace(whole, out_dir=tmp_path / "old"), progress=False)
+    assert restored["repoured"] == 4 and (old / restored["model_file"]).exists()  # done ahead
     state = train(replace(whole, out_dir=tmp_path / "old", steps=6), progress=False)
     assert state["repoured"] == 4 and state["steps"] == state["pours"] == 6  # repours are not data
     for c in range(2):  # the same pours as the first time
