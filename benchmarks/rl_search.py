@@ -95,12 +95,20 @@ def main(args: Args) -> None:
     _stage(args)
 
 
+def _provenance(args: Args) -> dict[str, Any]:
+    """The stage's command (what runs it; a ``--report-only`` rewrite names itself apart)."""
+    out = {"command": f"python -m benchmarks.rl_search --stage {args.stage}", "machine": machine()}
+    if args.report_only:
+        out["report_command"] = command_line()
+    return out
+
+
 def _stage(args: Args) -> None:
     out = args.out_dir
     if args.stage == "search":
         if not args.report_only:
             run_jobs(search_jobs(out), args.parallel)
-        result = {"command": command_line(), "machine": machine(), **search_report(out)}
+        result = {**_provenance(args), **search_report(out)}
         write_json(out / "search.json", result)
         (out / "search.md").write_text(search_markdown(result))
         print((out / "search.md").read_text())
@@ -109,18 +117,18 @@ def _stage(args: Args) -> None:
     if args.stage == "seeds":
         if not args.report_only:
             run_jobs(seeds_jobs(chosen, out), args.parallel)
-        result = {"command": command_line(), "machine": machine(), **seeds_report(chosen, out)}
+        result = {**_provenance(args), **seeds_report(chosen, out)}
         write_json(out / "seeds.json", result)
         print(json.dumps(result["mean_at_10000"], indent=2), "better:", result["better"])
         return
     if args.stage == "sealed":
-        result = {"command": command_line(), "machine": machine(), **sealed_rows(out, args.sealed_records)}
+        result = {**_provenance(args), **sealed_rows(out, args.sealed_records)}
         write_json(out / "sealed.json", result)
         print(json.dumps(result["rows"], indent=2))
         return
     better = json.loads((out / "seeds.json").read_text())["better"]
     done = run_jobs([long_job(better, chosen[better], out)], 1)[0]
-    write_json(out / "long.json", {"command": command_line(), "machine": machine(), **done})
+    write_json(out / "long.json", {**_provenance(args), **done})
     print(done)
 
 
