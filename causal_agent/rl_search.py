@@ -344,7 +344,7 @@ def progress_table(out_dir: Path = V1_RL_DIR) -> str:
         by_name: dict[str, list[float]] = {}
         for ep in episodes:
             by_name.setdefault(ep.policy, []).append(ep.episode_return)
-        for name, (run, steps) in names.items():
+        for name, (run, steps) in sorted(names.items(), key=lambda kv: kv[1][1]):  # by steps
             returns.setdefault(run, []).append(f"{steps}: {sum(by_name[name]) / len(by_name[name]):+.3f}")
     lines = [
         "| run | retry steps | pours | poured again to rebuild | training wall (h) | training CPU (h) "
