@@ -280,6 +280,12 @@ def rebuild(run: Run, venv: PourRecorder, progress: bool = True) -> tuple[BaseAl
     return model, repoured
 
 
+def _recorded_envs(run: Run) -> PourRecorder:
+    """The run's envs (one process each when more than one), their pours recorded."""
+    fns = [_env_factory(run.scenarios, run.max_retries) for _ in range(run.n_envs)]
+    return PourRecorder(SubprocVecEnv(fns) if run.n_envs > 1 else DummyVecEnv(fns))
+
+
 def restore(run: Run, progress: bool = True) -> dict[str, Any]:
     """Rebuild a run that has no checkpoint on this machine (``rebuild``: from its records, pouring
     again the chunks that have none) and checkpoint it; returns its ``state.json``. What the next
@@ -294,8 +300,7 @@ def restore(run: Run, progress: bool = True) -> dict[str, Any]:
         return state
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
-    fns = [_env_factory(run.scenarios, run.max_retries) for _ in range(run.n_envs)]
-    venv = PourRecorder(SubprocVecEnv(fns) if run.n_envs > 1 else DummyVecEnv(fns))
+    venv = _recorded_envs(run)
     try:
         model, repoured = rebuild(run, venv, progress)
         state["repoured"] = state.get("repoured", 0) + repoured  # not training data: the same pours
@@ -337,8 +342,7 @@ def train(run: Run, progress: bool = True) -> dict[str, Any]:
         return state
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # the pours are the work; torch's own threads would only contend
-    fns = [_env_factory(run.scenarios, run.max_retries) for _ in range(run.n_envs)]
-    venv = PourRecorder(SubprocVecEnv(fns) if run.n_envs > 1 else DummyVecEnv(fns))
+    venv = _recorded_envs(run)
     if fresh:
         model = new_model(run, venv)
     elif model_path(algo_dir, state).exists():  # this machine's checkpoint: the quick way on
