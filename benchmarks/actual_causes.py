@@ -17,10 +17,10 @@ from typing import Any
 import numpy as np
 import tyro
 
-from benchmarks.common import command_line, machine, write_json
 from causal_agent.agents import CausalRetryAgent
 from pouring_env.evaluation import spill_scenarios, wilson_interval
 from pouring_env.params import PARAM_NAMES
+from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.task import FailedTrial
 
 

@@ -25,7 +25,6 @@ from typing import Any, Literal
 
 import tyro
 
-from benchmarks.common import command_line, machine, write_json
 from causal_agent.adaptive import moved_markdown, moved_shares
 from causal_agent.policies import DEFAULT_AGENT, Context, make_policy
 from causal_agent.world_shift import TRAIN_POURS, world_dir
@@ -39,6 +38,7 @@ from pouring_env.adaptation import (
     sequence_path,
     sequence_pours,
 )
+from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.suites import spill_scenarios
 from pouring_env.worlds import WORLDS, get_world
 

@@ -15,7 +15,6 @@ from typing import Any
 import torch
 import tyro
 
-from benchmarks.common import command_line, machine, write_json
 from causal_agent.adaptation_design import (
     brier_after_correction,
     corrected,
@@ -24,6 +23,7 @@ from causal_agent.adaptation_design import (
 )
 from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.expected_return import load_shipped_ensemble
+from pouring_env.provenance import command_line, machine, write_json
 
 CORRECTIONS = {
     "offset l2=1": {"correction": "offset", "l2": 1.0},

@@ -18,10 +18,10 @@ from typing import Any
 import torch
 import tyro
 
-from benchmarks.common import command_line, machine, write_json
 from causal_agent.agents import CausalRetryAgent
 from causal_agent.core.model import CausalModel
 from pouring_env.dataset import load_dataset
+from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.task import FailedTrial
 
 

@@ -39,16 +39,24 @@ import numpy as np
 import torch
 import tyro
 
-from benchmarks.common import BUDGETS, MODELS_DIR, command_line, machine, proposal_latency_ms, write_json
 from causal_agent.agents import CausalRetryAgent
 from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.expected_return import SHIPPED_ENSEMBLE_PATH, ExpectedReturnAgent
+from causal_agent.learning_curves import BUDGETS, MODELS_DIR
 from causal_agent.policies import Context, make_policy
 from causal_agent.pouring import NODE, POURING_VARIABLES, paper_dag, to_model_frame
 from pouring_env.analysis import analyse, calibration_scores
 from pouring_env.dataset import load_dataset
-from pouring_env.evaluation import Episode, decision_calibration, outcomes, run_episodes, spill_scenarios
+from pouring_env.evaluation import (
+    Episode,
+    decision_calibration,
+    outcomes,
+    proposal_latency_ms,
+    run_episodes,
+    spill_scenarios,
+)
 from pouring_env.params import PARAM_NAMES
+from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.task import RetryEpisode
 
 CONTEXT = Context(models_dir=MODELS_DIR, train_data="data/train")

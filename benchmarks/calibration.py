@@ -21,10 +21,10 @@ import numpy as np
 import pandas as pd
 import tyro
 
-from benchmarks.common import command_line, machine, write_json
 from causal_agent.core.discovery import DegenerateGaussianLRT
 from pouring_env.analysis import binned_rates, spill_rate
 from pouring_env.dataset import TrialTask, load_dataset, map_trials, trial_params
+from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.sim import SimConfig
 
 PAPER = {

@@ -14,8 +14,8 @@ from typing import Any
 
 import tyro
 
-from benchmarks.common import command_line, machine, write_json
 from pouring_env.dataset import generate
+from pouring_env.provenance import command_line, machine, write_json
 
 
 @dataclass

@@ -19,10 +19,10 @@ from typing import Any
 
 import tyro
 
-from benchmarks.common import BUDGETS, MODELS_DIR, command_line, machine, write_json
-from causal_agent.learning_curves import learning_curves, plot_learning_curves
+from causal_agent.learning_curves import BUDGETS, MODELS_DIR, learning_curves, plot_learning_curves
 from causal_agent.policies import Context
 from pouring_env.dataset import load_dataset
+from pouring_env.provenance import command_line, machine, write_json
 
 
 @dataclass

@@ -37,11 +37,11 @@ import numpy as np
 import tyro
 from tqdm.auto import tqdm
 
-from benchmarks.common import command_line, machine, write_json
 from causal_agent.agents import AutoCausal, CausalRetryAgent
 from pouring_env.analysis import bootstrap_mean_ci
 from pouring_env.dataset import TrialTask, load_dataset, map_trials
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, PourParams, normalized_changes
+from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.records import RecordStore
 from pouring_env.seeding import derive_seed
 from pouring_env.sim import SimConfig

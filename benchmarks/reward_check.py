@@ -22,10 +22,10 @@ from typing import Any
 
 import tyro
 
-from benchmarks.common import command_line, machine, write_json
 from causal_agent.policies import make_policy
 from pouring_env.analysis import analyse
 from pouring_env.evaluation import outcomes, run_episodes, spill_scenarios
+from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.task import TASK_REWARD, Reward
 
 

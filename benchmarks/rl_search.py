@@ -22,7 +22,6 @@ from typing import Any
 
 import tyro
 
-from benchmarks.common import command_line, machine, write_json
 from causal_agent.rl import V1_RL_DIR
 from causal_agent.rl_search import (
     Stage,
@@ -35,6 +34,7 @@ from causal_agent.rl_search import (
     seeds_jobs,
     seeds_report,
 )
+from pouring_env.provenance import command_line, machine, write_json
 
 
 @dataclass

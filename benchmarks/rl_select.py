@@ -22,10 +22,10 @@ from typing import Any
 
 import tyro
 
-from benchmarks.common import command_line, machine, write_json
 from causal_agent.policies import Context, make_policy
 from causal_agent.rl import HYPERPARAMETERS, policy_name, run_dir, snapshot_path, train_command
 from pouring_env.evaluation import evaluate
+from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.suites import SUITES
 
 SUITE = SUITES["val-design"]

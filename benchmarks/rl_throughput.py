@@ -23,7 +23,7 @@ import tyro
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
-from benchmarks.common import command_line, machine, write_json
+from pouring_env.provenance import command_line, machine, write_json
 
 CONFIGS = {
     "v0, 1 worker": ("pouring_env:PouringSpill-v0", 1),

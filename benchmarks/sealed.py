@@ -33,14 +33,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import tyro
 
-from benchmarks.common import command_line, machine, proposal_latency_ms, write_json
 from causal_agent.paper import paper_table, paper_table_markdown
 from causal_agent.policies import DEFAULT_AGENT, Context, make_policy
 from causal_agent.rl import policy_name, run_dir, snapshot_path, train_command
 from pouring_env.analysis import FAMILIES, RESAMPLES, analyse, decide, ranked, table_markdown
 from pouring_env.dataset import Backend
-from pouring_env.evaluation import decision_calibration, outcomes, run_episodes
+from pouring_env.evaluation import decision_calibration, outcomes, proposal_latency_ms, run_episodes
 from pouring_env.params import PARAM_NAMES
+from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.suites import SUITES, Suite
 from pouring_env.task import RetryPolicy, is_stochastic, policy_info
 

@@ -28,9 +28,10 @@ import numpy as np
 import tyro
 from tqdm import tqdm
 
-from benchmarks.common import LEVERS, command_line, machine, write_json
 from pouring_env.analysis import SPILL_CURVE_BINS, bin_masks, bootstrap_mean_ci, wilson_interval
+from pouring_env.config import LEVERS
 from pouring_env.dataset import TrialTask, map_trials, trial_params
+from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.records import RecordStore
 from pouring_env.sim import SimConfig, reference_config
 

@@ -19,8 +19,9 @@ from typing import Any
 
 import tyro
 
-from benchmarks.common import LEVERS, command_line, machine, write_json
+from pouring_env.config import LEVERS
 from pouring_env.dataset import trial_params
+from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.sim import SimulationError, simulate_pour
 
 

@@ -17,9 +17,9 @@ from typing import Any, Literal
 
 import tyro
 
-from benchmarks.common import command_line, machine, write_json
 from causal_agent.world_shift import KEEP_GAP, agent_gap, mechanism_reference, shift, simulate_world
 from pouring_env.analysis import SPILL_CURVE_BINS
+from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.worlds import SHIPPED, WORLDS
 
 

@@ -36,6 +36,12 @@ from pouring_env.task import RetryPolicy, policy_info
 
 SUITE: Final = SUITES["val-design"]
 
+MODELS_DIR: Final = Path("benchmarks/results/models")
+"""The committed models fitted on training budgets (``causal_agent.policies``' ``~n`` names),
+relative to the repository root."""
+BUDGETS: Final = (100, 300, 1000, 3000, 6000)
+"""Training pours of the data-efficiency and learning-curve points."""
+
 MODEL_BASED: Final = ("causal-v2", "greedy-v2", "bfs-rc+fu+rd")
 
 FAMILY_COLOURS: Final = {

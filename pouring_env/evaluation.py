@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
+import time
 import zlib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -60,6 +62,7 @@ from pouring_env.suites import Reference, Scenario, Suite, get_suite, spill_scen
 from pouring_env.task import (
     DEFAULT_MAX_RETRIES,
     TASK_REWARD,
+    FailedTrial,
     Proposal,
     RetryEpisode,
     RetryPolicy,
@@ -563,6 +566,27 @@ def build_reference(
     return Reference(suite.name, table, summary)
 
 
+def proposal_latency_ms(policy: RetryPolicy, trials: list[FailedTrial], n: int = 20) -> float:
+    """Median wall time of one proposal (no simulation, one torch thread when torch is loaded),
+    over up to ``n`` distinct trials; the first call warms up and is not counted."""
+    unique = list(dict.fromkeys(trials))[:n]
+    rng = np.random.default_rng(0)
+    torch = sys.modules.get("torch")
+    threads = torch.get_num_threads() if torch is not None else None
+    if torch is not None:
+        torch.set_num_threads(1)  # as benchmarks.agent_speed: comparable on a loaded machine
+    times = []
+    try:
+        for trial in [unique[0], *unique] if unique else []:
+            t0 = time.perf_counter()
+            policy.propose(trial, rng)
+            times.append(time.perf_counter() - t0)
+    finally:
+        if torch is not None:
+            torch.set_num_threads(threads)
+    return float(np.median(times[1:]) * 1e3) if times else float("nan")
+
+
 __all__ = [
     "SEED_SCHEME",
     "Episode",
@@ -574,6 +598,7 @@ __all__ = [
     "episodes_from_records",
     "evaluate",
     "outcomes",
+    "proposal_latency_ms",
     "retry_seed",
     "run_episodes",
     "spill_scenarios",

@@ -339,3 +339,17 @@ def test_adaptation_benchmark_checks_its_arguments_before_simulating(tmp_path: P
     with pytest.raises(FileNotFoundError, match="wait for issue 27's search"):
         adaptation.main(adaptation.Args(stage="final", rl_dir=tmp_path, out=tmp_path))
     assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+def test_provenance_names_the_command_and_writes_atomically(tmp_path: Path) -> None:
+    from pouring_env.provenance import command_line, machine, write_json
+
+    script = tmp_path / "benchmarks" / "sim_speed.py"
+    typed = command_line([str(script), "--pours", "3"], cwd=tmp_path)
+    assert typed == "python -m benchmarks.sim_speed --pours 3"
+    assert command_line([str(script)], cwd=tmp_path / "elsewhere") == f"python {script.as_posix()}"
+    out = tmp_path / "r" / "result.json"
+    write_json(out, {"x": np.float32(0.5), "machine": machine()})
+    write_json(out, {"x": np.float64(0.25)})
+    assert json.loads(out.read_text()) == {"x": 0.25}
+    assert [p.name for p in out.parent.iterdir()] == ["result.json"]  # no temporary file left

@@ -23,34 +23,45 @@ def _run(args: list[str], cwd: Path, env: dict[str, str] | None = None) -> subpr
 def test_layer_contracts_hold() -> None:
     result = _run([LINT, "--no-cache"], ROOT)
     assert result.returncode == 0, result.stdout + result.stderr
-    assert "3 kept, 0 broken" in result.stdout
+    assert "4 kept, 0 broken" in result.stdout
 
 
-def test_a_lower_layer_importing_an_upper_one_breaks_the_contract(tmp_path: Path) -> None:
-    """The same kind of contract on two toy packages: the check can fail."""
-    for name, body in {"low": "import high\n", "high": ""}.items():
-        (tmp_path / name).mkdir()
-        (tmp_path / name / "__init__.py").write_text(body)
-    (tmp_path / ".importlinter").write_text(
-        textwrap.dedent(
-            """
-            [importlinter]
-            root_packages =
-                low
-                high
+CONTRACTS = {
+    "layers": """
+        name = low is below high
+        type = layers
+        layers =
+            high
+            low
+        """,
+    "independence": """
+        name = the scripts import only the packages, never each other
+        type = independence
+        modules =
+            high.*
+        """,
+}
 
-            [importlinter:contract:1]
-            name = low is below high
-            type = layers
-            layers =
-                high
-                low
-            """
-        )
-    )
+
+@pytest.mark.parametrize("kind", sorted(CONTRACTS))
+def test_a_forbidden_import_breaks_the_contract(tmp_path: Path, kind: str) -> None:
+    """The same kinds of contract as ours on toy packages: ``low`` imports ``high`` (breaking the
+    layers) and ``high.a`` imports ``high.b`` (breaking the scripts' independence), so each check
+    can fail."""
+    files = {
+        "low/__init__.py": "import high\n",
+        "high/__init__.py": "",
+        "high/a.py": "import high.b\n",
+        "high/b.py": "",
+    }
+    for name, body in files.items():
+        (tmp_path / name).parent.mkdir(exist_ok=True)
+        (tmp_path / name).write_text(body)
+    header = "[importlinter]\nroot_packages =\n    low\n    high\n\n[importlinter:contract:1]\n"
+    (tmp_path / ".importlinter").write_text(header + textwrap.dedent(CONTRACTS[kind]).lstrip())
     env = {**os.environ, "PYTHONPATH": str(tmp_path)}
     result = _run([LINT, "--no-cache", "--config", str(tmp_path / ".importlinter")], tmp_path, env)
-    assert result.returncode != 0 and "BROKEN" in result.stdout
+    assert result.returncode != 0 and "BROKEN" in result.stdout, result.stdout + result.stderr
 
 
 @pytest.mark.parametrize("module", ["pouring_env", "pouring_env.evaluation", "causal_agent.cli"])

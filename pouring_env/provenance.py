@@ -1,0 +1,67 @@
+"""Where a result came from: the machine, the command, and an atomic JSON writer.
+
+Every committed result (``benchmarks/results/``) records the command that produced it, as a user
+would type it from the repository root, and the machine it ran on: outcomes are bitwise
+reproducible only within one MuJoCo version and CPU architecture, and timings only compare on one
+machine.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import mujoco
+
+
+def machine() -> dict[str, Any]:
+    """Python, platform, processor, usable cores, and the MuJoCo and torch versions."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {
+        "python": sys.version.split()[0],
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cores": cores,
+        # outcomes are bitwise reproducible only within one MuJoCo version and architecture
+        "mujoco": mujoco.__version__,
+        "torch": _version("torch"),  # read from the metadata: the task layer never imports torch
+    }
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return version(dist)
+    except PackageNotFoundError:
+        return None
+
+
+def write_json(path: Path, payload: dict[str, Any]) -> None:
+    """Write ``payload`` as indented JSON, atomically (a killed job leaves the old file or the
+    new one, never half of one); numpy scalars are written as floats."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(payload, indent=2, sort_keys=False, default=float) + "\n")
+    os.replace(tmp, path)
+
+
+def command_line(argv: list[str] | None = None, cwd: Path | None = None) -> str:
+    """The command that produced a result, as a user would type it from the repository root
+    (``python -m benchmarks.x --flag`` for a script under ``cwd``; its path otherwise).
+
+    Args:
+        argv: The arguments (default ``sys.argv``).
+        cwd: The directory the command was typed in (default the current one).
+    """
+    argv = sys.argv if argv is None else argv
+    script = Path(argv[0])
+    try:
+        rel = script.resolve().relative_to((cwd or Path.cwd()).resolve())
+        head = "python -m " + ".".join(rel.with_suffix("").parts)
+    except ValueError:
+        head = f"python {script.as_posix()}"
+    return " ".join([head, *argv[1:]])
