@@ -235,6 +235,24 @@ def _same_policy(model: BaseAlgorithm, snapshot: Path) -> bool:
     return kept.keys() == now.keys() and all(torch.equal(kept[k], now[k]) for k in kept)
 
 
+def _pour_chunk(
+    model: BaseAlgorithm,
+    venv: PourRecorder,
+    run: Run,
+    chunk: int,
+    steps: int,
+    callback: BaseCallback | None = None,
+) -> int:
+    """Chunk ``chunk`` of ``run`` learned on real pours (``steps`` retry steps, seeded by
+    ``start_chunk``), its records written; returns the pours it simulated."""
+    start_chunk(model, run.seed, chunk)
+    venv.events.clear()
+    before = sum(venv.get_attr("pour_count"))
+    model.learn(total_timesteps=steps, reset_num_timesteps=False, callback=callback, progress_bar=False)
+    write_chunk(run.dir, chunk, venv.events, run.n_envs)
+    return int(sum(venv.get_attr("pour_count")) - before)
+
+
 def rebuild(run: Run, venv: PourRecorder, progress: bool = True) -> tuple[BaseAlgorithm, int]:
     """The agent of ``run`` as its last finished chunk left it, redone from the run's records
     (``causal_agent.rl_replay``): a fresh model learns each chunk again, seeded as the chunk was,
@@ -263,12 +281,7 @@ def rebuild(run: Run, venv: PourRecorder, progress: bool = True) -> tuple[BaseAl
                 raise ReplayDiverged(f"chunk {chunk} of {run.dir} ended with records left over")
         else:
             model.set_env(venv)
-            start_chunk(model, run.seed, chunk)
-            venv.events.clear()
-            before = sum(venv.get_attr("pour_count"))
-            model.learn(total_timesteps=steps, reset_num_timesteps=False, progress_bar=False)
-            repoured += sum(venv.get_attr("pour_count")) - before
-            write_chunk(run.dir, chunk, venv.events, run.n_envs)
+            repoured += _pour_chunk(model, venv, run, chunk, steps)
         total += steps
         snap = snapshot_path(run.dir, total)
         if snap.exists() and not _same_policy(model, snap):
@@ -278,6 +291,14 @@ def rebuild(run: Run, venv: PourRecorder, progress: bool = True) -> tuple[BaseAl
             )
     model.set_env(venv)
     return model, repoured
+
+
+def _rebuilt(run: Run, venv: PourRecorder, state: dict[str, Any], progress: bool) -> BaseAlgorithm:
+    """``rebuild``, counting the pours it simulated again in ``state["repoured"]``: not training
+    data (the same pours as the run's), but compute spent."""
+    model, repoured = rebuild(run, venv, progress)
+    state["repoured"] = state.get("repoured", 0) + repoured
+    return model
 
 
 def _recorded_envs(run: Run) -> PourRecorder:
@@ -302,8 +323,7 @@ def restore(run: Run, progress: bool = True) -> dict[str, Any]:
     torch.set_num_threads(1)
     venv = _recorded_envs(run)
     try:
-        model, repoured = rebuild(run, venv, progress)
-        state["repoured"] = state.get("repoured", 0) + repoured  # not training data: the same pours
+        model = _rebuilt(run, venv, state, progress)
         _save(model, run.dir, state)
     finally:
         venv.close()
@@ -350,31 +370,25 @@ def train(run: Run, progress: bool = True) -> dict[str, Any]:
         if isinstance(model, SAC) and "buffer_file" in state:
             model.load_replay_buffer(algo_dir / state["buffer_file"])
     else:  # a clone keeps no checkpoints: redo the learning on the recorded pours
-        model, repoured = rebuild(run, venv, progress)
-        state["repoured"] = state.get("repoured", 0) + repoured  # not training data: the same pours
+        model = _rebuilt(run, venv, state, progress)
     name = run.dir.name
     bar = tqdm(
         total=run.steps, initial=state["steps"], desc=f"{name} retry steps", unit="step", disable=not progress
     )
     try:
         while state["steps"] < run.steps:
-            start_chunk(model, run.seed, state["chunks"])
-            venv.events.clear()
-            pours_before = sum(venv.get_attr("pour_count"))
             log = EpisodeLog(bar)
             t0, c0 = time.perf_counter(), time.process_time()
             steps = min(run.chunk, run.steps - state["steps"])
-            model.learn(total_timesteps=steps, reset_num_timesteps=False, callback=log, progress_bar=False)
+            # the records first: state.json naming this chunk done is what commits it
+            state["pours"] += _pour_chunk(model, venv, run, state["chunks"], steps, callback=log)
             eps = log.episodes
-            state["pours"] += sum(venv.get_attr("pour_count")) - pours_before
             state["steps"] = int(model.num_timesteps)
             state["episodes"] += len(eps)
             state["wall_s"] += time.perf_counter() - t0
             if "cpu_s" in state:  # this process's CPU time (with one env, the pours too), which a
                 # paused or shared machine does not inflate; absent in runs started without it
                 state["cpu_s"] += time.process_time() - c0
-            # the records first: state.json naming this chunk done is what commits it
-            write_chunk(algo_dir, state["chunks"], venv.events, run.n_envs)
             state["chunks"] += 1
             state["run"] = {k: str(v) for k, v in asdict(run).items() if k != "hyperparameters"}
             line = {
