@@ -189,7 +189,7 @@ def test_sealed_benchmark_quick_mode_stays_off_the_sealed_set(tmp_path: Path) ->
     from benchmarks import sealed
     from pouring_env.records import RecordStore
 
-    res = sealed.run(sealed.Args(quick=True, out_dir=tmp_path, workers=1))
+    res = sealed.main(sealed.Args(quick=True, out_dir=tmp_path, workers=1))
     assert res["dataset"] == "data/val" and res["spill_trials"] == 2 and res["suite"] == "val-design"
     against = set(res["decision"]["against"])
     (rl,) = against - {"greedy-v2", "random-rc+fu+rd"}  # named with its snapshot's pours
@@ -208,19 +208,22 @@ def test_sealed_benchmark_quick_mode_stays_off_the_sealed_set(tmp_path: Path) ->
     assert (tmp_path / "quick" / "results.md").read_text().count("| ") > 10
     assert (tmp_path / "quick" / "pareto.png").stat().st_size > 1000
     with pytest.raises(ValueError, match="must include"):
-        sealed.run(sealed.Args(policies=("bfs-rc+fu+rd",), out_dir=tmp_path, rl=False))
+        sealed.main(sealed.Args(policies=("bfs-rc+fu+rd",), out_dir=tmp_path, rl=False))
 
 
 def test_sealed_run_adds_the_chosen_rl_runs_only_when_they_are_finished(tmp_path: Path) -> None:
     import json
 
-    from benchmarks.sealed import rl_policies
+    from benchmarks import sealed
+    from causal_agent.sealed import rl_policies
 
-    with pytest.raises(SystemExit, match="rl_select"):
+    with pytest.raises(FileNotFoundError, match="rl_select"):
         rl_policies(tmp_path, 10_000)
     (tmp_path / "selection.json").write_text(json.dumps({"chosen": {"ppo": "explore", "sac": "default"}}))
-    with pytest.raises(SystemExit, match="--algo sac --config default --seed 2 --budget 10000"):
+    with pytest.raises(FileNotFoundError, match="--algo sac --config default --seed 2 --budget 10000"):
         rl_policies(tmp_path, 10_000)
+    with pytest.raises(SystemExit, match="not finished"):  # the script says it without a traceback
+        sealed.main(sealed.Args(rl_dir=tmp_path, out_dir=tmp_path))
     for run in ("ppo-explore-s0", "ppo-explore-s1", "ppo-explore-s2", "sac-s0", "sac-s1", "sac-s2"):
         (tmp_path / run).mkdir()
         (tmp_path / run / "model-10000p.zip").write_bytes(b"")
@@ -292,7 +295,7 @@ def test_learning_curves_quick(tmp_path: Path) -> None:
 
 
 def test_pareto_plot_legend_ranks_policies_by_return(tmp_path: Path) -> None:
-    from benchmarks.sealed import pareto_plot
+    from causal_agent.sealed import pareto_plot
 
     def stats(ret: float, rate: float, d: float) -> dict[str, Any]:
         ci = [rate - 0.05, min(rate + 0.05, 1.0)]
