@@ -32,17 +32,21 @@ from pouring_env.adaptation import (
     EARLY,
     adaptation_markdown,
     adaptation_summary,
+    adaptation_target,
     read_history,
     run_sequences,
     sequence_calibration,
     sequence_path,
     sequence_pours,
+    target_markdown,
 )
 from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.suites import spill_scenarios
 from pouring_env.worlds import WORLDS, get_world
 
 UPPER = f"{DEFAULT_AGENT}~{TRAIN_POURS}"
+ADAPTIVE = "adaptive-v2"
+"""the policy the pre-registered target is about"""
 
 
 @dataclass
@@ -50,7 +54,7 @@ class Args:
     stage: Literal["design", "final"] = "design"
     worlds: tuple[str, ...] = ()
     """default: the worlds kept by benchmarks/results/worlds/shift.json"""
-    policies: tuple[str, ...] = (DEFAULT_AGENT, "adaptive-v2", "adaptive-v2-dense", "bfs-rc+fu+rd", UPPER)
+    policies: tuple[str, ...] = (DEFAULT_AGENT, ADAPTIVE, "adaptive-v2-dense", "bfs-rc+fu+rd", UPPER)
     rl: tuple[str, ...] = ()
     """RL policy names to add, loaded from --rl-dir (e.g. rl-sac-sb3-s0@2000
     rl-sac-sb3-s0-online@2000); the final stage without them adds the pre-registered two
@@ -150,6 +154,7 @@ def main(args: Args) -> dict[str, Any]:
         }
         summary["reference"] = reference.get(w, {}).get("mechanisms", {}).get("moved")
         summaries[w] = summary
+        target = adaptation_target(summaries, ADAPTIVE) if {ADAPTIVE, UPPER} <= set(names) else None
         write_json(
             args.out / f"{args.stage}.json",
             {
@@ -157,15 +162,16 @@ def main(args: Args) -> dict[str, Any]:
                 "machine": machine(),
                 "worlds": summaries,
                 "changes": {x: WORLDS[x].changes for x in summaries},
+                "target": target,
             },
         )
-        (args.out / f"{args.stage}.md").write_text(markdown(args, summaries))
+        (args.out / f"{args.stage}.md").write_text(markdown(args, summaries, target))
         plot(summaries, args.out / f"{args.stage}.png")
     print((args.out / f"{args.stage}.md").read_text())
     return summaries
 
 
-def markdown(args: Args, summaries: dict[str, Any]) -> str:
+def markdown(args: Args, summaries: dict[str, Any], target: dict[str, Any] | None = None) -> str:
     moved = {
         w: {"changes": WORLDS[w].changes, "reference": s["reference"] or [], "moved": s["moved"]}
         for w, s in summaries.items()
@@ -177,6 +183,7 @@ def markdown(args: Args, summaries: dict[str, Any]) -> str:
             f"Command: `{command_line()}`; {args.sequences} sequences of {args.episodes} spill episodes "
             "per world and policy, 95% bootstrap intervals over sequences.",
             "",
+            *([target_markdown(target, DEFAULT_AGENT, UPPER)] if target else []),
             adaptation_markdown(summaries),
             "Which mechanism moved: the reference is the two-sample test on 1,000 unselected pours "
             "per world (`benchmarks/results/worlds/shift.json`); the policies' verdicts are their "

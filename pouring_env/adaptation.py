@@ -381,6 +381,84 @@ def adaptation_summary(
     return out
 
 
+TARGET_REGRET: Final = 0.05
+"""Issue 28's target: the adaptive policy's later-phase return within this of the upper bound's."""
+
+
+def adaptation_target(
+    summaries: Mapping[str, Mapping[str, Any]], policy: str, width: float = TARGET_REGRET
+) -> dict[str, Any]:
+    """The pre-registered target (``benchmarks/PROTOCOL.md``, issue 28) for ``policy``: in every
+    world, its return over the later phase within ``width`` of the upper bound (the regret's
+    point estimate at most ``width``, as the protocol's other 0.05 rule reads its point
+    estimate; whether the regret's whole interval is below ``width`` is reported too), and above
+    the frozen policy with a paired 95% interval excluding 0.
+
+    Args:
+        summaries: World -> ``adaptation_summary`` (with an upper bound).
+        policy: The adaptive policy the target is about.
+
+    Returns:
+        ``{"policy", "width", "met", "worlds": {world: {"regret", "regret_ci", "within",
+        "within_whole_interval", "minus_frozen", "minus_frozen_ci", "above_frozen", "met"}}}``.
+
+    Raises:
+        ValueError: a world has no upper bound, or ``policy`` did not run in it.
+    """
+    worlds: dict[str, Any] = {}
+    for world, s in summaries.items():
+        if s.get("upper") is None or policy not in s["policies"]:
+            raise ValueError(f"world {world!r} needs an upper bound and {policy!r} among its policies")
+        late = [k for k in s["policies"][policy] if k.startswith("episodes")][-1]
+        row = s["policies"][policy][late]
+        regret, minus = row["regret"], row["minus_frozen"]
+        within = regret["mean"] <= width
+        above = minus["ci"][0] > 0
+        worlds[world] = {
+            "phase": late,
+            "regret": regret["mean"],
+            "regret_ci": regret["ci"],
+            "within": within,
+            "within_whole_interval": regret["ci"][1] <= width,
+            "minus_frozen": minus["mean"],
+            "minus_frozen_ci": minus["ci"],
+            "above_frozen": above,
+            "met": within and above,
+        }
+    return {
+        "policy": policy,
+        "width": width,
+        "met": bool(worlds) and all(w["met"] for w in worlds.values()),
+        "worlds": worlds,
+    }
+
+
+def target_markdown(target: Mapping[str, Any], frozen: str, upper: str) -> str:
+    """``adaptation_target``'s verdict as a sentence and a row per world."""
+
+    def ci(x: Sequence[float]) -> str:
+        return f"{x[0]:+.3f} to {x[1]:+.3f}"
+
+    verdict = "met" if target["met"] else "not met"
+    lines = [
+        f"**Target ({target['policy']}, {next(iter(target['worlds'].values()))['phase']}): {verdict}** "
+        f"(in every world: regret against {upper} at most {target['width']:.2f}, and above {frozen} "
+        "with a paired 95% interval excluding 0).",
+        "",
+        f"| world | regret (95% CI) | within {target['width']:.2f} | whole interval within | "
+        f"minus {frozen} (95% CI) | above {frozen} | met |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    yes = {True: "yes", False: "no"}
+    for world, w in target["worlds"].items():
+        lines.append(
+            f"| {world} | {w['regret']:+.3f} ({ci(w['regret_ci'])}) | {yes[w['within']]} | "
+            f"{yes[w['within_whole_interval']]} | {w['minus_frozen']:+.3f} ({ci(w['minus_frozen_ci'])}) | "
+            f"{yes[w['above_frozen']]} | {yes[w['met']]} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def sequence_pours(out_dir: Path, policy: str, indices: Sequence[int]) -> int:
     """The retries ``policy`` poured over its finished sequences (declined and invalid ones not
     counted; a frozen policy's scenarios shared by sequences count in each)."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -163,6 +164,29 @@ def test_the_summary_splits_phases_pairs_and_measures_regret() -> None:
         adaptation_summary(returns, "frozen", "oracle")
     with pytest.raises(ValueError, match=">= 2 sequences"):
         adaptation_summary({k: v[:1] for k, v in returns.items()}, "frozen", "upper")
+
+
+def test_the_target_needs_every_world_close_to_the_upper_bound_and_above_the_frozen() -> None:
+    from pouring_env.adaptation import adaptation_summary, adaptation_target, target_markdown
+
+    rng = np.random.default_rng(1)
+    noise = rng.normal(0, 0.05, (20, 30))
+
+    def world(adaptive: float) -> dict[str, Any]:
+        returns = {"frozen": 0.3 + noise, "upper": 0.7 + noise, "adaptive": adaptive + noise}
+        return adaptation_summary(returns, "frozen", "upper", resamples=1000)
+
+    close, short, useless = world(0.68), world(0.6), world(0.3)
+    assert adaptation_target({"a": close, "b": close}, "adaptive")["met"]
+    missed = adaptation_target({"a": close, "b": short}, "adaptive")
+    assert not missed["met"] and missed["worlds"]["a"]["met"]
+    b = missed["worlds"]["b"]
+    assert not b["within"] and b["above_frozen"] and abs(b["regret"] - 0.1) < 1e-9
+    assert not adaptation_target({"a": useless}, "adaptive", width=1.0)["worlds"]["a"]["above_frozen"]
+    text = target_markdown(missed, "frozen", "upper")
+    assert "not met" in text and "| b | +0.100" in text
+    with pytest.raises(ValueError, match="upper bound"):
+        adaptation_target({"a": close}, "oracle")
 
 
 def test_an_rl_agent_fine_tunes_online_on_its_sequence() -> None:
