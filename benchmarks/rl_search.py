@@ -9,7 +9,7 @@ Run, in order (each stage reads the previous one's choice):
     python -m benchmarks.rl_search --stage long     # the better algorithm, to the plateau or 50,000
     python -m benchmarks.rl_search --stage sealed   # the pre-registered rows on the sealed set
 
-Writes ``<out-dir>/search.json`` / ``.md``, ``seeds.json``, ``long.json`` and ``sealed.json``
+Writes ``<out-dir>/search.json`` / ``.md``, ``seeds.json``, ``long.json`` and ``sealed.json`` / ``.md``
 (its episodes go to the sealed benchmark's records file).
 """
 
@@ -28,8 +28,10 @@ from causal_agent.rl_search import (
     long_job,
     progress_table,
     run_jobs,
+    sealed_markdown,
     sealed_rows,
     search_jobs,
+    search_markdown,
     search_report,
     seeds_jobs,
     seeds_report,
@@ -47,36 +49,6 @@ class Args:
     report_only: bool = False
     """write progress.md (every run so far) and the stage's report from what has run (no
     training or pours; the report needs the whole stage)"""
-
-
-def _fmt(ci: list[float]) -> str:
-    return f"{ci[0]:+.3f} to {ci[1]:+.3f}"
-
-
-def search_markdown(result: dict[str, Any]) -> str:
-    lines = [
-        "# RL search on PouringSpill-v1 (issue 27, pre-registered in benchmarks/PROTOCOL.md)",
-        "",
-        f"Seed 0 of every set, {result['steps']:,} retry steps, deterministic actions on {result['suite']}"
-        f" (200 spills, up to 5 retries). Rule: the highest mean return; a later-listed set must beat the"
-        f" best earlier one by more than {result['tie']}.",
-        "",
-        f"Command: `{result['command']}` ({result['machine']['cores']} cores, "
-        f"MuJoCo {result['machine']['mujoco']})",
-        "",
-        "| algorithm | set | mean return (95% CI) | first-retry success | success within 5 "
-        "| pours per episode | training wall (min) | chosen |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for algo, rows in result["candidates"].items():
-        for config, r in rows.items():
-            lines.append(
-                f"| {algo} | {config} | {r['mean_return']:+.3f} ({_fmt(r['return_ci'])}) | "
-                f"{r['first_retry_success']['rate']:.2f} | {r['success_within_5']['rate']:.2f} | "
-                f"{r['mean_pours']:.2f} | {r['training_wall_s'] / 60:.0f} | "
-                f"{'yes' if result['chosen'][algo] == config else ''} |"
-            )
-    return "\n".join(lines) + "\n"
 
 
 def main(args: Args) -> None:
@@ -124,7 +96,8 @@ def _stage(args: Args) -> None:
     if args.stage == "sealed":
         result = {**_provenance(args), **sealed_rows(out, args.sealed_records)}
         write_json(out / "sealed.json", result)
-        print(json.dumps(result["rows"], indent=2))
+        (out / "sealed.md").write_text(sealed_markdown(result))
+        print((out / "sealed.md").read_text())
         return
     better = json.loads((out / "seeds.json").read_text())["better"]
     done = run_jobs([long_job(better, chosen[better], out)], 1)[0]

@@ -39,7 +39,7 @@ from causal_agent.rl import (
     policy_name,
     snapshot_path,
 )
-from causal_agent.rl_training import Run, train
+from causal_agent.rl_training import Run, bank_pours, train
 from pouring_env.analysis import analyse
 from pouring_env.evaluation import episodes_from_records, outcomes, run_episodes
 from pouring_env.records import AttemptRecord, RecordStore, read_attempts
@@ -307,27 +307,163 @@ def sealed_names(out_dir: Path = V1_RL_DIR) -> list[str]:
 
 def sealed_rows(out_dir: Path, records: Path, workers: int = 2) -> dict[str, Any]:
     """The sealed rows run (resumable, into the sealed records file) and read by the protocol's
-    decision rule against ``causal-v2`` (pre-registered) and ``greedy-v2`` (post hoc)."""
+    decision rule against ``causal-v2`` (pre-registered) and ``greedy-v2`` (post hoc), with the
+    budget at which RL matches each (``budget_verdict``)."""
     from pouring_env.analysis import verdict
     from pouring_env.evaluation import evaluate
 
     context = Context(rl_dir=out_dir)
-    policies = {}
+    policies, steps = {}, {}
     for name in sealed_names(out_dir):
         p = make_policy(name, context)
         policies[p.name] = p
+        steps[p.name] = int(name.rsplit("@", 1)[1])
     ev = evaluate(policies, SEALED_SUITE, records=records, workers=workers)
     rows: dict[str, Any] = {}
     for name in policies:
         row = {
             k: ev.stats[name][k] for k in ("mean_return", "return_ci", "first_retry_success", "mean_pours")
         }
-        for agent in ("causal-v2", "greedy-v2"):
+        row["steps"] = steps[name]
+        for agent in AGENTS:
             d = ev.versus_published[name][agent]  # the RL row minus the agent
             delta = {"mean": -d["mean"], "ci": [-d["ci"][1], -d["ci"][0]]}  # the agent minus it
             row[f"{agent}_minus_it"] = {**delta, "verdict": verdict(delta["ci"])}
         rows[name] = row
-    return {"suite": SEALED_SUITE, "rows": rows}
+    bank = bank_pours(BANK)
+    return {
+        "suite": SEALED_SUITE,
+        "rows": rows,
+        "bank_pours": bank,
+        "budget": {agent: budget_verdict(rows, agent, bank) for agent in AGENTS},
+    }
+
+
+AGENTS: Final = ("causal-v2", "greedy-v2")
+"""The agents the sealed rows are read against: the protocol's (pre-registered) and the
+package's default (post hoc, labelled so)."""
+
+
+BANK: Final = "train"
+"""The dataset every run's resets draw their spills from (``Run``'s default, the protocol's)."""
+
+
+def budget_verdict(rows: dict[str, Any], agent: str, bank_pours: int) -> dict[str, Any]:
+    """At which budget, if any, RL matches ``agent`` on the sealed set, by the protocol's
+    definition: at B retry steps, some row's interval of Delta (``agent`` minus the row)
+    includes 0 or lies below it; RL overtakes it where the interval lies below 0.
+
+    Args:
+        rows: ``sealed_rows``' rows (each with ``steps`` and ``<agent>_minus_it``).
+        agent: ``causal-v2`` or ``greedy-v2``.
+        bank_pours: The pours of the dataset the runs' resets draw from (their data beside the
+            retry steps: the learning-curve figure's x axis).
+
+    Returns:
+        ``{"budgets": {B: {"rows", "matching", "overtaking"}}, "first_match", "first_overtake",
+        "sentence"}``; the sentence answers the issue's question with numbers.
+    """
+    key = f"{agent}_minus_it"
+    budgets: dict[int, dict[str, Any]] = {}
+    for name, row in sorted(rows.items(), key=lambda kv: (kv[1]["steps"], kv[0])):
+        b = budgets.setdefault(row["steps"], {"rows": [], "matching": [], "overtaking": []})
+        b["rows"].append(name)
+        if row[key]["ci"][0] <= 0:
+            b["matching"].append(name)
+        if row[key]["ci"][1] < 0:
+            b["overtaking"].append(name)
+    first_match = next((s for s, b in budgets.items() if b["matching"]), None)
+    first_over = next((s for s, b in budgets.items() if b["overtaking"]), None)
+
+    def at(name: str) -> str:
+        s, d = rows[name]["steps"], rows[name][key]
+        return (
+            f"{name} at {s:,} retry steps ({s + bank_pours:,} pours of data), {agent} minus it "
+            f"{d['mean']:+.3f} ({d['ci'][0]:+.3f} to {d['ci'][1]:+.3f})"
+        )
+
+    if first_over is not None:
+        sentence = f"RL overtakes {agent}: " + "; ".join(at(n) for n in budgets[first_over]["overtaking"])
+    elif first_match is not None:
+        sentence = f"RL matches {agent} first at {first_match:,} retry steps: " + "; ".join(
+            at(n) for n in budgets[first_match]["matching"]
+        )
+    elif rows:
+        closest = min(rows, key=lambda n: rows[n][key]["mean"])
+        top = max(budgets)
+        sentence = (
+            f"No RL row matches {agent} at any budget run (up to {top:,} retry steps, "
+            f"{top + bank_pours:,} pours of data); the closest: {at(closest)}"
+        )
+    else:
+        sentence = "no RL rows"
+    return {
+        "budgets": {str(s): b for s, b in budgets.items()},
+        "first_match": first_match,
+        "first_overtake": first_over,
+        "sentence": sentence + ".",
+    }
+
+
+def sealed_markdown(result: dict[str, Any]) -> str:
+    """The sealed rows as a table, and the budget verdict against each agent."""
+    lines = [
+        f"# RL on PouringSpill-v1, the pre-registered sealed rows ({result['suite']}; issue 27)",
+        "",
+        f"Command: `{result['command']}`",
+        "",
+        *[
+            f"- **{agent}**{' (post hoc: the package default)' if agent != AGENTS[0] else ''}: "
+            f"{result['budget'][agent]['sentence']}"
+            for agent in AGENTS
+        ],
+        "",
+        "| RL row | retry steps | mean return (95% CI) | first-retry success | pours per episode | "
+        + " | ".join(f"{a} minus it (95% CI)" for a in AGENTS)
+        + " |",
+        "|---|---|---|---|---|" + "---|" * len(AGENTS),
+    ]
+    for name, r in result["rows"].items():
+        deltas = " | ".join(
+            f"{d['mean']:+.3f} ({_fmt(d['ci'])}), {d['verdict']}"
+            for d in (r[f"{a}_minus_it"] for a in AGENTS)
+        )
+        lines.append(
+            f"| {name} | {r['steps']:,} | {r['mean_return']:+.3f} ({_fmt(r['return_ci'])}) | "
+            f"{r['first_retry_success']['rate']:.2f} | {r['mean_pours']:.2f} | {deltas} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _fmt(ci: Sequence[float]) -> str:
+    return f"{ci[0]:+.3f} to {ci[1]:+.3f}"
+
+
+def search_markdown(result: dict[str, Any]) -> str:
+    """``search_report`` (with the stage's command and machine) as the published table."""
+    lines = [
+        "# RL search on PouringSpill-v1 (issue 27, pre-registered in benchmarks/PROTOCOL.md)",
+        "",
+        f"Seed 0 of every set, {result['steps']:,} retry steps, deterministic actions on {result['suite']}"
+        f" (200 spills, up to 5 retries). Rule: the highest mean return; a later-listed set must beat the"
+        f" best earlier one by more than {result['tie']}.",
+        "",
+        f"Command: `{result['command']}` ({result['machine']['cores']} cores, "
+        f"MuJoCo {result['machine']['mujoco']})",
+        "",
+        "| algorithm | set | mean return (95% CI) | first-retry success | success within 5 "
+        "| pours per episode | training wall (min) | chosen |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for algo, rows in result["candidates"].items():
+        for config, r in rows.items():
+            lines.append(
+                f"| {algo} | {config} | {r['mean_return']:+.3f} ({_fmt(r['return_ci'])}) | "
+                f"{r['first_retry_success']['rate']:.2f} | {r['success_within_5']['rate']:.2f} | "
+                f"{r['mean_pours']:.2f} | {r['training_wall_s'] / 60:.0f} | "
+                f"{'yes' if result['chosen'][algo] == config else ''} |"
+            )
+    return "\n".join(lines) + "\n"
 
 
 def progress_table(out_dir: Path = V1_RL_DIR) -> str:

@@ -250,6 +250,50 @@ def test_the_sealed_rows_are_the_pre_registered_snapshots(tmp_path: Path) -> Non
     ]
 
 
+def test_the_budget_verdict_reads_the_protocols_definition_of_a_match() -> None:
+    from causal_agent.rl_search import budget_verdict, sealed_markdown
+
+    def row(steps: int, lo: float, hi: float) -> dict[str, Any]:
+        delta = {"mean": (lo + hi) / 2, "ci": [lo, hi], "verdict": "-"}
+        return {
+            "steps": steps,
+            "mean_return": 0.5,
+            "return_ci": [0.4, 0.6],
+            "first_retry_success": {"rate": 0.7},
+            "mean_pours": 1.5,
+            "causal-v2_minus_it": delta,
+            "greedy-v2_minus_it": delta,
+        }
+
+    rows = {
+        "a@10k": row(10_000, 0.10, 0.20),
+        "b@10k": row(10_000, 0.05, 0.15),
+        "a@25k": row(25_000, 0.02, 0.08),
+    }
+    none = budget_verdict(rows, "causal-v2", 6000)
+    assert none["first_match"] is None and none["first_overtake"] is None
+    assert (
+        none["sentence"].startswith("No RL row matches causal-v2")
+        and "31,000 pours of data" in none["sentence"]
+    )
+    assert "a@25k at 25,000 retry steps" in none["sentence"]  # the closest
+    rows["a@25k"] = row(25_000, -0.01, 0.05)  # the interval includes 0: a match
+    match = budget_verdict(rows, "causal-v2", 6000)
+    assert match["first_match"] == 25_000 and match["budgets"]["25000"]["matching"] == ["a@25k"]
+    assert match["sentence"].startswith("RL matches causal-v2 first at 25,000 retry steps")
+    rows["b@10k"] = row(10_000, -0.08, -0.01)  # below 0: RL overtakes, and says so first
+    over = budget_verdict(rows, "causal-v2", 6000)
+    assert over["first_overtake"] == 10_000 and over["sentence"].startswith("RL overtakes causal-v2: b@10k")
+    result = {
+        "suite": "sealed-v2",
+        "command": "python -m benchmarks.rl_search --stage sealed",
+        "rows": rows,
+        "budget": {a: budget_verdict(rows, a, 6000) for a in ("causal-v2", "greedy-v2")},
+    }
+    text = sealed_markdown(result)
+    assert text.count("| b@10k | 10,000 |") == 1 and "RL overtakes greedy-v2" in text
+
+
 def test_the_adaptation_rl_rows_follow_the_pre_registered_rule(tmp_path: Path) -> None:
     from causal_agent.policies import parse_policy_name
     from causal_agent.rl_search import adaptation_rl_rows
