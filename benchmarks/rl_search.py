@@ -9,6 +9,9 @@ Run, in order (each stage reads the previous one's choice):
     python -m benchmarks.rl_search --stage long     # the better algorithm, to the plateau or 50,000
     python -m benchmarks.rl_search --stage sealed   # the pre-registered rows on the sealed set
 
+The long stage is one job (one core); ``--stage sealed --without-long --parallel 1`` runs the
+seeds' sealed rows on the other core meanwhile, into the same records.
+
 Writes ``<out-dir>/search.json`` / ``.md``, ``seeds.json``, ``long.json`` and ``sealed.json`` / ``.md``
 (its episodes go to the sealed benchmark's records file).
 """
@@ -46,6 +49,9 @@ class Args:
     """jobs side by side (one core each)"""
     out_dir: Path = V1_RL_DIR
     sealed_records: Path = Path("benchmarks/results/sealed/records.jsonl")
+    without_long: bool = False
+    """``--stage sealed`` before the long run has finished: the seeds' rows alone, e.g. on the
+    core the long run (one job) leaves idle; the full stage then pours only the long row"""
     report_only: bool = False
     """write progress.md (every run so far) and the stage's report from what has run (no
     training or pours; the report needs the whole stage)"""
@@ -69,7 +75,8 @@ def main(args: Args) -> None:
 
 def _provenance(args: Args) -> dict[str, Any]:
     """The stage's command (what runs it; a ``--report-only`` rewrite names itself apart)."""
-    out = {"command": f"python -m benchmarks.rl_search --stage {args.stage}", "machine": machine()}
+    flag = " --without-long" if args.stage == "sealed" and args.without_long else ""
+    out = {"command": f"python -m benchmarks.rl_search --stage {args.stage}{flag}", "machine": machine()}
     if args.report_only:
         out["report_command"] = command_line()
     return out
@@ -94,7 +101,10 @@ def _stage(args: Args) -> None:
         print(json.dumps(result["mean_at_10000"], indent=2), "better:", result["better"])
         return
     if args.stage == "sealed":
-        result = {**_provenance(args), **sealed_rows(out, args.sealed_records)}
+        result = {
+            **_provenance(args),
+            **sealed_rows(out, args.sealed_records, args.parallel, not args.without_long),
+        }
         write_json(out / "sealed.json", result)
         (out / "sealed.md").write_text(sealed_markdown(result))
         print((out / "sealed.md").read_text())

@@ -286,35 +286,43 @@ def adaptation_rl_rows(out_dir: Path = V1_RL_DIR) -> tuple[str, str]:
 SEALED_SUITE: Final = "sealed-v2"
 
 
-def sealed_names(out_dir: Path = V1_RL_DIR) -> list[str]:
+def sealed_names(out_dir: Path = V1_RL_DIR, long: bool = True) -> list[str]:
     """The pre-registered sealed rows: each algorithm's chosen set, seeds 0-2 at 10,000 retry
     steps, and the long run's last evaluated snapshot (``seeds.json``, ``long.json``).
+
+    Args:
+        long: Include the long run's row (False: the seeds' rows alone, which need no
+            ``long.json``: they can run on the core the long run leaves idle, into the same
+            records, so the later full stage pours only the long row).
 
     Raises:
         FileNotFoundError: a stage before this one has not finished.
     """
-    for stage in ("search", "seeds", "long"):
+    for stage in ("search", "seeds", *(("long",) if long else ())):
         if not (out_dir / f"{stage}.json").exists():
             raise FileNotFoundError(
                 f"run the stage {stage!r} first: python -m benchmarks.rl_search --stage {stage}"
             )
     chosen = json.loads((out_dir / "search.json").read_text())["chosen"]
+    names = [f"{policy_name(a, s, c)}@{SEEDS_STEPS}" for a, c in chosen.items() for s in SEEDS]
+    if not long:
+        return names
     better = json.loads((out_dir / "seeds.json").read_text())["better"]
     last = json.loads((out_dir / "long.json").read_text())["marks"][-1]
-    names = [f"{policy_name(a, s, c)}@{SEEDS_STEPS}" for a, c in chosen.items() for s in SEEDS]
     return [*names, f"{policy_name(better, 0, chosen[better])}@{last}"]
 
 
-def sealed_rows(out_dir: Path, records: Path, workers: int = 2) -> dict[str, Any]:
+def sealed_rows(out_dir: Path, records: Path, workers: int = 2, long: bool = True) -> dict[str, Any]:
     """The sealed rows run (resumable, into the sealed records file) and read by the protocol's
     decision rule against ``causal-v2`` (pre-registered) and ``greedy-v2`` (post hoc), with the
-    budget at which RL matches each (``budget_verdict``)."""
+    budget at which RL matches each (``budget_verdict``); ``long=False``: the seeds' rows alone
+    (``sealed_names``; ``"complete": False`` in the result)."""
     from pouring_env.analysis import verdict
     from pouring_env.evaluation import evaluate
 
     context = Context(rl_dir=out_dir)
     policies, steps = {}, {}
-    for name in sealed_names(out_dir):
+    for name in sealed_names(out_dir, long):
         p = make_policy(name, context)
         policies[p.name] = p
         steps[p.name] = int(name.rsplit("@", 1)[1])
@@ -333,6 +341,7 @@ def sealed_rows(out_dir: Path, records: Path, workers: int = 2) -> dict[str, Any
     bank = bank_pours(BANK)
     return {
         "suite": SEALED_SUITE,
+        "complete": long,
         "rows": rows,
         "bank_pours": bank,
         "budget": {agent: budget_verdict(rows, agent, bank) for agent in AGENTS},
@@ -410,6 +419,11 @@ def sealed_markdown(result: dict[str, Any]) -> str:
     lines = [
         f"# RL on PouringSpill-v1, the pre-registered sealed rows ({result['suite']}; issue 27)",
         "",
+        *(
+            []
+            if result.get("complete", True)
+            else ["**Partial: the seeds' rows, without the long run's** (it had not finished).", ""]
+        ),
         f"Command: `{result['command']}`",
         "",
         *[

@@ -242,12 +242,13 @@ def test_the_sealed_rows_are_the_pre_registered_snapshots(tmp_path: Path) -> Non
     (tmp_path / "seeds.json").write_text(json.dumps({"better": "sac"}))
     with pytest.raises(FileNotFoundError, match="stage 'long'"):
         sealed_names(tmp_path)
-    (tmp_path / "long.json").write_text(json.dumps({"marks": [10000, 15000, 20000, 25000]}))
-    assert sealed_names(tmp_path) == [
+    seeds_rows = [
         *(f"rl-ppo-fast-s{s}@10000" for s in (0, 1, 2)),
         *(f"rl-sac-utd4-s{s}@10000" for s in (0, 1, 2)),
-        "rl-sac-utd4-s0@25000",
     ]
+    assert sealed_names(tmp_path, long=False) == seeds_rows  # on the core the long run leaves idle
+    (tmp_path / "long.json").write_text(json.dumps({"marks": [10000, 15000, 20000, 25000]}))
+    assert sealed_names(tmp_path) == [*seeds_rows, "rl-sac-utd4-s0@25000"]
 
 
 def test_the_budget_verdict_reads_the_protocols_definition_of_a_match() -> None:
@@ -292,6 +293,7 @@ def test_the_budget_verdict_reads_the_protocols_definition_of_a_match() -> None:
     }
     text = sealed_markdown(result)
     assert text.count("| b@10k | 10,000 |") == 1 and "RL overtakes greedy-v2" in text
+    assert "Partial" not in text and "Partial" in sealed_markdown({**result, "complete": False})
 
 
 def test_the_adaptation_rl_rows_follow_the_pre_registered_rule(tmp_path: Path) -> None:
