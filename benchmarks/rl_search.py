@@ -39,6 +39,7 @@ from causal_agent.rl_search import (
     seeds_jobs,
     seeds_report,
 )
+from causal_agent.sealed import OUT_DIR
 from pouring_env.provenance import command_line, machine, write_json
 
 
@@ -48,7 +49,8 @@ class Args:
     parallel: int = 2
     """jobs side by side (one core each)"""
     out_dir: Path = V1_RL_DIR
-    sealed_records: Path = Path("benchmarks/results/sealed/records.jsonl")
+    sealed_records: Path = OUT_DIR / "records.jsonl"
+    """the sealed benchmark's records (its RL rows join them)"""
     without_long: bool = False
     """``--stage sealed`` before the long run has finished: the seeds' rows alone, e.g. on the
     core the long run (one job) leaves idle; the full stage then pours only the long row"""

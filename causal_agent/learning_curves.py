@@ -31,14 +31,15 @@ from causal_agent.rl_search import evaluated_snapshots
 from pouring_env.analysis import analyse
 from pouring_env.dataset import load_dataset
 from pouring_env.evaluation import episodes_from_records, evaluate, outcomes
+from pouring_env.paths import SOURCE_ROOT
 from pouring_env.suites import SUITES
 from pouring_env.task import RetryPolicy, policy_info
 
 SUITE: Final = SUITES["val-design"]
 
-MODELS_DIR: Final = Path("benchmarks/results/models")
-"""The committed models fitted on training budgets (``causal_agent.policies``' ``~n`` names),
-relative to the repository root."""
+MODELS_DIR: Final = SOURCE_ROOT / "benchmarks" / "results" / "models"
+"""The committed models fitted on training budgets (``causal_agent.policies``' ``~n`` names), in
+the clone an editable install points at (from any directory)."""
 BUDGETS: Final = (100, 300, 1000, 3000, 6000)
 """Training pours of the data-efficiency and learning-curve points."""
 

@@ -35,11 +35,12 @@ import matplotlib.pyplot as plt
 
 from causal_agent.paper import paper_table, paper_table_markdown
 from causal_agent.policies import DEFAULT_AGENT, Context, make_policy
-from causal_agent.rl import policy_name, run_dir, snapshot_path, train_command
+from causal_agent.rl import DEFAULT_RL_DIR, policy_name, run_dir, snapshot_path, train_command
 from pouring_env.analysis import FAMILIES, RESAMPLES, analyse, decide, ranked, table_markdown
 from pouring_env.dataset import Backend
 from pouring_env.evaluation import decision_calibration, outcomes, proposal_latency_ms, run_episodes
 from pouring_env.params import PARAM_NAMES
+from pouring_env.paths import SOURCE_ROOT
 from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.suites import SUITES, Suite
 from pouring_env.task import RetryPolicy, is_stochastic, policy_info
@@ -62,9 +63,10 @@ POLICIES: Final = (
     "give-up",
 )
 """the protocol's policies without RL (``causal_agent.policies`` names; ``rl`` adds those)"""
-RL_DIR: Final = Path("benchmarks/results/rl-v2")
+RL_DIR: Final = DEFAULT_RL_DIR
 """the protocol's RL runs (on ``PouringSpill-v0``; issue 27's amended rows: ``causal_agent.rl_search``)"""
-OUT_DIR: Final = Path("benchmarks/results/sealed")
+OUT_DIR: Final = SOURCE_ROOT / "benchmarks" / "results" / "sealed"
+"""the published results and records (in the clone an editable install points at, from any directory)"""
 
 
 def rl_runs(rl_dir: Path) -> list[tuple[str, str, int]]:
