@@ -113,7 +113,7 @@ def test_actual_cause_counts_script(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_agent_v2_episodes_quick_and_resumed(tmp_path: Path) -> None:
-    from benchmarks import agent_v2
+    from causal_agent import validation as agent_v2
 
     kwargs = {"split": "design", "n_trials": 2, "policies": ("causal-v2", "bfs-rc+fu+rd"), "workers": 1}
     res = agent_v2.episodes(**kwargs, out_dir=tmp_path)  # type: ignore[arg-type]
