@@ -51,7 +51,8 @@ def write_json(path: Path, payload: dict[str, Any]) -> None:
 
 def command_line(argv: list[str] | None = None, cwd: Path | None = None) -> str:
     """The command that produced a result, as a user would type it from the repository root
-    (``python -m benchmarks.x --flag`` for a script under ``cwd``; its path otherwise).
+    (``python -m benchmarks.x --flag`` for a script under ``cwd``, its path for one elsewhere,
+    ``pouring-spill evaluate ...`` for a console script).
 
     Args:
         argv: The arguments (default ``sys.argv``).
@@ -59,6 +60,10 @@ def command_line(argv: list[str] | None = None, cwd: Path | None = None) -> str:
     """
     argv = sys.argv if argv is None else argv
     script = Path(argv[0])
+    if argv[0] == "-c":  # ``python -c``: the code is not in argv
+        return " ".join(["python -c ...", *argv[1:]])
+    if script.suffix != ".py":  # an installed console script (``pouring-spill``): its name
+        return " ".join([script.name, *argv[1:]])
     try:
         rel = script.resolve().relative_to((cwd or Path.cwd()).resolve())
         head = "python -m " + ".".join(rel.with_suffix("").parts)

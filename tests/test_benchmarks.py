@@ -351,6 +351,8 @@ def test_provenance_names_the_command_and_writes_atomically(tmp_path: Path) -> N
     typed = command_line([str(script), "--pours", "3"], cwd=tmp_path)
     assert typed == "python -m benchmarks.sim_speed --pours 3"
     assert command_line([str(script)], cwd=tmp_path / "elsewhere") == f"python {script.as_posix()}"
+    console = command_line(["/venv/bin/pouring-spill", "evaluate", "m:P"], cwd=tmp_path)
+    assert console == "pouring-spill evaluate m:P" and command_line(["-c"]) == "python -c ..."
     out = tmp_path / "r" / "result.json"
     write_json(out, {"x": np.float32(0.5), "machine": machine()})
     write_json(out, {"x": np.float64(0.25)})
