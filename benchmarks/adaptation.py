@@ -102,6 +102,20 @@ def plot(summaries: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
+def final_rl_rows(args: Args) -> tuple[str, ...]:
+    """The final stage's RL rows: chosen by the pre-registered rule when the stage first starts
+    (``causal_agent.rl_search.adaptation_rl_rows``) and kept in ``<out>/final-rl-rows.json``, so a
+    resumed or re-reported stage keeps them when issue 27's seeds stage has finished since."""
+    from causal_agent.rl_search import adaptation_rl_rows
+
+    path = args.out / "final-rl-rows.json"
+    if path.exists():
+        return tuple(json.loads(path.read_text())["rows"])
+    rows = adaptation_rl_rows(args.rl_dir)
+    write_json(path, {"rows": list(rows), "chosen_by": "causal_agent.rl_search.adaptation_rl_rows"})
+    return rows
+
+
 def main(args: Args) -> dict[str, Any]:
     if args.episodes <= EARLY or args.sequences < 2:
         raise ValueError(
@@ -113,9 +127,7 @@ def main(args: Args) -> dict[str, Any]:
     reference = json.loads(args.shift.read_text())["worlds"] if args.shift.exists() else {}
     tag = 0 if args.stage == "design" else 1
     if args.stage == "final" and not args.rl:
-        from causal_agent.rl_search import adaptation_rl_rows
-
-        args = replace(args, rl=adaptation_rl_rows(args.rl_dir))
+        args = replace(args, rl=final_rl_rows(args))
         print(f"RL rows (pre-registered): {', '.join(args.rl)}")
     summaries: dict[str, Any] = {}
     for w in worlds:

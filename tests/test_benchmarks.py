@@ -358,3 +358,20 @@ def test_provenance_names_the_command_and_writes_atomically(tmp_path: Path) -> N
     write_json(out, {"x": np.float64(0.25)})
     assert json.loads(out.read_text()) == {"x": 0.25}
     assert [p.name for p in out.parent.iterdir()] == ["result.json"]  # no temporary file left
+
+
+def test_the_adaptation_final_stage_keeps_the_rl_rows_it_started_with(tmp_path: Path) -> None:
+    from benchmarks import adaptation
+
+    rl_dir = tmp_path / "rl"
+    rl_dir.mkdir()
+    search = {
+        "chosen": {"ppo": "sb3", "sac": "pendulum"},
+        "candidates": {"ppo": {"sb3": {"mean_return": 0.26}}, "sac": {"pendulum": {"mean_return": 0.63}}},
+    }
+    (rl_dir / "search.json").write_text(json.dumps(search))
+    args = adaptation.Args(stage="final", rl_dir=rl_dir, out=tmp_path / "out")
+    first = adaptation.final_rl_rows(args)
+    assert first == ("rl-sac-pendulum-s0@2000", "rl-sac-pendulum-s0-online@2000")
+    (rl_dir / "seeds.json").write_text(json.dumps({"better": "sac"}))  # issue 27 moved on since
+    assert adaptation.final_rl_rows(args) == first  # a resumed stage keeps its rows
