@@ -362,6 +362,7 @@ def test_provenance_names_the_command_and_writes_atomically(tmp_path: Path) -> N
 
 def test_the_adaptation_final_stage_keeps_the_rl_rows_it_started_with(tmp_path: Path) -> None:
     from benchmarks import adaptation
+    from causal_agent.adaptation_benchmark import final_rl_rows
 
     rl_dir = tmp_path / "rl"
     rl_dir.mkdir()
@@ -371,7 +372,7 @@ def test_the_adaptation_final_stage_keeps_the_rl_rows_it_started_with(tmp_path: 
     }
     (rl_dir / "search.json").write_text(json.dumps(search))
     args = adaptation.Args(stage="final", rl_dir=rl_dir, out=tmp_path / "out")
-    first = adaptation.final_rl_rows(args)
+    first = final_rl_rows(args)
     assert first == ("rl-sac-pendulum-s0@2000", "rl-sac-pendulum-s0-online@2000")
     (rl_dir / "seeds.json").write_text(json.dumps({"better": "sac"}))  # issue 27 moved on since
-    assert adaptation.final_rl_rows(args) == first  # a resumed stage keeps its rows
+    assert final_rl_rows(args) == first  # a resumed stage keeps its rows

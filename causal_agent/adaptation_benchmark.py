@@ -1,0 +1,218 @@
+"""Issue 28's adaptation benchmark (pre-registered in ``benchmarks/PROTOCOL.md``): in each kept
+world, sequences of 30 spill episodes (5 retries each, the task's reward) retried by one policy
+instance that may learn through the ``observe`` hook (``pouring_env.adaptation``); common random
+numbers across policies; bootstrap over sequences.
+
+Policies: the frozen shipped agent (greedy-v2), the adaptive agent (adaptive-v2) and its ablation
+(adaptive-v2-dense), BFS on the shipped model, the best RL policy of issue 27 frozen and
+fine-tuned online (the final stage adds them by the pre-registered rule), and the upper bound:
+greedy-v2 fitted on 2,000 of the world's own pours.
+
+Resumable: a finished sequence is a file; the same command continues. ``--stage design`` runs
+the design sequences (tag 0), ``--stage final`` the final ones (tag 1), on the same pools.
+
+Run: ``python -m benchmarks.adaptation --stage final --workers 2`` (``Adaptation``'s fields as
+flags; after issue 27's search; the design stage: ``--stage design --sequences 5 --policies ...``,
+benchmarks/PROTOCOL.md), or ``run_adaptation(Adaptation(...))`` from any directory.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, replace
+from functools import partial
+from pathlib import Path
+from typing import Any, Literal
+
+from causal_agent.adaptive import moved_markdown, moved_shares
+from causal_agent.policies import DEFAULT_AGENT, Context, make_policy
+from causal_agent.rl import V1_RL_DIR
+from causal_agent.world_shift import TRAIN_POURS, world_dir
+from pouring_env.adaptation import (
+    EARLY,
+    adaptation_markdown,
+    adaptation_summary,
+    adaptation_target,
+    read_history,
+    run_sequences,
+    sequence_calibration,
+    sequence_path,
+    sequence_pours,
+    target_markdown,
+)
+from pouring_env.paths import SOURCE_ROOT
+from pouring_env.provenance import command_line, machine, write_json
+from pouring_env.suites import spill_scenarios
+from pouring_env.worlds import WORLDS, get_world
+
+UPPER = f"{DEFAULT_AGENT}~{TRAIN_POURS}"
+ADAPTIVE = "adaptive-v2"
+"""the policy the pre-registered target is about"""
+
+
+@dataclass
+class Adaptation:
+    """The benchmark's settings (the script's flags)."""
+
+    stage: Literal["design", "final"] = "design"
+    worlds: tuple[str, ...] = ()
+    """default: the worlds kept by benchmarks/results/worlds/shift.json"""
+    policies: tuple[str, ...] = (DEFAULT_AGENT, ADAPTIVE, "adaptive-v2-dense", "bfs-rc+fu+rd", UPPER)
+    rl: tuple[str, ...] = ()
+    """RL policy names to add, loaded from --rl-dir (e.g. rl-sac-sb3-s0@2000
+    rl-sac-sb3-s0-online@2000); the final stage without them adds the pre-registered two
+    (``causal_agent.rl_search.adaptation_rl_rows``), and refuses to start before issue 27's
+    search has finished"""
+    rl_dir: Path = V1_RL_DIR
+    sequences: int = 20
+    episodes: int = 30
+    workers: int = 2
+    root: Path = SOURCE_ROOT / "data" / "worlds"
+    """the worlds' datasets, models and frozen episodes"""
+    shift: Path = SOURCE_ROOT / "benchmarks" / "results" / "worlds" / "shift.json"
+    out: Path = SOURCE_ROOT / "benchmarks" / "results" / "adaptation"
+
+
+def kept_worlds(shift: Path) -> tuple[str, ...]:
+    result = json.loads(shift.read_text())
+    return tuple(w for w, r in result["worlds"].items() if r.get("agents", {}).get("kept"))
+
+
+def plot(summaries: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(summaries), figsize=(4.5 * len(summaries), 3.8), squeeze=False)
+    for ax, (world, s) in zip(axes[0], summaries.items(), strict=True):
+        for name, row in s["policies"].items():
+            style = (
+                {"ls": "--"}
+                if name == s["frozen"]
+                else {"ls": ":", "color": "black"}
+                if name == s["upper"]
+                else {}
+            )
+            ax.plot(range(1, len(row["per_episode"]) + 1), row["per_episode"], label=name, **style)
+        ax.axvline(s["early"] + 0.5, color="grey", lw=0.8)  # the phases' boundary
+        ax.set_title(world)
+        ax.set_xlabel("episode in the sequence")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel(f"mean return over {next(iter(summaries.values()))['sequences']} sequences")
+    axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def final_rl_rows(args: Adaptation) -> tuple[str, ...]:
+    """The final stage's RL rows: chosen by the pre-registered rule when the stage first starts
+    (``causal_agent.rl_search.adaptation_rl_rows``) and kept in ``<out>/final-rl-rows.json``, so a
+    resumed or re-reported stage keeps them when issue 27's seeds stage has finished since."""
+    from causal_agent.rl_search import adaptation_rl_rows
+
+    path = args.out / "final-rl-rows.json"
+    if path.exists():
+        return tuple(json.loads(path.read_text())["rows"])
+    rows = adaptation_rl_rows(args.rl_dir)
+    write_json(path, {"rows": list(rows), "chosen_by": "causal_agent.rl_search.adaptation_rl_rows"})
+    return rows
+
+
+def run_adaptation(args: Adaptation) -> dict[str, Any]:
+    """Every policy through every sequence of every world (resumable), then the summaries, the
+    pre-registered target, the tables and the plot (``<out>/<stage>.json`` / ``.md`` / ``.png``);
+    returns the summaries per world.
+
+    Raises:
+        ValueError: too few episodes or sequences for the phases and intervals.
+        FileNotFoundError: the final stage before issue 27's search has finished.
+    """
+    if args.episodes <= EARLY or args.sequences < 2:
+        raise ValueError(
+            f"--episodes must be > {EARLY} (the first phase is episodes 1-{EARLY}) and --sequences >= 2 "
+            "(the intervals are over sequences), "
+            f"got {args.episodes} and {args.sequences}"
+        )
+    worlds = args.worlds or kept_worlds(args.shift)
+    reference = json.loads(args.shift.read_text())["worlds"] if args.shift.exists() else {}
+    tag = 0 if args.stage == "design" else 1
+    if args.stage == "final" and not args.rl:
+        args = replace(args, rl=final_rl_rows(args))
+        print(f"RL rows (pre-registered): {', '.join(args.rl)}")
+    summaries: dict[str, Any] = {}
+    for w in worlds:
+        world = get_world(w)
+        context = Context(
+            rl_dir=args.rl_dir,
+            models_dir=args.root / w / "models",
+            train_data=world_dir(args.root, w, "train"),
+        )
+        names = [*args.policies, *args.rl]
+        for n in names:  # fit and cache the upper bound's model once, before the workers need it
+            make_policy(n, context)
+        factories = {n: partial(make_policy, n, context) for n in names}
+        pool = spill_scenarios(world_dir(args.root, w, "val"))
+        out = args.out / args.stage / w
+        indices = list(range(args.sequences))
+        returns = run_sequences(
+            factories,
+            pool,
+            indices,
+            world.config(),
+            out,
+            n_episodes=args.episodes,
+            tag=tag,
+            workers=args.workers,
+            records=args.root / w / "records.jsonl",  # shared with world_shift's frozen episodes
+        )
+        summary = adaptation_summary(returns, DEFAULT_AGENT, UPPER if UPPER in names else None)
+        summary["pours"] = {n: sequence_pours(out, n, indices) for n in names}
+        summary["calibration"] = {n: sequence_calibration(out, n, indices) for n in names}
+        histories = {n: [read_history(sequence_path(out, n, i)) for i in indices] for n in names}
+        summary["moved"] = {
+            n: moved_shares([h or [] for h in hs])
+            for n, hs in histories.items()
+            if any(h is not None for h in hs)
+        }
+        summary["reference"] = reference.get(w, {}).get("mechanisms", {}).get("moved")
+        summaries[w] = summary
+        target = adaptation_target(summaries, ADAPTIVE) if {ADAPTIVE, UPPER} <= set(names) else None
+        write_json(
+            args.out / f"{args.stage}.json",
+            {
+                "command": command_line(),
+                "machine": machine(),
+                "worlds": summaries,
+                "changes": {x: WORLDS[x].changes for x in summaries},
+                "target": target,
+            },
+        )
+        (args.out / f"{args.stage}.md").write_text(markdown(args, summaries, target))
+        plot(summaries, args.out / f"{args.stage}.png")
+    print((args.out / f"{args.stage}.md").read_text())
+    return summaries
+
+
+def markdown(args: Adaptation, summaries: dict[str, Any], target: dict[str, Any] | None = None) -> str:
+    moved = {
+        w: {"changes": WORLDS[w].changes, "reference": s["reference"] or [], "moved": s["moved"]}
+        for w, s in summaries.items()
+    }
+    return "\n".join(
+        [
+            f"# Adaptation in shifted worlds: {args.stage} sequences (issue 28)",
+            "",
+            f"Command: `{command_line()}`; {args.sequences} sequences of {args.episodes} spill episodes "
+            "per world and policy, 95% bootstrap intervals over sequences.",
+            "",
+            *([target_markdown(target, DEFAULT_AGENT, UPPER)] if target else []),
+            adaptation_markdown(summaries),
+            "Which mechanism moved: the reference is the two-sample test on 1,000 unselected pours "
+            "per world (`benchmarks/results/worlds/shift.json`); the policies' verdicts are their "
+            "last test of each sequence, made from its retries.",
+            "",
+            moved_markdown(moved),
+        ]
+    )
