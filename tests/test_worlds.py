@@ -121,3 +121,15 @@ def test_shift_curves_and_the_paired_change() -> None:
     )
     assert d["mean"] == pytest.approx(d["became_spill"] / n) and d["ci"][0] > 0
     assert out["curves"]["rd"]["shipped"][2]["p"] == 0.0 and out["curves"]["rd"]["world"][2]["p"] == 1.0
+
+
+def test_the_committed_shift_table_is_the_packages_rendering_of_its_results(tmp_path: Path) -> None:
+    """The published world-shift table is made by the package from the committed results."""
+    from causal_agent.world_shift import shift_markdown, shift_plot
+    from pouring_env.paths import SOURCE_ROOT
+
+    folder = SOURCE_ROOT / "benchmarks" / "results" / "worlds"
+    result = json.loads((folder / "shift.json").read_text())
+    assert shift_markdown(result) == (folder / "shift.md").read_text()
+    shift_plot(result, tmp_path / "shift.png")
+    assert (tmp_path / "shift.png").stat().st_size > 10_000
