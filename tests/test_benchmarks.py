@@ -376,3 +376,20 @@ def test_the_adaptation_final_stage_keeps_the_rl_rows_it_started_with(tmp_path: 
     assert first == ("rl-sac-pendulum-s0@2000", "rl-sac-pendulum-s0-online@2000")
     (rl_dir / "seeds.json").write_text(json.dumps({"better": "sac"}))  # issue 27 moved on since
     assert final_rl_rows(args) == first  # a resumed stage keeps its rows
+
+
+def test_the_published_tables_are_the_packages_rendering_of_the_committed_results() -> None:
+    """The sealed headline and the RL search table, re-rendered by the package from their
+    committed JSON, are the committed markdown: a change to the rendering or the results that
+    does not update the other fails here."""
+    from causal_agent.rl_search import search_markdown
+    from causal_agent.sealed import markdown as sealed_markdown
+    from pouring_env.paths import SOURCE_ROOT
+
+    results = SOURCE_ROOT / "benchmarks" / "results"
+    for render, folder, stem in (
+        (sealed_markdown, results / "sealed", "results"),
+        (search_markdown, results / "rl-v3", "search"),
+    ):
+        payload = json.loads((folder / f"{stem}.json").read_text())
+        assert render(payload) == (folder / f"{stem}.md").read_text(), stem
