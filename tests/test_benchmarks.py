@@ -393,3 +393,27 @@ def test_the_published_tables_are_the_packages_rendering_of_the_committed_result
     ):
         payload = json.loads((folder / f"{stem}.json").read_text())
         assert render(payload) == (folder / f"{stem}.md").read_text(), stem
+
+
+@pytest.mark.slow
+def test_reward_check_rescores_the_same_pours_under_other_costs(tmp_path: Path) -> None:
+    from benchmarks import reward_check
+
+    args = reward_check.Args(
+        n_trials=2,
+        seeds=1,
+        policies=("repeat", "give-up"),
+        reference="repeat",
+        costs=((0.5, 0.0), (0.5, 0.2)),
+        workers=1,
+        out_dir=tmp_path,
+    )
+    res = reward_check.main(args)
+    repeat = res["policies"]["repeat"]
+    free, dear = (repeat["returns"][k]["mean"] for k in res["rankings"])
+    # repeat changes nothing (D = 0): each of its pours costs exactly the pour cost more
+    assert free - dear == pytest.approx(0.2 * repeat["mean_pours"])
+    assert res["policies"]["give-up"]["returns"]["change_cost=0.5,pour_cost=0.2"]["mean"] == 0.0
+    lines = (tmp_path / "records.jsonl").read_text().splitlines()
+    assert reward_check.main(args)["policies"] == res["policies"]  # resumed: no new pour
+    assert (tmp_path / "records.jsonl").read_text().splitlines() == lines
