@@ -4,8 +4,9 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.rl_select import Args, choose, run
+from benchmarks.rl_select import Args, main
 from causal_agent.rl import policy_name
+from causal_agent.rl_select import choose
 
 
 def test_default_kept_on_a_tie_and_replaced_only_by_a_clear_win() -> None:
@@ -26,4 +27,4 @@ def test_policy_names_match_the_training_runs() -> None:
 
 def test_missing_snapshots_name_the_commands_that_train_them(tmp_path: Path) -> None:
     with pytest.raises(SystemExit, match="--algo sac --config steady --seed 0 --budget 3000"):
-        run(Args(rl_dir=tmp_path))
+        main(Args(rl_dir=tmp_path))
