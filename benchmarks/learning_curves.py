@@ -38,7 +38,7 @@ class Args:
     quick: bool = False
 
 
-def run(args: Args) -> dict[str, Any]:
+def main(args: Args) -> dict[str, Any]:
     if args.quick:
         args = dataclasses.replace(args, budgets=(6000,), n_trials=2, out_dir=args.out_dir / "quick")
         args = dataclasses.replace(args, records=args.out_dir / "records.jsonl")
@@ -60,4 +60,4 @@ def run(args: Args) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    run(tyro.cli(Args))
+    main(tyro.cli(Args))

@@ -285,7 +285,7 @@ def test_learning_curves_quick(tmp_path: Path) -> None:
     # v0's SAC and v1's SAC are told apart (a colour each), a run's set never taken for a family
     assert family("rl-sac-steady-s0") == "rl-sac" and family("rl-v1-sac-pendulum-s0") == "rl-v1-sac"
     assert family("greedy-v2") == "greedy-v2" != family("causal-v2")
-    res = learning_curves.run(
+    res = learning_curves.main(
         learning_curves.Args(quick=True, out_dir=tmp_path, rl_dir=tmp_path / "none", workers=1)
     )
     assert set(res["curves"]) == {"causal-v2", "greedy-v2", "bfs-rc+fu+rd"}

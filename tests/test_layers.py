@@ -190,3 +190,20 @@ def test_cli_without_its_extra_says_what_to_install() -> None:
     result = _run([sys.executable, "-c", code], ROOT)
     assert result.returncode == 2
     assert "pip install 'pouring-spill[agent]'" in result.stderr
+
+
+def test_the_benchmark_scripts_are_thin() -> None:
+    """Every script in benchmarks/ is a command line: a ``main``, at most two helpers, no class
+    but its ``Args``; the work (and the analysis behind each published table) is the package's."""
+    import ast
+
+    fat = {}
+    for path in sorted((ROOT / "benchmarks").glob("*.py")):
+        if path.name == "__init__.py":
+            continue
+        tree = ast.parse(path.read_text())
+        functions = [n.name for n in tree.body if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef)]
+        classes = [n.name for n in tree.body if isinstance(n, ast.ClassDef)]
+        if "main" not in functions or len(functions) > 3 or set(classes) - {"Args"}:
+            fat[path.name] = (functions, classes)
+    assert not fat, fat
