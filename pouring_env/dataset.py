@@ -21,7 +21,7 @@ import dataclasses
 import hashlib
 import json
 import os
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +35,7 @@ from tqdm.auto import tqdm
 
 from pouring_env.params import PourParams, sample_params
 from pouring_env.paths import dataset_dir
+from pouring_env.provenance import atomic_write
 from pouring_env.seeding import stream
 from pouring_env.sim import SimConfig, SimulationError, result_record, simulate_pour
 from pouring_env.worlds import world_of
@@ -142,16 +143,8 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _atomic_write_bytes(path: Path, write: Callable[[Path], object]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    write(tmp)
-    with tmp.open("rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def _atomic_write_json(path: Path, payload: dict[str, Any]) -> None:
-    _atomic_write_bytes(path, lambda p: p.write_text(json.dumps(payload, indent=2, sort_keys=True)))
+    atomic_write(path, lambda p: p.write_text(json.dumps(payload, indent=2, sort_keys=True)))
 
 
 def shard_ranges(n: int, shard_size: int) -> list[range]:
@@ -186,7 +179,7 @@ def _write_shard(out: Path, k: int, records: list[dict[str, Any]]) -> None:
         key=lambda r: r["trial"],
     )
     table = pa.Table.from_pylist(valid) if valid else pa.table({"trial": pa.array([], pa.int64())})
-    _atomic_write_bytes(data, lambda p: pq.write_table(table, p))
+    atomic_write(data, lambda p: pq.write_table(table, p))
     _atomic_write_json(
         meta,
         {"sha256": _sha256(data), "rows": len(valid), "invalid": invalid, "outcome_schema": OUTCOME_SCHEMA},
@@ -326,7 +319,7 @@ def migrate_dataset(path: str | Path, n_full: int | None = None) -> int:
         def write(p: Path, t: pa.Table = table) -> None:
             pq.write_table(t, p)
 
-        _atomic_write_bytes(data, write)
+        atomic_write(data, write)
         _atomic_write_json(meta, {**info, "sha256": _sha256(data), "outcome_schema": OUTCOME_SCHEMA})
         rewritten += 1
     _atomic_write_json(manifest_path, {**manifest, "outcome_schema": OUTCOME_SCHEMA})
