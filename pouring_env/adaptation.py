@@ -36,6 +36,7 @@ from typing import Any, Final, Protocol, runtime_checkable
 import numpy as np
 from tqdm.auto import tqdm
 
+from pouring_env.analysis import interval_text
 from pouring_env.evaluation import (
     Episode,
     predicted_against_observed,
@@ -436,9 +437,6 @@ def adaptation_target(
 def target_markdown(target: Mapping[str, Any], frozen: str, upper: str) -> str:
     """``adaptation_target``'s verdict as a sentence and a row per world."""
 
-    def ci(x: Sequence[float]) -> str:
-        return f"{x[0]:+.3f} to {x[1]:+.3f}"
-
     verdict = "met" if target["met"] else "not met"
     lines = [
         f"**Target ({target['policy']}, {next(iter(target['worlds'].values()))['phase']}): {verdict}** "
@@ -452,8 +450,9 @@ def target_markdown(target: Mapping[str, Any], frozen: str, upper: str) -> str:
     yes = {True: "yes", False: "no"}
     for world, w in target["worlds"].items():
         lines.append(
-            f"| {world} | {w['regret']:+.3f} ({ci(w['regret_ci'])}) | {yes[w['within']]} | "
-            f"{yes[w['within_whole_interval']]} | {w['minus_frozen']:+.3f} ({ci(w['minus_frozen_ci'])}) | "
+            f"| {world} | {w['regret']:+.3f} ({interval_text(w['regret_ci'])}) | {yes[w['within']]} | "
+            f"{yes[w['within_whole_interval']]} | "
+            f"{w['minus_frozen']:+.3f} ({interval_text(w['minus_frozen_ci'])}) | "
             f"{yes[w['above_frozen']]} | {yes[w['met']]} |"
         )
     return "\n".join(lines) + "\n"
@@ -495,7 +494,7 @@ def adaptation_markdown(summaries: Mapping[str, Mapping[str, Any]]) -> str:
     "-", not as a zero interval."""
 
     def cell(stat: Mapping[str, Any]) -> str:
-        return f"{stat['mean']:+.3f} ({stat['ci'][0]:+.3f} to {stat['ci'][1]:+.3f})"
+        return f"{stat['mean']:+.3f} ({interval_text(stat['ci'])})"
 
     lines: list[str] = []
     for world, s in summaries.items():

@@ -307,6 +307,11 @@ def paired_against(
     return out
 
 
+def interval_text(ci: Sequence[float]) -> str:
+    """A 95% interval as the tables print it: ``+0.012 to +0.034``."""
+    return f"{ci[0]:+.3f} to {ci[1]:+.3f}"
+
+
 def verdict(ci: Sequence[float]) -> str:
     """A paired difference's verdict: "wins" when its 95% interval lies above 0, "loses" when
     below, "ties" otherwise."""
