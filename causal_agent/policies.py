@@ -84,6 +84,8 @@ settings; d0 is the pre-registered agent), kept so that the design results re-ru
 FROZEN_DESIGN: Final = "d3"
 """The try frozen for the final stage (benchmarks/PROTOCOL.md): ``adaptive-v2`` without a
 suffix, ``AdaptiveAgent``'s defaults."""
+PROTOCOL_AGENT: Final = "causal-v2"
+"""The agent the sealed benchmark's decision rule is about (``benchmarks/PROTOCOL.md``)."""
 DEFAULT_AGENT: Final = "greedy-v2"
 """The agent the sealed decision rule does not beat (``benchmarks/results/sealed/results.json``,
 ``default_agent``): the default of ``pouring-spill explain``."""

@@ -28,7 +28,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any, Final, Literal
 
-from causal_agent.policies import Context, make_policy
+from causal_agent.policies import DEFAULT_AGENT, PROTOCOL_AGENT, Context, make_policy, parse_policy_name
 from causal_agent.rl import (
     SEARCH,
     SEARCH_STEPS,
@@ -39,7 +39,7 @@ from causal_agent.rl import (
     policy_name,
     snapshot_path,
 )
-from causal_agent.rl_training import Run, bank_pours, train
+from causal_agent.rl_training import BANK, Run, bank_pours, train
 from pouring_env.analysis import analyse, interval_text
 from pouring_env.evaluation import episodes_from_records, outcomes, run_episodes
 from pouring_env.records import AttemptRecord, RecordStore, read_attempts
@@ -325,7 +325,9 @@ def sealed_rows(out_dir: Path, records: Path, workers: int = 2, long: bool = Tru
     for name in sealed_names(out_dir, long):
         p = make_policy(name, context)
         policies[p.name] = p
-        steps[p.name] = int(name.rsplit("@", 1)[1])
+        spec = parse_policy_name(name).rl
+        assert spec is not None and spec.snapshot is not None  # sealed_names names RL snapshots
+        steps[p.name] = spec.snapshot
     ev = evaluate(policies, SEALED_SUITE, records=records, workers=workers)
     rows: dict[str, Any] = {}
     for name in policies:
@@ -348,13 +350,9 @@ def sealed_rows(out_dir: Path, records: Path, workers: int = 2, long: bool = Tru
     }
 
 
-AGENTS: Final = ("causal-v2", "greedy-v2")
+AGENTS: Final = (PROTOCOL_AGENT, DEFAULT_AGENT)
 """The agents the sealed rows are read against: the protocol's (pre-registered) and the
 package's default (post hoc, labelled so)."""
-
-
-BANK: Final = "train"
-"""The dataset every run's resets draw their spills from (``Run``'s default, the protocol's)."""
 
 
 def budget_verdict(rows: dict[str, Any], agent: str, bank_pours: int) -> dict[str, Any]:

@@ -60,6 +60,9 @@ ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 ENV_ID = "pouring_env:PouringSpill-v1"
 """The module form of the id: it works in SubprocVecEnv's fresh worker processes too."""
 
+BANK = "train"
+"""The dataset whose spills the runs' resets draw from by default (the protocol's)."""
+
 CHUNK_TAG = 53
 """Seed tag of a training chunk (``pouring_env.seeding``)."""
 
@@ -89,7 +92,7 @@ class Run:
     n_envs: int = 1
     snapshots: tuple[int, ...] = SNAPSHOTS
     out_dir: Path = V1_RL_DIR
-    scenarios: str = "train"
+    scenarios: str = BANK
     max_retries: int = DEFAULT_MAX_RETRIES
     hyperparameters: dict[str, Any] = field(default_factory=dict, compare=False)
 

@@ -34,7 +34,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from causal_agent.paper import paper_table, paper_table_markdown
-from causal_agent.policies import DEFAULT_AGENT, Context, make_policy
+from causal_agent.policies import DEFAULT_AGENT, PROTOCOL_AGENT, Context, make_policy
 from causal_agent.rl import DEFAULT_RL_DIR, policy_name, run_dir, snapshot_path, train_command
 from pouring_env.analysis import FAMILIES, RESAMPLES, analyse, decide, ranked, table_markdown
 from pouring_env.dataset import Backend
@@ -45,7 +45,7 @@ from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.suites import SUITES, Suite
 from pouring_env.task import RetryPolicy, is_stochastic, policy_info
 
-AGENT = "causal-v2"
+AGENT = PROTOCOL_AGENT
 """the agent the protocol's decision rule is about"""
 RL_SEEDS: Final = (0, 1, 2)
 POLICIES: Final = (
