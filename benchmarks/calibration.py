@@ -1,14 +1,9 @@
-"""Calibration against the paper: does the simulator show the paper's causal structure?
+"""Calibration against the paper: does the simulator show the paper's causal structure? The study
+is the package's (``causal_agent.paper_calibration``, whose docstring says how); this is its
+command line.
 
-Reads a generated dataset (default ``data/train``) or, with ``--simulate N``, simulates N fresh
-paper-distribution trials. RC, FU and RD are sampled independently (root nodes), so the binned
-observational spill rates are the interventional P(S | do(X)) under Table 1's distributions.
-
-Writes ``benchmarks/results/calibration.json`` and ``calibration.png``. Intervals are 95% Wilson.
-Run: ``python -m benchmarks.calibration`` (uses data/train) or ``--simulate 200``.
-
-The study is the package's (``causal_agent.paper_calibration.run_paper_calibration``); this is
-its command line.
+Run: ``python -m benchmarks.calibration`` (uses data/train) or ``--simulate 200``; writes
+``benchmarks/results/calibration.json`` and ``calibration.png``.
 """
 
 from __future__ import annotations

@@ -1,19 +1,9 @@
-"""Choose each RL algorithm's hyperparameter set on data/val, by the rule of benchmarks/PROTOCOL.md.
-
-Seed 0 of every candidate in ``benchmarks.rl_train.HYPERPARAMETERS`` is trained to at least
-``--pours`` (3,000); its snapshot kept at that many pours is run with deterministic actions on
-the design split of ``data/val`` (spills 1-200, the marble arrangement of seed 0, up to 5
-retries). Per algorithm the candidate with the higher mean return is chosen; a candidate beats
-``default`` only by more than ``--tie`` (0.01). The choice goes to
-``<rl-dir>/selection.md`` and ``selection.json``, before any sealed run.
-
-Episodes go to the design split's records (``benchmarks/results/agent_v2/design/records.jsonl``),
-shared with ``benchmarks.learning_curves``, which plots the same snapshots: nothing runs twice.
+"""Choose each RL algorithm's hyperparameter set on data/val, by the rule of benchmarks/PROTOCOL.md
+(the sealed v2 RL rows). The selection is the package's (``causal_agent.rl_select``, whose
+docstring says how); this is its command line.
 
 Run: ``python -m benchmarks.rl_select`` (after the candidates' training commands, which it prints
 when a snapshot is missing).
-
-The selection is the package's (``causal_agent.rl_select``); this is its command line.
 """
 
 from __future__ import annotations
