@@ -9,41 +9,22 @@ spills). Results: ``benchmarks/results/sealed/``.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 import tyro
 
-from causal_agent.sealed import OUT_DIR, POLICIES, RL_DIR, run_sealed
-from pouring_env.dataset import Backend
+from causal_agent.sealed import Sealed, run_sealed
 
 
 @dataclass
-class Args:
-    policies: tuple[str, ...] = POLICIES
-    """the protocol's policies without RL (``--rl`` adds those; ``causal_agent.policies`` names)"""
-    n_trials: int | None = None
-    """only the first n scenarios (default: all 1,062)"""
-    rl_dir: Path = RL_DIR
-    rl: bool = True
-    """add the RL runs the protocol names (``<rl_dir>/selection.json``, seeds 0-2, snapshots at
-    ``rl_pours``, deterministic and sampled actions)"""
-    rl_pours: int = 10_000
-    seeds: int = 3
-    """episodes per scenario of a stochastic policy (random) other than RL with sampled actions"""
-    rl_sample_seeds: int = 1
-    """episodes per scenario of an RL run with sampled actions (the protocol's amendment of
-    2026-12-16: 1, from 3, for compute; one per training seed)"""
-    workers: int = 2
-    backend: Backend = "process"
-    out_dir: Path = OUT_DIR
-    quick: bool = False
+class Args(Sealed):
+    """The benchmark's settings (``causal_agent.sealed.Sealed``)."""
 
 
 def main(args: Args) -> dict[str, Any]:
     try:
-        return run_sealed(**asdict(args))
+        return run_sealed(args)
     except FileNotFoundError as err:  # the RL runs are not chosen or not finished: say which
         raise SystemExit(str(err)) from None
 

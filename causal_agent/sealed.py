@@ -23,8 +23,9 @@ Run: ``python -m benchmarks.sealed`` (``run_sealed``'s arguments as flags). Resu
 
 from __future__ import annotations
 
+import dataclasses
 import json
-from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
@@ -120,69 +121,74 @@ def policy_facts(
     return facts
 
 
-def run_sealed(
-    policies: Sequence[str] = POLICIES,
-    n_trials: int | None = None,
-    rl_dir: Path = RL_DIR,
-    rl: bool = True,
-    rl_pours: int = 10_000,
-    seeds: int = 3,
-    rl_sample_seeds: int = 1,
-    workers: int = 2,
-    backend: Backend = "process",
-    out_dir: Path = OUT_DIR,
-    quick: bool = False,
-) -> dict[str, Any]:
+@dataclass
+class Sealed:
+    """The sealed benchmark's settings (the script's flags)."""
+
+    policies: tuple[str, ...] = POLICIES
+    """the protocol's policies without RL (``causal_agent.policies`` names; ``rl`` adds those); must
+    include ``causal-v2`` and ``greedy-v2``, whom the decisions are about"""
+    n_trials: int | None = None
+    """only the first n scenarios (default: all 1,062)"""
+    rl_dir: Path = RL_DIR
+    rl: bool = True
+    """add the RL runs the protocol names (``<rl_dir>/selection.json``, seeds 0-2, snapshots at
+    ``rl_pours``, deterministic and sampled actions)"""
+    rl_pours: int = 10_000
+    seeds: int = 3
+    """episodes per scenario of a stochastic policy (random) other than RL with sampled actions"""
+    rl_sample_seeds: int = 1
+    """episodes per scenario of an RL run with sampled actions (the protocol's amendment of
+    2026-12-16: 1, from 3, for compute; one per training seed)"""
+    workers: int = 2
+    backend: Backend = "process"
+    out_dir: Path = OUT_DIR
+    """results and records (``records.jsonl``: a killed run continues from them)"""
+    quick: bool = False
+    """the CI smoke test: 2 val-design spills, cheap policies, a committed RL snapshot, under
+    ``out_dir/quick``; never the sealed set"""
+
+
+def run_sealed(settings: Sealed | None = None) -> dict[str, Any]:
     """The sealed benchmark (module docstring): its episodes, analysis, decisions, tables and plot;
     returns ``results.json``'s content.
-
-    Args:
-        policies: The policies besides RL (``causal_agent.policies`` names); must include
-            ``causal-v2`` and ``greedy-v2``, whom the decisions are about.
-        n_trials: Only the first n scenarios (default: all 1,062).
-        rl_dir: The RL runs' folder (``<rl_dir>/selection.json``).
-        rl: Add the RL runs the protocol names (seeds 0-2, snapshots at ``rl_pours``, deterministic
-            and sampled actions).
-        seeds: Episodes per scenario of a stochastic policy (random) other than RL with sampled actions.
-        rl_sample_seeds: Episodes per scenario of an RL run with sampled actions (the protocol's
-            amendment of 2026-12-16: 1, from 3, for compute; one per training seed).
-        workers, backend: Simulation processes (``pouring_env.evaluation.run_episodes``).
-        out_dir: Results and records (``records.jsonl``: a killed run continues from them).
-        quick: The CI smoke test: 2 val-design spills, cheap policies, a committed RL snapshot,
-            under ``out_dir/quick``; never the sealed set.
 
     Raises:
         ValueError: ``policies`` lacks ``causal-v2`` or ``greedy-v2``.
         FileNotFoundError: ``rl`` and the RL runs are not chosen or not finished (``rl_policies``).
     """
-    suite: Suite = SUITES["sealed-v2"]
-    if quick:
-        suite = SUITES["val-design"]
-        n_trials = 2
-        # the committed 1,000-pour PPO snapshot, sampled: the quick mode runs the RL seeds too
-        policies = ("causal-v2", "greedy-v2", "random-rc+fu+rd", "rl-ppo-explore-s0-stochastic@1000")
-        seeds, out_dir, rl = 2, out_dir / "quick", False
-    if rl:
-        policies = (*policies, *rl_policies(rl_dir, rl_pours))
+    a = settings or Sealed()
+    suite: Suite = SUITES["val-design"] if a.quick else SUITES["sealed-v2"]
+    if a.quick:
+        a = dataclasses.replace(
+            a,
+            n_trials=2,
+            # the committed 1,000-pour PPO snapshot, sampled: the quick mode runs the RL seeds too
+            policies=("causal-v2", "greedy-v2", "random-rc+fu+rd", "rl-ppo-explore-s0-stochastic@1000"),
+            seeds=2,
+            out_dir=a.out_dir / "quick",
+            rl=False,
+        )
+    policies = (*a.policies, *(rl_policies(a.rl_dir, a.rl_pours) if a.rl else ()))
     if AGENT not in policies or DEFAULT_AGENT not in policies:
         raise ValueError(
             f"policies must include {AGENT!r} and {DEFAULT_AGENT!r} (the decisions are about them), "
             f"got {list(policies)}"
         )
-    context = Context(rl_dir=rl_dir)
+    context = Context(rl_dir=a.rl_dir)
     made: dict[str, RetryPolicy] = {}
     for name in policies:
         p = make_policy(name, context)
         made[p.name if name.startswith("rl-") else name] = p
-    scenarios = suite.scenarios(n_trials)
+    scenarios = suite.scenarios(a.n_trials)
     episodes = run_episodes(
         made,
         scenarios,
         max_retries=suite.max_retries,
-        seeds=seeds_per_policy(made, seeds, rl_sample_seeds),
-        records=out_dir / "records.jsonl",
-        workers=workers,
-        backend=backend,
+        seeds=seeds_per_policy(made, a.seeds, a.rl_sample_seeds),
+        records=a.out_dir / "records.jsonl",
+        workers=a.workers,
+        backend=a.backend,
     )
     names = list(made)
     trials = [sc.trial for sc in scenarios]
@@ -190,7 +196,7 @@ def run_sealed(
         outcomes(episodes), names, trials, suite.max_retries, reference=AGENT, resamples=RESAMPLES
     )
     firsts = [ep.first_trial for ep in episodes if ep.seed == 0 and ep.policy == AGENT][:20]
-    facts = policy_facts(made, firsts, out_dir / "policies.json")
+    facts = policy_facts(made, firsts, a.out_dir / "policies.json")
     for name in names:
         stats[name]["predicted_vs_observed_at_retries"] = decision_calibration(
             ep for ep in episodes if ep.policy == name
@@ -204,8 +210,8 @@ def run_sealed(
         "skip": suite.skip,
         "spill_trials": len(scenarios),
         "max_retries": suite.max_retries,
-        "seeds": seeds,
-        "rl_sample_seeds": rl_sample_seeds,
+        "seeds": a.seeds,
+        "rl_sample_seeds": a.rl_sample_seeds,
         "policies": stats,
         "decision": decide(stats, AGENT, FAMILIES),
         "default_agent": {
@@ -218,9 +224,9 @@ def run_sealed(
     }
     if all(f"causal-{v}" in made for v in PARAM_NAMES):
         result["paper_table"] = paper_table(episodes, make_policy("causal-rd", context), scenarios)  # type: ignore[arg-type]
-    write_json(out_dir / "results.json", result)
-    (out_dir / "results.md").write_text(markdown(result))
-    pareto_plot(result, out_dir / "pareto.png")
+    write_json(a.out_dir / "results.json", result)
+    (a.out_dir / "results.md").write_text(markdown(result))
+    pareto_plot(result, a.out_dir / "pareto.png")
     print(markdown(result))
     return result
 
