@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import gzip
 import json
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
+
+from pouring_env.provenance import atomic_write
 
 INFO_KEYS = ("spilled", "is_success", "TimeLimit.truncated", "terminal_observation", "episode")
 """The ``info`` fields a record keeps: those SB3's learners and ``rl_training.EpisodeLog`` read
@@ -100,13 +101,15 @@ def write_chunk(algo_dir: Path, chunk: int, events: Sequence[dict[str, Any]], n_
     path = chunk_path(algo_dir, chunk)
     path.parent.mkdir(parents=True, exist_ok=True)
     steps = sum(1 for e in events if "action" in e) * n_envs
-    tmp = path.with_name(path.name + ".tmp.gz")
-    # mtime=0: the same records give the same bytes (a rerun leaves git nothing to see)
-    with gzip.GzipFile(tmp, "wb", mtime=0) as raw:
-        raw.write((json.dumps({"chunk": chunk, "steps": steps, "n_envs": n_envs}) + "\n").encode())
-        for e in events:
-            raw.write((json.dumps(e) + "\n").encode())
-    os.replace(tmp, path)
+
+    def write(tmp: Path) -> None:
+        # mtime=0: the same records give the same bytes (a rerun leaves git nothing to see)
+        with gzip.GzipFile(tmp, "wb", mtime=0) as raw:
+            raw.write((json.dumps({"chunk": chunk, "steps": steps, "n_envs": n_envs}) + "\n").encode())
+            for e in events:
+                raw.write((json.dumps(e) + "\n").encode())
+
+    atomic_write(path, write)
     return path
 
 

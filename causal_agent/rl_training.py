@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import copy
 import json
-import os
 import shutil
 import time
 from collections.abc import Callable, Sequence
@@ -53,6 +52,7 @@ from causal_agent.rl_replay import (
 from pouring_env.dataset import MANIFEST
 from pouring_env.envs import ScenarioBank
 from pouring_env.paths import dataset_dir
+from pouring_env.provenance import atomic_write
 from pouring_env.seeding import derive_seed
 from pouring_env.task import DEFAULT_MAX_RETRIES, TASK_REWARD
 
@@ -169,9 +169,8 @@ def start_chunk(model: BaseAlgorithm, seed: int, chunk: int) -> None:
 
 
 def _write_state(algo_dir: Path, state: dict[str, Any]) -> None:
-    tmp = algo_dir / "state.tmp.json"
-    tmp.write_text(json.dumps(state, indent=2) + "\n")
-    os.replace(tmp, algo_dir / "state.json")
+    text = json.dumps(state, indent=2) + "\n"
+    atomic_write(algo_dir / "state.json", lambda tmp: tmp.write_text(text))
 
 
 def _save(model: BaseAlgorithm, algo_dir: Path, state: dict[str, Any]) -> None:
@@ -182,11 +181,9 @@ def _save(model: BaseAlgorithm, algo_dir: Path, state: dict[str, Any]) -> None:
     files = {"model_file": f"model-c{c}.zip"}
     if isinstance(model, SAC):
         files["buffer_file"] = f"replay-c{c}.pkl"
-    model.save(algo_dir / "model.tmp.zip")
-    os.replace(algo_dir / "model.tmp.zip", algo_dir / files["model_file"])
+    atomic_write(algo_dir / files["model_file"], model.save)
     if isinstance(model, SAC):
-        model.save_replay_buffer(algo_dir / "replay.tmp.pkl")
-        os.replace(algo_dir / "replay.tmp.pkl", algo_dir / files["buffer_file"])
+        atomic_write(algo_dir / files["buffer_file"], model.save_replay_buffer)
     state.update(files)
     _write_state(algo_dir, state)
     for old in [*algo_dir.glob("model-c*.zip"), *algo_dir.glob("replay-c*.pkl")]:
@@ -195,15 +192,13 @@ def _save(model: BaseAlgorithm, algo_dir: Path, state: dict[str, Any]) -> None:
 
 
 def _keep_snapshots(algo_dir: Path, state: dict[str, Any], marks: Sequence[int]) -> None:
+    text = json.dumps(state, indent=2) + "\n"
     for mark in marks:
         snap = snapshot_path(algo_dir, mark)
         if state["steps"] >= mark and not snap.exists():
             # its state first, the model last: the model's presence marks a complete snapshot
-            tmp_state = algo_dir / "snapshot.tmp.json"
-            tmp_state.write_text(json.dumps(state, indent=2) + "\n")
-            os.replace(tmp_state, snap.with_suffix(".json"))
-            shutil.copyfile(model_path(algo_dir, state), algo_dir / "snapshot.tmp.zip")
-            os.replace(algo_dir / "snapshot.tmp.zip", snap)
+            atomic_write(snap.with_suffix(".json"), lambda tmp: tmp.write_text(text))
+            atomic_write(snap, lambda tmp: shutil.copyfile(model_path(algo_dir, state), tmp))
 
 
 def _without_sb3_additions(hyperparameters: dict[str, Any]) -> dict[str, Any]:

@@ -45,6 +45,7 @@ from pouring_env.evaluation import (
     start_episode,
 )
 from pouring_env.params import PourParams
+from pouring_env.provenance import atomic_write
 from pouring_env.records import AttemptRecord
 from pouring_env.seeding import stream
 from pouring_env.sim import SimConfig
@@ -181,9 +182,8 @@ def _write_sequence(path: Path, episodes: Sequence[Episode], history: list[Any] 
     if history is not None:
         payload["history"] = history
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(payload) + "\n")
-    os.replace(tmp, path)
+    text = json.dumps(payload) + "\n"
+    atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 def read_sequence(path: Path) -> list[dict[str, Any]]:
