@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from causal_agent.policies import make_policy
-from pouring_env.analysis import analyse
+from pouring_env.analysis import analyse, estimate_text
 from pouring_env.evaluation import outcomes, run_episodes, spill_scenarios
 from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.task import TASK_REWARD, Reward
@@ -130,12 +130,11 @@ def markdown(p: dict[str, Any]) -> str:
         lines.append(
             f"| {name} | {s['rate']:.2f} ({s['ci'][0]:.2f}-{s['ci'][1]:.2f}) | "
             f"{m['mean_first_retry_change_D']:.2f} | {m['mean_pours']:.2f} | "
-            f"{r['mean']:+.3f} ({r['ci'][0]:+.3f} to {r['ci'][1]:+.3f}) | "
+            f"{estimate_text(r['mean'], r['ci'])} | "
             + (
                 "-"
                 if r["paired_diff_ci"] is None
-                else f"{r['paired_diff_vs_reference']:+.3f} "
-                f"({r['paired_diff_ci'][0]:+.3f} to {r['paired_diff_ci'][1]:+.3f})"
+                else estimate_text(r["paired_diff_vs_reference"], r["paired_diff_ci"])
             )
             + " |"
         )

@@ -40,7 +40,7 @@ from causal_agent.rl import (
     snapshot_path,
 )
 from causal_agent.rl_training import BANK, Run, bank_pours, train
-from pouring_env.analysis import analyse, interval_text
+from pouring_env.analysis import analyse, estimate_text
 from pouring_env.evaluation import episodes_from_records, outcomes, run_episodes
 from pouring_env.records import AttemptRecord, RecordStore, read_attempts
 from pouring_env.suites import SUITES, Suite
@@ -386,7 +386,7 @@ def budget_verdict(rows: dict[str, Any], agent: str, bank_pours: int) -> dict[st
         s, d = rows[name]["steps"], rows[name][key]
         return (
             f"{name} at {s:,} retry steps ({s + bank_pours:,} pours of data), {agent} minus it "
-            f"{d['mean']:+.3f} ({interval_text(d['ci'])})"
+            f"{estimate_text(d['mean'], d['ci'])}"
         )
 
     if first_over is not None:
@@ -437,11 +437,11 @@ def sealed_markdown(result: dict[str, Any]) -> str:
     ]
     for name, r in result["rows"].items():
         deltas = " | ".join(
-            f"{d['mean']:+.3f} ({interval_text(d['ci'])}), {d['verdict']}"
+            f"{estimate_text(d['mean'], d['ci'])}, {d['verdict']}"
             for d in (r[f"{a}_minus_it"] for a in AGENTS)
         )
         lines.append(
-            f"| {name} | {r['steps']:,} | {r['mean_return']:+.3f} ({interval_text(r['return_ci'])}) | "
+            f"| {name} | {r['steps']:,} | {estimate_text(r['mean_return'], r['return_ci'])} | "
             f"{r['first_retry_success']['rate']:.2f} | {r['mean_pours']:.2f} | {deltas} |"
         )
     return "\n".join(lines) + "\n"
@@ -466,7 +466,7 @@ def search_markdown(result: dict[str, Any]) -> str:
     for algo, rows in result["candidates"].items():
         for config, r in rows.items():
             lines.append(
-                f"| {algo} | {config} | {r['mean_return']:+.3f} ({interval_text(r['return_ci'])}) | "
+                f"| {algo} | {config} | {estimate_text(r['mean_return'], r['return_ci'])} | "
                 f"{r['first_retry_success']['rate']:.2f} | {r['success_within_5']['rate']:.2f} | "
                 f"{r['mean_pours']:.2f} | {r['training_wall_s'] / 60:.0f} | "
                 f"{'yes' if result['chosen'][algo] == config else ''} |"

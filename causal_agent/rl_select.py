@@ -22,6 +22,7 @@ from typing import Any
 
 from causal_agent.policies import Context, make_policy
 from causal_agent.rl import HYPERPARAMETERS, policy_name, run_dir, snapshot_path, train_command
+from pouring_env.analysis import estimate_text
 from pouring_env.evaluation import evaluate
 from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.suites import SUITES
@@ -135,10 +136,10 @@ def render(result: dict[str, Any]) -> str:
         for c, v in cands.items():
             mark = "yes" if result["chosen"][algo] == c else ""
             d = v["paired_vs_default"]
-            paired = f"{d['mean']:+.3f} ({d['ci'][0]:+.3f} to {d['ci'][1]:+.3f})" if d else "0"
+            paired = estimate_text(d["mean"], d["ci"]) if d else "0"
             lines.append(
-                f"| {algo} | {c} | {v['policy']} | {v['mean_return']:+.3f} "
-                f"({v['ci'][0]:+.3f} to {v['ci'][1]:+.3f}) | {paired} | {mark} |"
+                f"| {algo} | {c} | {v['policy']} | {estimate_text(v['mean_return'], v['ci'])} "
+                f"| {paired} | {mark} |"
             )
     lines += ["", "The chosen sets are trained with seeds 0, 1, 2 to 10,000 pours each:", ""]
     for algo, c in result["chosen"].items():

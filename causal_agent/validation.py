@@ -45,7 +45,7 @@ from causal_agent.expected_return import SHIPPED_ENSEMBLE_PATH, ExpectedReturnAg
 from causal_agent.learning_curves import BUDGETS, MODELS_DIR
 from causal_agent.policies import Context, make_policy
 from causal_agent.pouring import NODE, POURING_VARIABLES, paper_dag, to_model_frame
-from pouring_env.analysis import analyse, calibration_scores
+from pouring_env.analysis import analyse, calibration_scores, estimate_text
 from pouring_env.dataset import load_dataset
 from pouring_env.evaluation import (
     Episode,
@@ -99,6 +99,15 @@ def _first_params(episodes: list[Episode], name: str) -> dict[int, tuple[float, 
     }
 
 
+def split_title(result: dict[str, Any]) -> str:
+    """The title line of a split's ``results.md``, from its ``results.json``."""
+    skip, n = result["spill_trials"]["skip"], result["spill_trials"]["n"]
+    return (
+        f"Agent v2, {result['split']} split: spill trials {skip + 1}-{skip + n} "
+        f"of `{VAL}`, up to {result['max_retries']} retries; command: `{result['command']}`"
+    )
+
+
 def markdown(result: dict[str, Any], title: str) -> str:
     stats = result["policies"]
     ref = stats["_reference"]
@@ -115,8 +124,8 @@ def markdown(result: dict[str, Any], title: str) -> str:
         pr = s["paired"].get(ref)
         fr, wk, lr = s["first_retry_success"], s[f"success_within_{MAX_RETRIES}"], s["later_retry_success"]
         lines.append(
-            f"| {n} | {s['mean_return']:+.3f} ({s['return_ci'][0]:+.3f} to {s['return_ci'][1]:+.3f}) | "
-            + (f"{pr['mean']:+.3f} ({pr['ci'][0]:+.3f} to {pr['ci'][1]:+.3f})" if pr else "0")
+            f"| {n} | {estimate_text(s['mean_return'], s['return_ci'])} | "
+            + (f"{estimate_text(pr['mean'], pr['ci'])}" if pr else "0")
             + f" | {fr['successes']}/{fr['n']} ({100 * fr['ci'][0]:.1f}-{100 * fr['ci'][1]:.1f}%) | "
             f"{wk['successes']}/{wk['n']} | {lr['successes']}/{lr['n']} | "
             f"{s['mean_first_retry_change_D']:.3f} | {s['mean_pours']:.2f} |"
@@ -124,7 +133,7 @@ def markdown(result: dict[str, Any], title: str) -> str:
     for a, b, why in result.get("pairs", []):
         if a in stats and b in stats:
             p = stats[a]["paired"][b]
-            lines.append(f"\n{a} - {b} ({why}): {p['mean']:+.3f} ({p['ci'][0]:+.3f} to {p['ci'][1]:+.3f})")
+            lines.append(f"\n{a} - {b} ({why}): {estimate_text(p['mean'], p['ci'])}")
     for k, v in result.get("differing_first_proposals", {}).items():
         lines.append(f"\nfirst proposals that differ, {k}: {v['differ']} of {v['trials']}")
     return "\n".join(lines) + "\n"
@@ -196,12 +205,9 @@ def episodes(
         "proposal_ms": latency,
     }
     write_json(folder / "results.json", result)
-    title = (
-        f"Agent v2, {split} split: spill trials {skip + 1}-{skip + n} of `{VAL}`, up to {MAX_RETRIES} "
-        f"retries; command: `{result['command']}`"
-    )
-    (folder / "results.md").write_text(markdown(result, title))
-    print(markdown(result, title))
+    text = markdown(result, split_title(result))
+    (folder / "results.md").write_text(text)
+    print(text)
     return result
 
 

@@ -41,6 +41,7 @@ from pouring_env.analysis import (
     analyse,
     binned_rates,
     bootstrap_mean_ci,
+    estimate_text,
     spill_rate,
 )
 from pouring_env.dataset import generate, load_dataset
@@ -240,7 +241,7 @@ def shift_markdown(result: dict[str, Any]) -> str:
         sr, s0 = s["spill_rate"], s["shipped_spill_rate"]
         row = (
             f"| {w} | {WORLDS[w].mechanism} | {sr['p']:.3f} ({sr['ci'][0]:.3f}-{sr['ci'][1]:.3f}) | "
-            f"{s0['p']:.3f} | {d['mean']:+.3f} ({d['ci'][0]:+.3f} to {d['ci'][1]:+.3f}) |"
+            f"{s0['p']:.3f} | {estimate_text(d['mean'], d['ci'])} |"
         )
         m = r.get("mechanisms")
         if m:
@@ -253,7 +254,7 @@ def shift_markdown(result: dict[str, Any]) -> str:
             gap = g["fitted_minus_frozen"]
             row += (
                 f" {g['frozen']['mean_return']:+.3f} | {g['fitted']['mean_return']:+.3f} | "
-                f"{gap['mean']:+.3f} ({gap['ci'][0]:+.3f} to {gap['ci'][1]:+.3f}) | "
+                f"{estimate_text(gap['mean'], gap['ci'])} | "
                 f"{'yes' if g['kept'] else 'no'} |"
             )
         else:

@@ -36,7 +36,7 @@ from typing import Any, Final, Protocol, runtime_checkable
 import numpy as np
 from tqdm.auto import tqdm
 
-from pouring_env.analysis import interval_text
+from pouring_env.analysis import estimate_text
 from pouring_env.evaluation import (
     Episode,
     predicted_against_observed,
@@ -450,9 +450,9 @@ def target_markdown(target: Mapping[str, Any], frozen: str, upper: str) -> str:
     yes = {True: "yes", False: "no"}
     for world, w in target["worlds"].items():
         lines.append(
-            f"| {world} | {w['regret']:+.3f} ({interval_text(w['regret_ci'])}) | {yes[w['within']]} | "
+            f"| {world} | {estimate_text(w['regret'], w['regret_ci'])} | {yes[w['within']]} | "
             f"{yes[w['within_whole_interval']]} | "
-            f"{w['minus_frozen']:+.3f} ({interval_text(w['minus_frozen_ci'])}) | "
+            f"{estimate_text(w['minus_frozen'], w['minus_frozen_ci'])} | "
             f"{yes[w['above_frozen']]} | {yes[w['met']]} |"
         )
     return "\n".join(lines) + "\n"
@@ -494,7 +494,7 @@ def adaptation_markdown(summaries: Mapping[str, Mapping[str, Any]]) -> str:
     "-", not as a zero interval."""
 
     def cell(stat: Mapping[str, Any]) -> str:
-        return f"{stat['mean']:+.3f} ({interval_text(stat['ci'])})"
+        return f"{estimate_text(stat['mean'], stat['ci'])}"
 
     lines: list[str] = []
     for world, s in summaries.items():

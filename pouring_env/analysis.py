@@ -312,6 +312,11 @@ def interval_text(ci: Sequence[float]) -> str:
     return f"{ci[0]:+.3f} to {ci[1]:+.3f}"
 
 
+def estimate_text(mean: float, ci: Sequence[float]) -> str:
+    """An estimate with its 95% interval as the tables print it: ``+0.023 (+0.012 to +0.034)``."""
+    return f"{mean:+.3f} ({interval_text(ci)})"
+
+
 def verdict(ci: Sequence[float]) -> str:
     """A paired difference's verdict: "wins" when its 95% interval lies above 0, "loses" when
     below, "ties" otherwise."""
@@ -373,13 +378,10 @@ def row_markdown(
     """One policy's line of the results table (``table_markdown``)."""
     fr, wk = s["first_retry_success"], s[f"success_within_{max_retries}"]
     diff = (
-        "-"
-        if paired is None
-        else f"{paired['mean']:+.3f} ({paired['ci'][0]:+.3f} to {paired['ci'][1]:+.3f}), "
-        f"{verdict(paired['ci'])}"
+        "-" if paired is None else f"{estimate_text(paired['mean'], paired['ci'])}, {verdict(paired['ci'])}"
     )
     return (
-        f"| {name} | {s['mean_return']:+.3f} ({s['return_ci'][0]:+.3f} to {s['return_ci'][1]:+.3f}) | "
+        f"| {name} | {estimate_text(s['mean_return'], s['return_ci'])} | "
         f"{diff} | {fr['successes']}/{fr['n']} ({100 * fr['ci'][0]:.1f}-{100 * fr['ci'][1]:.1f}%) "
         f"| {wk['successes']}/{wk['n']} | {s['mean_first_retry_change_D']:.3f} | {s['mean_pours']:.2f} |"
         + "".join(f" {fn(s)} |" for fn in (extra or {}).values())

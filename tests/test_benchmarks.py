@@ -379,20 +379,28 @@ def test_the_adaptation_final_stage_keeps_the_rl_rows_it_started_with(tmp_path: 
 
 
 def test_the_published_tables_are_the_packages_rendering_of_the_committed_results() -> None:
-    """The sealed headline and the RL search table, re-rendered by the package from their
-    committed JSON, are the committed markdown: a change to the rendering or the results that
-    does not update the other fails here."""
+    """The sealed headline, the RL search and selection tables, the reward check and the agent v2
+    validation splits, re-rendered by the package from their committed JSON, are the committed
+    markdown: a change to the rendering or the results that does not update the other fails here."""
+    from causal_agent import reward_check, rl_select, validation
     from causal_agent.rl_search import search_markdown
     from causal_agent.sealed import markdown as sealed_markdown
     from pouring_env.paths import SOURCE_ROOT
+
+    def split(result: dict[str, Any]) -> str:
+        return validation.markdown(result, validation.split_title(result))
 
     results = SOURCE_ROOT / "benchmarks" / "results"
     for render, folder, stem in (
         (sealed_markdown, results / "sealed", "results"),
         (search_markdown, results / "rl-v3", "search"),
+        (rl_select.render, results / "rl-v2", "selection"),
+        (reward_check.markdown, results / "reward_check", "results"),
+        (split, results / "agent_v2" / "design", "results"),
+        (split, results / "agent_v2" / "confirm", "results"),
     ):
         payload = json.loads((folder / f"{stem}.json").read_text())
-        assert render(payload) == (folder / f"{stem}.md").read_text(), stem
+        assert render(payload) == (folder / f"{stem}.md").read_text(), folder / stem
 
 
 @pytest.mark.slow
