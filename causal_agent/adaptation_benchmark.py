@@ -178,7 +178,8 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
         }
         summary["reference"] = reference.get(w, {}).get("mechanisms", {}).get("moved")
         summaries[w] = summary
-        target = adaptation_target(summaries, ADAPTIVE) if {ADAPTIVE, UPPER} <= set(names) else None
+        has_target = {ADAPTIVE, UPPER} <= set(names)
+        target = adaptation_target(summaries, ADAPTIVE, worlds=worlds) if has_target else None
         write_json(
             args.out / f"{args.stage}.json",
             {

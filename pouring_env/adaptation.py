@@ -387,7 +387,10 @@ TARGET_REGRET: Final = 0.05
 
 
 def adaptation_target(
-    summaries: Mapping[str, Mapping[str, Any]], policy: str, width: float = TARGET_REGRET
+    summaries: Mapping[str, Mapping[str, Any]],
+    policy: str,
+    width: float = TARGET_REGRET,
+    worlds: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """The pre-registered target (``benchmarks/PROTOCOL.md``, issue 28) for ``policy``: in every
     world, its return over the later phase within ``width`` of the upper bound (the regret's
@@ -398,15 +401,19 @@ def adaptation_target(
     Args:
         summaries: World -> ``adaptation_summary`` (with an upper bound).
         policy: The adaptive policy the target is about.
+        worlds: The worlds the target is about (default: those in ``summaries``). While some have
+            no summary yet (a stage still running), ``met`` is None: undecided, not met.
 
     Returns:
-        ``{"policy", "width", "met", "worlds": {world: {"regret", "regret_ci", "within",
-        "within_whole_interval", "minus_frozen", "minus_frozen_ci", "above_frozen", "met"}}}``.
+        ``{"policy", "width", "met", "pending", "worlds": {world: {"regret", "regret_ci", "within",
+        "within_whole_interval", "minus_frozen", "minus_frozen_ci", "above_frozen", "met"}}}``;
+        ``pending`` lists the worlds without a summary.
 
     Raises:
         ValueError: a world has no upper bound, or ``policy`` did not run in it.
     """
-    worlds: dict[str, Any] = {}
+    pending = [w for w in (worlds or summaries) if w not in summaries]
+    rows: dict[str, Any] = {}
     for world, s in summaries.items():
         if s.get("upper") is None or policy not in s["policies"]:
             raise ValueError(f"world {world!r} needs an upper bound and {policy!r} among its policies")
@@ -415,7 +422,7 @@ def adaptation_target(
         regret, minus = row["regret"], row["minus_frozen"]
         within = regret["mean"] <= width
         above = minus["ci"][0] > 0
-        worlds[world] = {
+        rows[world] = {
             "phase": late,
             "regret": regret["mean"],
             "regret_ci": regret["ci"],
@@ -429,15 +436,23 @@ def adaptation_target(
     return {
         "policy": policy,
         "width": width,
-        "met": bool(worlds) and all(w["met"] for w in worlds.values()),
-        "worlds": worlds,
+        "met": None if pending else bool(rows) and all(w["met"] for w in rows.values()),
+        "pending": pending,
+        "worlds": rows,
     }
 
 
 def target_markdown(target: Mapping[str, Any], frozen: str, upper: str) -> str:
     """``adaptation_target``'s verdict as a sentence and a row per world."""
 
-    verdict = "met" if target["met"] else "not met"
+    pending = target.get("pending") or []
+    verdict = (
+        f"undecided until {', '.join(pending)} finish{'es' if len(pending) == 1 else ''}"
+        if pending
+        else "met"
+        if target["met"]
+        else "not met"
+    )
     lines = [
         f"**Target ({target['policy']}, {next(iter(target['worlds'].values()))['phase']}): {verdict}** "
         f"(in every world: regret against {upper} at most {target['width']:.2f}, and above {frozen} "

@@ -185,6 +185,10 @@ def test_the_target_needs_every_world_close_to_the_upper_bound_and_above_the_fro
     assert not adaptation_target({"a": useless}, "adaptive", width=1.0)["worlds"]["a"]["above_frozen"]
     text = target_markdown(missed, "frozen", "upper")
     assert "not met" in text and "| b | +0.100" in text
+    # a stage still running: a world met so far is not the target met
+    partial = adaptation_target({"a": close}, "adaptive", worlds=["a", "b"])
+    assert partial["met"] is None and partial["pending"] == ["b"] and partial["worlds"]["a"]["met"]
+    assert "undecided until b finishes" in target_markdown(partial, "frozen", "upper")
     with pytest.raises(ValueError, match="upper bound"):
         adaptation_target({"a": close}, "oracle")
 
