@@ -28,6 +28,8 @@ SMALL = [
     (r"n_steps=32", "n_steps=4"),
     (r"batch_size=32", "batch_size=4"),
     (r'Path\("runs/mine"\)', "OUT"),
+    (r"indices=\[0, 1\]", "indices=[0]"),
+    (r"n_episodes=30", "n_episodes=2, max_retries=1"),
     # no trained SAC file in a test: an untrained SAC on the same env stands in
     (
         r'SAC\.load\("my_sac\.zip"\)',
