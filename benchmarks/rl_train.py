@@ -13,38 +13,24 @@ published v0 runs (``benchmarks/results/rl-v2``) were trained by this script at 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Literal
 
 import tyro
 
-from causal_agent.rl import CHUNK_STEPS, SNAPSHOTS, V1_RL_DIR
 from causal_agent.rl_training import Run, train
 
 
-@dataclass
-class Args:
+@dataclass(frozen=True)
+class Args(Run):
+    """A run (``causal_agent.rl_training.Run``), with a default set for the command line."""
+
     algo: Literal["ppo", "sac"] = "sac"
     config: str = "sb3"
-    """a hyperparameter set of ``causal_agent.rl.SEARCH[algo]``"""
-    seed: int = 0
-    steps: int = 2000
-    """retry steps (= pours on v1) to train for in all"""
-    chunk: int = CHUNK_STEPS
-    """retry steps between checkpoints (a multiple of PPO's n_steps)"""
-    n_envs: int = 1
-    """parallel envs, one process each; fixed for the life of a run"""
-    snapshots: tuple[int, ...] = SNAPSHOTS
-    out_dir: Path = V1_RL_DIR
-    """runs go to out_dir/<algo>-<config>-s<seed>"""
 
 
 def main(args: Args) -> None:
-    run = Run(
-        args.algo, args.config, args.seed, args.steps, args.chunk, args.n_envs, args.snapshots, args.out_dir
-    )
-    state = train(run)
-    print(f"{run.dir}: {state['steps']} retry steps, {state['pours']} pours, {state['wall_s']:.0f} s")
+    state = train(args)
+    print(f"{args.dir}: {state['steps']} retry steps, {state['pours']} pours, {state['wall_s']:.0f} s")
 
 
 if __name__ == "__main__":
