@@ -11,28 +11,43 @@ world, and how well the planner on it retries.
   design results that count are the design sequences' returns.
 
 Both use design data only (data/worlds/<world>/val and train, design sequences of tag 0).
+``run_design_diagnostics`` runs both per world (``benchmarks/adaptation_design.py`` is its command
+line) and ``diagnostics_markdown`` renders ``design-diagnostics.md`` from its JSON.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
+import torch
 
 from causal_agent.adaptive import corrected_ensemble, pour_rows
 from causal_agent.core.ensemble import ModelEnsemble
-from causal_agent.expected_return import ExpectedReturnAgent, SpillTable
+from causal_agent.expected_return import ExpectedReturnAgent, SpillTable, load_shipped_ensemble
 from pouring_env.adaptation import read_sequence
 from pouring_env.analysis import calibration_scores
 from pouring_env.dataset import load_dataset
 from pouring_env.evaluation import start_episode
+from pouring_env.paths import SOURCE_ROOT
+from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.suites import spill_scenarios
 from pouring_env.task import DEFAULT_MAX_RETRIES
 
 Correction = Mapping[str, Any]
 """``{"correction": "offset", "l2": x}`` or ``{"correction": "finetune", "l2sp": x}``"""
+
+CORRECTIONS: Final = {
+    "offset l2=1": {"correction": "offset", "l2": 1.0},
+    "offset l2=0.1": {"correction": "offset", "l2": 0.1},
+    "offset l2=0.01": {"correction": "offset", "l2": 0.01},
+    "finetune l2sp=3": {"correction": "finetune", "l2sp": 3.0},
+    "finetune l2sp=10": {"correction": "finetune", "l2sp": 10.0},
+}
+"""The correction settings tried at design (`benchmarks/PROTOCOL.md`, second amendment of 2026-12-18)."""
 
 
 def sequence_retries(path: Path) -> dict[str, np.ndarray]:
@@ -128,3 +143,90 @@ def planning_surrogate(
             "expected_reward": float(np.mean(value)),
         }
     return out
+
+
+@dataclass
+class DesignDiagnostics:
+    """The diagnostics' settings (the design sequences are the pre-registered agent's)."""
+
+    worlds: tuple[str, ...] = ("lip-back", "sticky")
+    moved: tuple[str, ...] = ("S", "RV+S")
+    """the nodes corrected per world (the reference's verdict: benchmarks/results/worlds/shift.json)"""
+    design: Path = SOURCE_ROOT / "benchmarks" / "results" / "adaptation" / "design"
+    policy: str = "adaptive-v2-d0"
+    """whose retries (the pre-registered agent's, run before any design change)"""
+    sequences: int = 5
+    counts: tuple[int, ...] = (12, 27, 1000)
+    root: Path = SOURCE_ROOT / "data" / "worlds"
+    out: Path = SOURCE_ROOT / "benchmarks" / "results" / "adaptation" / "design-diagnostics"
+    """``.json`` and ``.md`` are written beside it"""
+
+
+def diagnostics_markdown(result: dict[str, Any]) -> str:
+    """``run_design_diagnostics``' result as the published tables."""
+    lines = [
+        "# Adaptation design diagnostics (issue 28, design data only, no pour simulated)",
+        "",
+        f"Command: `{result['command']}`. Corrections fitted on the first n retries of "
+        f"{result['policy']}'s design sequences; Brier of P(S | do) on the world's 1,000 val-like pours.",
+        "",
+    ]
+    names = list(CORRECTIONS)
+    for world, w in result["worlds"].items():
+        b = w["brier"]
+        lines += [
+            f"## {world} (corrected: {w['nodes']}; uncorrected Brier {b['uncorrected']:.3f})",
+            "",
+            "| sequence | retries | " + " | ".join(names) + " |",
+            "|---|---|" + "---|" * len(names),
+        ]
+        for seq, per in b["sequences"].items():
+            for n, row in per.items():
+                lines.append(f"| {seq} | {n} | " + " | ".join(f"{row[c]:.3f}" for c in names) + " |")
+        lines += [
+            "",
+            "The planner's first retry on the world's first 100 val-like spills, scored by the world's "
+            f"fitted "
+            f"ensemble (corrections fitted on all retries of {w['surrogate_sequence']}):",
+            "",
+            "| model | P(S) of the first retry | expected reward of the first retry |",
+            "|---|---|---|",
+        ]
+        for name, row in w["surrogate"].items():
+            lines.append(f"| {name} | {row['p_spill']:.3f} | {row['expected_reward']:+.3f} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def run_design_diagnostics(args: DesignDiagnostics) -> dict[str, Any]:
+    """Both diagnostics per world (written after each world), printed at the end; returns the result."""
+    torch.set_num_threads(1)
+    ship = load_shipped_ensemble()
+    result: dict[str, Any] = {
+        "command": command_line(),
+        "machine": machine(),
+        "policy": args.policy,
+        "worlds": {},
+    }
+    for world, moved in zip(args.worlds, args.moved, strict=True):
+        nodes = moved.split("+")
+        wdir = args.root / world
+        paths = sorted((args.design / world / args.policy).glob("sequence-*.json"))[: args.sequences]
+        brier = brier_after_correction(ship, wdir, nodes, paths, args.counts, CORRECTIONS)
+        upper = ModelEnsemble.load(wdir / "models" / "pouring_ensemble_2000rows.pt")
+        rows = sequence_retries(paths[0])
+        candidates = {
+            "shipped": ship,
+            **{name: corrected(ship, nodes, rows, c) for name, c in CORRECTIONS.items()},
+            "fitted on 2,000 world pours (upper bound)": upper,
+        }
+        result["worlds"][world] = {
+            "nodes": moved,
+            "brier": brier,
+            "surrogate_sequence": paths[0].name,
+            "surrogate": planning_surrogate(candidates, wdir, upper),
+        }
+        write_json(args.out.with_suffix(".json"), result)
+        args.out.with_suffix(".md").write_text(diagnostics_markdown(result))
+    print(args.out.with_suffix(".md").read_text())
+    return result

@@ -379,10 +379,12 @@ def test_the_adaptation_final_stage_keeps_the_rl_rows_it_started_with(tmp_path: 
 
 
 def test_the_published_tables_are_the_packages_rendering_of_the_committed_results() -> None:
-    """The sealed headline, the RL search and selection tables, the reward check and the agent v2
-    validation splits, re-rendered by the package from their committed JSON, are the committed
-    markdown: a change to the rendering or the results that does not update the other fails here."""
+    """The sealed headline, the RL search and selection tables, the reward check, the agent v2
+    validation splits and the adaptation design diagnostics, re-rendered by the package from
+    their committed JSON, are the committed markdown: a change to the rendering or the results
+    that does not update the other fails here."""
     from causal_agent import reward_check, rl_select, validation
+    from causal_agent.adaptation_design import diagnostics_markdown
     from causal_agent.rl_search import search_markdown
     from causal_agent.sealed import markdown as sealed_markdown
     from pouring_env.paths import SOURCE_ROOT
@@ -398,6 +400,7 @@ def test_the_published_tables_are_the_packages_rendering_of_the_committed_result
         (reward_check.markdown, results / "reward_check", "results"),
         (split, results / "agent_v2" / "design", "results"),
         (split, results / "agent_v2" / "confirm", "results"),
+        (diagnostics_markdown, results / "adaptation", "design-diagnostics"),
     ):
         payload = json.loads((folder / f"{stem}.json").read_text())
         assert render(payload) == (folder / f"{stem}.md").read_text(), folder / stem
