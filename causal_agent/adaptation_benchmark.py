@@ -33,7 +33,9 @@ from pouring_env.adaptation import (
     adaptation_markdown,
     adaptation_summary,
     adaptation_target,
+    decomposition_markdown,
     read_history,
+    return_decomposition,
     run_sequences,
     sequence_calibration,
     sequence_path,
@@ -170,6 +172,8 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
         summary = adaptation_summary(returns, DEFAULT_AGENT, UPPER if UPPER in names else None)
         summary["pours"] = {n: sequence_pours(out, n, indices) for n in names}
         summary["calibration"] = {n: sequence_calibration(out, n, indices) for n in names}
+        originals = {sc.trial: sc.params for sc in pool}
+        summary["decomposition"] = {n: return_decomposition(out, n, indices, originals) for n in names}
         histories = {n: [read_history(sequence_path(out, n, i)) for i in indices] for n in names}
         summary["moved"] = {
             n: moved_shares([h or [] for h in hs])
@@ -210,6 +214,7 @@ def markdown(args: Adaptation, summaries: dict[str, Any], target: dict[str, Any]
             "",
             *([target_markdown(target, DEFAULT_AGENT, UPPER)] if target else []),
             adaptation_markdown(summaries),
+            decomposition_markdown(summaries),
             "Which mechanism moved: the reference is the two-sample test on 1,000 unselected pours "
             "per world (`benchmarks/results/worlds/shift.json`); the policies' verdicts are their "
             "last test of each sequence, made from its retries.",

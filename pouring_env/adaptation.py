@@ -44,13 +44,13 @@ from pouring_env.evaluation import (
     run_episodes,
     start_episode,
 )
-from pouring_env.params import PourParams
+from pouring_env.params import PARAM_NAMES, PARAM_RANGES, PourParams
 from pouring_env.provenance import atomic_write
 from pouring_env.records import AttemptRecord
 from pouring_env.seeding import stream
 from pouring_env.sim import SimConfig
 from pouring_env.suites import Scenario
-from pouring_env.task import DEFAULT_MAX_RETRIES, RetryPolicy
+from pouring_env.task import DEFAULT_MAX_RETRIES, TASK_REWARD, RetryPolicy, Reward
 
 SEQUENCE_TAG: Final = 71
 """Seed tag of a sequence's scenario draw (``pouring_env.seeding``)."""
@@ -498,6 +498,84 @@ def sequence_calibration(
         if not a["declined"] and not a["invalid"] and a.get("predicted_spill") is not None
     ]
     return predicted_against_observed([a["predicted_spill"] for a in pours], [a["spilled"] for a in pours])
+
+
+def return_decomposition(
+    out_dir: Path,
+    policy: str,
+    indices: Sequence[int],
+    originals: Mapping[int, PourParams],
+    first: int = EARLY,
+    reward: Reward = TASK_REWARD,
+) -> dict[str, Any]:
+    """Where ``policy``'s return goes over episodes ``first`` + 1 on of its finished sequences:
+    the mean episode return split into the reward's three terms (per episode: the retries that did
+    not spill, minus ``change_cost`` times their summed D, minus ``pour_cost`` times the retries
+    poured; declined and invalid retries earn 0 and count in none), and the first retry's mean
+    signed change of each parameter over its range (which lever it pulls, and how far).
+
+    Args:
+        originals: Trial -> the episode's first pour (the scenario's parameters).
+
+    Returns:
+        ``{"return", "clean", "change_cost", "pour_cost", "first_retry_change": {rc, fu, rd}}``,
+        with ``return == clean - change_cost - pour_cost``.
+    """
+    episodes = [e for i in indices for e in read_sequence(sequence_path(out_dir, policy, i))[first:]]
+    poured = [[a for a in e["attempts"] if not a["declined"] and not a["invalid"]] for e in episodes]
+    firsts = [(e["trial"], e["attempts"][0]) for e in episodes if not e["attempts"][0]["declined"]]
+    moves = {
+        n: float(
+            np.mean(
+                [
+                    (a[n] - getattr(originals[t], n)) / (PARAM_RANGES[n][1] - PARAM_RANGES[n][0])
+                    for t, a in firsts
+                ]
+            )
+        )
+        for n in PARAM_NAMES
+    }
+    return {
+        "return": float(np.mean([e["return"] for e in episodes])),
+        "clean": float(np.mean([sum(not a["spilled"] for a in ps) for ps in poured])),
+        "change_cost": float(np.mean([reward.change_cost * sum(a["change"] for a in ps) for ps in poured])),
+        "pour_cost": float(np.mean([reward.pour_cost * len(ps) for ps in poured])),
+        "first_retry_change": moves,
+    }
+
+
+def _term(d: Mapping[str, Any], upper: Mapping[str, Any] | None, key: str) -> str:
+    """One term of ``return_decomposition`` with its share of the regret in brackets (the upper
+    bound's minus the policy's for the return and the clean retries, the policy's minus the upper
+    bound's for a cost), so that the shares of the three terms sum to the regret."""
+    sign = -1.0 if key.endswith("_cost") else 1.0
+    gap = "" if upper is None else f" ({sign * (upper[key] - d[key]):+.3f})"
+    return f"{d[key]:+.3f}{gap}" if key == "return" else f"{d[key]:.3f}{gap}"
+
+
+def decomposition_markdown(summaries: Mapping[str, Mapping[str, Any]], first: int = EARLY) -> str:
+    """``return_decomposition`` of every world's policies (``summary["decomposition"]``) as a
+    table, with each term's gap to the upper bound."""
+    lines = [
+        f"Where the return goes, episodes {first + 1} on: per episode, clean retries - change cost - "
+        "pour cost, each term's share of the regret against the upper bound in brackets (the shares "
+        "sum to the regret); and the first retry's mean signed change of each parameter over its range:",
+        "",
+        "| world | policy | return | clean retries | change cost | pour cost | first retry: RC | FU | RD |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for world, s in summaries.items():
+        parts = s.get("decomposition") or {}
+        upper = parts.get(s.get("upper") or "")
+        for name, d in parts.items():
+            ref = None if name == s.get("upper") else upper
+            m = d["first_retry_change"]
+            lines.append(
+                f"| {world} | {name} | {_term(d, ref, 'return')} | {_term(d, ref, 'clean')} | "
+                f"{_term(d, ref, 'change_cost')} | {_term(d, ref, 'pour_cost')} | "
+                f"{m['rc']:+.3f} | {m['fu']:+.3f} | {m['rd']:+.3f} |"
+            )
+    return "\n".join(lines) + "\n"
 
 
 def adaptation_markdown(summaries: Mapping[str, Mapping[str, Any]]) -> str:

@@ -82,6 +82,37 @@ def test_sequences_share_scenarios_and_resume(tmp_path: Path) -> None:
     assert read_history(sequence_path(tmp_path, "repeat", 1)) is None  # a frozen policy keeps none
 
 
+class Widen:
+    """A toy frozen policy: widens the rim by 0.1 on every retry."""
+
+    name = "widen"
+
+    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
+        return Proposal.change(trial, rd=trial.rd + 0.1)
+
+
+def test_the_return_decomposes_into_the_rewards_terms(tmp_path: Path) -> None:
+    from pouring_env.adaptation import decomposition_markdown, return_decomposition
+    from pouring_env.params import PARAM_RANGES
+
+    run_sequences({"widen": Widen}, POOL, [0, 1], FAST, tmp_path, n_episodes=3, max_retries=2, progress=False)
+    originals = {sc.trial: sc.params for sc in POOL}
+    d = return_decomposition(tmp_path, "widen", [0, 1], originals, first=1)
+    step = 0.1 / (PARAM_RANGES["rd"][1] - PARAM_RANGES["rd"][0])
+    # nothing spills in the cut-short pours: one clean retry per episode, D = its rim's change
+    assert d["clean"] == 1.0 and abs(d["pour_cost"] - 0.1) < 1e-12
+    assert abs(d["change_cost"] - 0.5 * step) < 1e-9
+    assert abs(d["return"] - (1.0 - 0.5 * step - 0.1)) < 1e-9
+    assert abs(d["return"] - (d["clean"] - d["change_cost"] - d["pour_cost"])) < 1e-12
+    moves = d["first_retry_change"]
+    assert abs(moves["rd"] - step) < 1e-9 and moves["rc"] == moves["fu"] == 0.0
+    # a policy that pays 0.05 more change cost: its regret's share is the change cost's, +0.050
+    costly = {**d, "change_cost": d["change_cost"] + 0.05, "return": d["return"] - 0.05}
+    table = decomposition_markdown({"w": {"upper": "u", "decomposition": {"u": d, "costly": costly}}})
+    row = next(line for line in table.splitlines() if "| costly |" in line).split(" | ")
+    assert row[2].endswith("(+0.050)") and row[3].endswith("(+0.000)") and row[4].endswith("(+0.050)")
+
+
 def test_sequences_run_side_by_side_in_spawned_workers(tmp_path: Path) -> None:
     serial = run_sequences(
         {"counting": Counting}, POOL, [0, 1], FAST, tmp_path / "a", 2, 0, 1, progress=False
