@@ -13,6 +13,11 @@ world, and how well the planner on it retries.
 Both use design data only (data/worlds/<world>/val and train, design sequences of tag 0).
 ``run_design_diagnostics`` runs both per world (``benchmarks/adaptation_design.py`` is its command
 line) and ``diagnostics_markdown`` renders ``design-diagnostics.md`` from its JSON.
+
+* ``run_retry_data_diagnostic`` (post hoc, after the final sequences were read; on their retries,
+  ``benchmarks/adaptation_why.py``): the planning surrogate of the agent's own correction fitted
+  on a sequence's retries against the same correction fitted on as many random pours of the
+  world: is the agent limited by the data it learns from or by its correction?
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ import torch
 from causal_agent.adaptive import corrected_ensemble, pour_rows
 from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.expected_return import ExpectedReturnAgent, SpillTable, load_shipped_ensemble
-from pouring_env.adaptation import read_sequence
+from pouring_env.adaptation import read_history, read_sequence
 from pouring_env.analysis import calibration_scores
 from pouring_env.dataset import load_dataset
 from pouring_env.evaluation import start_episode
@@ -230,3 +235,87 @@ def run_design_diagnostics(args: DesignDiagnostics) -> dict[str, Any]:
         args.out.with_suffix(".md").write_text(diagnostics_markdown(result))
     print(args.out.with_suffix(".md").read_text())
     return result
+
+
+AGENT_CORRECTION: Final = {"correction": "finetune", "l2sp": 3.0}
+"""``adaptive-v2``'s correction (``AdaptiveAgent``'s defaults, design try d3)."""
+
+
+@dataclass
+class RetryDataDiagnostic:
+    """Post hoc, on the final sequences: the agent's own correction, fitted on one sequence's
+    retries (the nodes it found moved) or on as many random pours of the world, each planned
+    with and scored by the world's fitted ensemble (``planning_surrogate``). Asks whether the
+    data an adaptive agent learns from, its own retries, or the correction limits it."""
+
+    worlds: tuple[str, ...] = ("lip-back", "sticky")
+    final: Path = SOURCE_ROOT / "benchmarks" / "results" / "adaptation" / "final"
+    policy: str = "adaptive-v2"
+    sequences: int = 5
+    random_pours: tuple[int, ...] = (60, 200, 1000)
+    """random train-like pours of the world, the first n by trial (unselected)"""
+    root: Path = SOURCE_ROOT / "data" / "worlds"
+    out: Path = SOURCE_ROOT / "benchmarks" / "results" / "adaptation" / "final-diagnostics"
+    """``.json`` and ``.md`` are written beside it"""
+
+
+def run_retry_data_diagnostic(args: RetryDataDiagnostic) -> dict[str, Any]:
+    """``RetryDataDiagnostic`` per world (written after each world); returns the result."""
+    torch.set_num_threads(1)
+    ship = load_shipped_ensemble()
+    result: dict[str, Any] = {
+        "command": command_line(),
+        "machine": machine(),
+        "policy": args.policy,
+        "worlds": {},
+    }
+    for world in args.worlds:
+        wdir = args.root / world
+        upper = ModelEnsemble.load(wdir / "models" / "pouring_ensemble_2000rows.pt")
+        train = load_dataset(wdir / "train").sort_values("trial")
+        random_rows = pour_rows(*(train[k].tolist() for k in ("rc", "fu", "rd", "rv", "spilled")))
+        paths = sorted((args.final / world / args.policy).glob("sequence-*.json"))[: args.sequences]
+        candidates: dict[str, ModelEnsemble] = {"shipped": ship}
+        kinds: dict[str, dict[str, Any]] = {"shipped": {"data": "none"}}
+        found: list[list[str]] = []
+        for path in paths:
+            rows = sequence_retries(path)
+            nodes = (read_history(path) or [{"moved": []}])[-1]["moved"]
+            found.append(nodes)
+            name = f"{path.stem}: {'+'.join(nodes) or 'nothing'} on its {len(rows['S'])} retries"
+            candidates[name] = corrected(ship, nodes, rows, AGENT_CORRECTION) if nodes else ship
+            kinds[name] = {"data": "retries", "n": len(rows["S"]), "nodes": nodes}
+        nodes = max(found, key=found.count)  # the nodes most sequences found moved
+        for n in args.random_pours:  # the same correction, on as many random pours of the world
+            name = f"{'+'.join(nodes) or 'nothing'} on {n} random world pours"
+            head = {k: v[:n] for k, v in random_rows.items()}
+            candidates[name] = corrected(ship, nodes, head, AGENT_CORRECTION) if nodes else ship
+            kinds[name] = {"data": "random", "n": n, "nodes": nodes}
+        candidates["fitted on 2,000 world pours (upper bound)"] = upper
+        kinds["fitted on 2,000 world pours (upper bound)"] = {"data": "upper"}
+        scored = planning_surrogate(candidates, wdir, upper)
+        result["worlds"][world] = {name: {**kinds[name], **row} for name, row in scored.items()}
+        write_json(args.out.with_suffix(".json"), result)
+        args.out.with_suffix(".md").write_text(retry_data_markdown(result))
+    print(args.out.with_suffix(".md").read_text())
+    return result
+
+
+def retry_data_markdown(result: dict[str, Any]) -> str:
+    """``run_retry_data_diagnostic``'s result as the published table."""
+    lines = [
+        "# Adaptation: is the agent limited by its retries or by its correction? (issue 28, post hoc)",
+        "",
+        f"Command: `{result['command']}`. Run after the final sequences were read, on their retries: "
+        f"{result['policy']}'s correction (fine-tuning with an L2-SP pull of 3) of the nodes it found "
+        "moved, fitted on one sequence's retries or on as many random train-like pours of the world; "
+        "the planner's first retry on the world's first 100 val-like spills, scored by the world's "
+        "fitted ensemble (a surrogate: first retries only, scored by the upper bound's own model).",
+        "",
+        "| world | model | P(S) of the first retry | expected reward of the first retry |",
+        "|---|---|---|---|",
+    ]
+    for world, rows in result["worlds"].items():
+        for name, row in rows.items():
+            lines.append(f"| {world} | {name} | {row['p_spill']:.3f} | {row['expected_reward']:+.3f} |")
+    return "\n".join(lines) + "\n"

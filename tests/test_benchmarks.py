@@ -384,7 +384,7 @@ def test_the_published_tables_are_the_packages_rendering_of_the_committed_result
     their committed JSON, are the committed markdown: a change to the rendering or the results
     that does not update the other fails here."""
     from causal_agent import reward_check, rl_select, validation
-    from causal_agent.adaptation_design import diagnostics_markdown
+    from causal_agent.adaptation_design import diagnostics_markdown, retry_data_markdown
     from causal_agent.rl_search import search_markdown
     from causal_agent.sealed import markdown as sealed_markdown
     from pouring_env.paths import SOURCE_ROOT
@@ -401,6 +401,7 @@ def test_the_published_tables_are_the_packages_rendering_of_the_committed_result
         (split, results / "agent_v2" / "design", "results"),
         (split, results / "agent_v2" / "confirm", "results"),
         (diagnostics_markdown, results / "adaptation", "design-diagnostics"),
+        (retry_data_markdown, results / "adaptation", "final-diagnostics"),
     ):
         payload = json.loads((folder / f"{stem}.json").read_text())
         assert render(payload) == (folder / f"{stem}.md").read_text(), folder / stem

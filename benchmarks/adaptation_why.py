@@ -1,0 +1,30 @@
+"""Issue 28, post hoc (``causal_agent.adaptation_design.run_retry_data_diagnostic``): is the
+adaptive agent limited by the retries it learns from or by its correction? Its correction fitted
+on its final sequences' retries, or on as many random pours of the world, planned and scored by
+the world's fitted ensemble. No pour simulated.
+
+Run: ``python -m benchmarks.adaptation_why`` (about 5 min a world on one core); writes
+``benchmarks/results/adaptation/final-diagnostics.json`` / ``.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import tyro
+
+from causal_agent.adaptation_design import RetryDataDiagnostic, run_retry_data_diagnostic
+
+
+@dataclass
+class Args(RetryDataDiagnostic):
+    """The diagnostic's settings (``causal_agent.adaptation_design.RetryDataDiagnostic``)."""
+
+
+def main(args: Args) -> dict[str, Any]:
+    return run_retry_data_diagnostic(args)
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
