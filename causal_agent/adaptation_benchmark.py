@@ -34,6 +34,7 @@ from pouring_env.adaptation import (
     adaptation_summary,
     adaptation_target,
     decomposition_markdown,
+    pairs_markdown,
     read_history,
     return_decomposition,
     run_sequences,
@@ -169,7 +170,10 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
             workers=args.workers,
             records=args.root / w / "records.jsonl",  # shared with world_shift's frozen episodes
         )
-        summary = adaptation_summary(returns, DEFAULT_AGENT, UPPER if UPPER in names else None)
+        others = [n for n in names if n not in (ADAPTIVE, DEFAULT_AGENT, UPPER)] if ADAPTIVE in names else []
+        summary = adaptation_summary(
+            returns, DEFAULT_AGENT, UPPER if UPPER in names else None, pairs=[(ADAPTIVE, n) for n in others]
+        )
         summary["pours"] = {n: sequence_pours(out, n, indices) for n in names}
         summary["calibration"] = {n: sequence_calibration(out, n, indices) for n in names}
         originals = {sc.trial: sc.params for sc in pool}
@@ -214,6 +218,9 @@ def markdown(args: Adaptation, summaries: dict[str, Any], target: dict[str, Any]
             "",
             *([target_markdown(target, DEFAULT_AGENT, UPPER)] if target else []),
             adaptation_markdown(summaries),
+            f"{ADAPTIVE} minus each of the other policies (paired over sequences):",
+            "",
+            pairs_markdown(summaries),
             decomposition_markdown(summaries),
             "Which mechanism moved: the reference is the two-sample test on 1,000 unselected pours "
             "per world (`benchmarks/results/worlds/shift.json`); the policies' verdicts are their "

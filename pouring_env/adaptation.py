@@ -323,6 +323,7 @@ def adaptation_summary(
     early: int = EARLY,
     resamples: int = 10_000,
     seed: int = 0,
+    pairs: Sequence[tuple[str, str]] = (),
 ) -> dict[str, Any]:
     """Each policy's mean return over episodes 1-``early`` and the rest, with 95% bootstrap
     intervals over sequences (the unit resampled; every policy ran the same sequences, so one
@@ -332,6 +333,8 @@ def adaptation_summary(
     Args:
         returns: Policy -> one list of episode returns per sequence (the same sequences, in the
             same order, for every policy: ``run_sequences``).
+        pairs: (a, b) pairs whose paired difference a - b is also wanted per phase
+            (``out["pairs"]["a - b"]``), from the same resampled sequences.
 
     Raises:
         ValueError: policies ran different numbers of sequences or episodes, fewer than 2
@@ -379,6 +382,14 @@ def adaptation_summary(
                 row[phase]["regret"] = stat(arrays[upper][:, sl].mean(1) - mine)
         row["per_episode"] = a.mean(0).tolist()
         out["policies"][name] = row
+    out["pairs"] = {}
+    for a_name, b_name in pairs:
+        if a_name not in arrays or b_name not in arrays:
+            raise ValueError(f"pair ({a_name!r}, {b_name!r}) must be among the policies {sorted(arrays)}")
+        out["pairs"][f"{a_name} - {b_name}"] = {
+            phase: stat(arrays[a_name][:, sl].mean(1) - arrays[b_name][:, sl].mean(1))
+            for phase, sl in phases.items()
+        }
     return out
 
 
@@ -551,6 +562,27 @@ def _term(d: Mapping[str, Any], upper: Mapping[str, Any] | None, key: str) -> st
     sign = -1.0 if key.endswith("_cost") else 1.0
     gap = "" if upper is None else f" ({sign * (upper[key] - d[key]):+.3f})"
     return f"{d[key]:+.3f}{gap}" if key == "return" else f"{d[key]:.3f}{gap}"
+
+
+def pairs_markdown(summaries: Mapping[str, Mapping[str, Any]]) -> str:
+    """``adaptation_summary``'s ``pairs`` of every world as a table (paired 95% intervals)."""
+    rows = [
+        (w, pair, phases) for w, s in summaries.items() for pair, phases in (s.get("pairs") or {}).items()
+    ]
+    if not rows:
+        return ""
+    names = list(rows[0][2])
+    lines = [
+        "| world | paired difference | " + " | ".join(names) + " |",
+        "|---|---|" + "---|" * len(names),
+    ]
+    for world, pair, phases in rows:
+        lines.append(
+            f"| {world} | {pair} | "
+            + " | ".join(estimate_text(phases[n]["mean"], phases[n]["ci"]) for n in names)
+            + " |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def decomposition_markdown(summaries: Mapping[str, Mapping[str, Any]], first: int = EARLY) -> str:

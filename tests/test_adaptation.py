@@ -198,7 +198,7 @@ def test_the_summary_splits_phases_pairs_and_measures_regret() -> None:
 
 
 def test_the_target_needs_every_world_close_to_the_upper_bound_and_above_the_frozen() -> None:
-    from pouring_env.adaptation import adaptation_summary, adaptation_target, target_markdown
+    from pouring_env.adaptation import adaptation_summary, adaptation_target, pairs_markdown, target_markdown
 
     rng = np.random.default_rng(1)
     noise = rng.normal(0, 0.05, (20, 30))
@@ -208,6 +208,19 @@ def test_the_target_needs_every_world_close_to_the_upper_bound_and_above_the_fro
         return adaptation_summary(returns, "frozen", "upper", resamples=1000)
 
     close, short, useless = world(0.68), world(0.6), world(0.3)
+    # a pair is the same paired difference as the one against the frozen policy, from the same resamples
+    returns = {"frozen": 0.3 + noise, "upper": 0.7 + noise, "adaptive": 0.5 + noise[::-1]}
+    paired = adaptation_summary(returns, "frozen", "upper", resamples=1000, pairs=[("adaptive", "frozen")])
+    late = paired["pairs"]["adaptive - frozen"]["episodes 11-30"]
+    assert (
+        late == paired["policies"]["adaptive"]["episodes 11-30"]["minus_frozen"]
+        and late["ci"][0] < 0.2 < late["ci"][1]
+    )
+    with pytest.raises(ValueError, match="pair"):
+        adaptation_summary(returns, "frozen", "upper", pairs=[("adaptive", "oracle")])
+    assert (
+        "| w | adaptive - frozen | " in pairs_markdown({"w": paired}) and pairs_markdown({"w": close}) == ""
+    )
     assert adaptation_target({"a": close, "b": close}, "adaptive")["met"]
     missed = adaptation_target({"a": close, "b": short}, "adaptive")
     assert not missed["met"] and missed["worlds"]["a"]["met"]
