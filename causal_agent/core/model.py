@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import io
+import os
 from collections.abc import Mapping
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -312,11 +313,15 @@ class CausalModel:
 
 
 def save_payload(payload: Mapping[str, Any], path: str | Path) -> Path:
-    """Write a payload atomically (a temporary file renamed into place: a kill leaves the old file)."""
+    """Write a payload atomically (a temporary file, synced, renamed into place: a kill leaves the
+    old file or the new one; as ``pouring_env.provenance.atomic_write``, which the causal core may
+    not import)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
     torch.save(dict(payload), tmp)
+    with tmp.open("rb") as f:
+        os.fsync(f.fileno())
     tmp.replace(path)
     return path
 
