@@ -188,40 +188,43 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
         summaries[w] = summary
         has_target = {ADAPTIVE, UPPER} <= set(names)
         target = adaptation_target(summaries, ADAPTIVE, worlds=worlds) if has_target else None
-        write_json(
-            args.out / f"{args.stage}.json",
-            {
-                "command": command_line(),
-                "machine": machine(),
-                "worlds": summaries,
-                "changes": {x: WORLDS[x].changes for x in summaries},
-                "target": target,
-            },
-        )
-        (args.out / f"{args.stage}.md").write_text(markdown(args, summaries, target))
+        payload = {
+            "command": command_line(),
+            "machine": machine(),
+            "worlds": summaries,
+            "changes": {x: WORLDS[x].changes for x in summaries},
+            "target": target,
+        }
+        write_json(args.out / f"{args.stage}.json", payload)
+        (args.out / f"{args.stage}.md").write_text(markdown(payload, args.stage))
         plot(summaries, args.out / f"{args.stage}.png")
     print((args.out / f"{args.stage}.md").read_text())
     return summaries
 
 
-def markdown(args: Adaptation, summaries: dict[str, Any], target: dict[str, Any] | None = None) -> str:
+def markdown(payload: dict[str, Any], stage: str) -> str:
+    """A stage's ``<stage>.md`` from its ``<stage>.json`` (``run_adaptation``'s payload)."""
+    summaries = payload["worlds"]
+    first = next(iter(summaries.values()))
     moved = {
-        w: {"changes": WORLDS[w].changes, "reference": s["reference"] or [], "moved": s["moved"]}
+        w: {"changes": payload["changes"][w], "reference": s["reference"] or [], "moved": s["moved"]}
         for w, s in summaries.items()
     }
+    target = payload.get("target")
+    pairs = any(s.get("pairs") for s in summaries.values())
+    parts = any(s.get("decomposition") for s in summaries.values())
     return "\n".join(
         [
-            f"# Adaptation in shifted worlds: {args.stage} sequences (issue 28)",
+            f"# Adaptation in shifted worlds: {stage} sequences (issue 28)",
             "",
-            f"Command: `{command_line()}`; {args.sequences} sequences of {args.episodes} spill episodes "
-            "per world and policy, 95% bootstrap intervals over sequences.",
+            f"Command: `{payload['command']}`; {first['sequences']} sequences of {first['episodes']} spill "
+            "episodes per world and policy, 95% bootstrap intervals over sequences.",
             "",
             *([target_markdown(target, DEFAULT_AGENT, UPPER)] if target else []),
             adaptation_markdown(summaries),
-            f"{ADAPTIVE} minus each of the other policies (paired over sequences):",
-            "",
-            pairs_markdown(summaries),
-            decomposition_markdown(summaries),
+            *([f"{ADAPTIVE} minus each of the other policies (paired over sequences):", ""] if pairs else []),
+            *([pairs_markdown(summaries)] if pairs else []),
+            *([decomposition_markdown(summaries)] if parts else []),
             "Which mechanism moved: the reference is the two-sample test on 1,000 unselected pours "
             "per world (`benchmarks/results/worlds/shift.json`); the policies' verdicts are their "
             "last test of each sequence, made from its retries.",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -380,10 +381,11 @@ def test_the_adaptation_final_stage_keeps_the_rl_rows_it_started_with(tmp_path: 
 
 def test_the_published_tables_are_the_packages_rendering_of_the_committed_results() -> None:
     """The sealed headline, the RL search and selection tables, the reward check, the agent v2
-    validation splits and the adaptation design diagnostics, re-rendered by the package from
+    validation splits and the adaptation stages and diagnostics, re-rendered by the package from
     their committed JSON, are the committed markdown: a change to the rendering or the results
     that does not update the other fails here."""
     from causal_agent import reward_check, rl_select, validation
+    from causal_agent.adaptation_benchmark import markdown as adaptation_markdown
     from causal_agent.adaptation_design import diagnostics_markdown, retry_data_markdown
     from causal_agent.rl_search import search_markdown
     from causal_agent.sealed import markdown as sealed_markdown
@@ -402,6 +404,8 @@ def test_the_published_tables_are_the_packages_rendering_of_the_committed_result
         (split, results / "agent_v2" / "confirm", "results"),
         (diagnostics_markdown, results / "adaptation", "design-diagnostics"),
         (retry_data_markdown, results / "adaptation", "final-diagnostics"),
+        (partial(adaptation_markdown, stage="design"), results / "adaptation", "design"),
+        (partial(adaptation_markdown, stage="final"), results / "adaptation", "final"),
     ):
         payload = json.loads((folder / f"{stem}.json").read_text())
         assert render(payload) == (folder / f"{stem}.md").read_text(), folder / stem
