@@ -222,8 +222,15 @@ def markdown(payload: dict[str, Any], stage: str) -> str:
             "",
             *([target_markdown(target, DEFAULT_AGENT, UPPER)] if target else []),
             adaptation_markdown(summaries),
-            *([f"{ADAPTIVE} minus each of the other policies (paired over sequences):", ""] if pairs else []),
-            *([pairs_markdown(summaries)] if pairs else []),
+            *(
+                [
+                    f"{ADAPTIVE} minus each of the other policies (paired over sequences):",
+                    "",
+                    pairs_markdown(summaries),
+                ]
+                if pairs
+                else []
+            ),
             *([decomposition_markdown(summaries)] if parts else []),
             "Which mechanism moved: the reference is the two-sample test on 1,000 unselected pours "
             "per world (`benchmarks/results/worlds/shift.json`); the policies' verdicts are their "

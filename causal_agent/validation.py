@@ -125,7 +125,7 @@ def markdown(result: dict[str, Any], title: str) -> str:
         fr, wk, lr = s["first_retry_success"], s[f"success_within_{MAX_RETRIES}"], s["later_retry_success"]
         lines.append(
             f"| {n} | {estimate_text(s['mean_return'], s['return_ci'])} | "
-            + (f"{estimate_text(pr['mean'], pr['ci'])}" if pr else "0")
+            + (estimate_text(pr["mean"], pr["ci"]) if pr else "0")
             + f" | {fr['successes']}/{fr['n']} ({100 * fr['ci'][0]:.1f}-{100 * fr['ci'][1]:.1f}%) | "
             f"{wk['successes']}/{wk['n']} | {lr['successes']}/{lr['n']} | "
             f"{s['mean_first_retry_change_D']:.3f} | {s['mean_pours']:.2f} |"

@@ -484,15 +484,15 @@ def target_markdown(target: Mapping[str, Any], frozen: str, upper: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def poured(episode: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """A written episode's retries that were poured (its attempts less the declined and invalid)."""
+    return [a for a in episode["attempts"] if not a["declined"] and not a["invalid"]]
+
+
 def sequence_pours(out_dir: Path, policy: str, indices: Sequence[int]) -> int:
     """The retries ``policy`` poured over its finished sequences (declined and invalid ones not
     counted; a frozen policy's scenarios shared by sequences count in each)."""
-    return sum(
-        not a["declined"] and not a["invalid"]
-        for i in indices
-        for e in read_sequence(sequence_path(out_dir, policy, i))
-        for a in e["attempts"]
-    )
+    return sum(len(poured(e)) for i in indices for e in read_sequence(sequence_path(out_dir, policy, i)))
 
 
 def sequence_calibration(
@@ -505,8 +505,8 @@ def sequence_calibration(
         a
         for i in indices
         for e in read_sequence(sequence_path(out_dir, policy, i))[first:]
-        for a in e["attempts"]
-        if not a["declined"] and not a["invalid"] and a.get("predicted_spill") is not None
+        for a in poured(e)
+        if a.get("predicted_spill") is not None
     ]
     return predicted_against_observed([a["predicted_spill"] for a in pours], [a["spilled"] for a in pours])
 
@@ -533,7 +533,7 @@ def return_decomposition(
         with ``return == clean - change_cost - pour_cost``.
     """
     episodes = [e for i in indices for e in read_sequence(sequence_path(out_dir, policy, i))[first:]]
-    poured = [[a for a in e["attempts"] if not a["declined"] and not a["invalid"]] for e in episodes]
+    pours = [poured(e) for e in episodes]
     firsts = [(e["trial"], e["attempts"][0]) for e in episodes if not e["attempts"][0]["declined"]]
     moves = {
         n: float(
@@ -548,9 +548,9 @@ def return_decomposition(
     }
     return {
         "return": float(np.mean([e["return"] for e in episodes])),
-        "clean": float(np.mean([sum(not a["spilled"] for a in ps) for ps in poured])),
-        "change_cost": float(np.mean([reward.change_cost * sum(a["change"] for a in ps) for ps in poured])),
-        "pour_cost": float(np.mean([reward.pour_cost * len(ps) for ps in poured])),
+        "clean": float(np.mean([sum(not a["spilled"] for a in ps) for ps in pours])),
+        "change_cost": float(np.mean([reward.change_cost * sum(a["change"] for a in ps) for ps in pours])),
+        "pour_cost": float(np.mean([reward.pour_cost * len(ps) for ps in pours])),
         "first_retry_change": moves,
     }
 
@@ -619,7 +619,7 @@ def adaptation_markdown(summaries: Mapping[str, Mapping[str, Any]]) -> str:
     "-", not as a zero interval."""
 
     def cell(stat: Mapping[str, Any]) -> str:
-        return f"{estimate_text(stat['mean'], stat['ci'])}"
+        return estimate_text(stat["mean"], stat["ci"])
 
     lines: list[str] = []
     for world, s in summaries.items():
