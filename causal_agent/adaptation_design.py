@@ -33,7 +33,9 @@ import torch
 from causal_agent.adaptive import corrected_ensemble, pour_rows
 from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.expected_return import ExpectedReturnAgent, SpillTable, load_shipped_ensemble
-from pouring_env.adaptation import read_history, read_sequence
+from causal_agent.policies import Context, budget_ensemble
+from causal_agent.world_shift import TRAIN_POURS, world_dir
+from pouring_env.adaptation import poured, read_history, read_sequence
 from pouring_env.analysis import calibration_scores
 from pouring_env.dataset import load_dataset
 from pouring_env.evaluation import start_episode
@@ -57,7 +59,7 @@ CORRECTIONS: Final = {
 
 def sequence_retries(path: Path) -> dict[str, np.ndarray]:
     """The retries of one adaptation sequence file, in the order poured, as model rows."""
-    att = [a for ep in read_sequence(path) for a in ep["attempts"] if not a["declined"] and not a["invalid"]]
+    att = [a for ep in read_sequence(path) for a in poured(ep)]
     return pour_rows(
         [a["rc"] for a in att],
         [a["fu"] for a in att],
@@ -203,6 +205,16 @@ def diagnostics_markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+UPPER_LABEL: Final = f"fitted on {TRAIN_POURS:,} world pours (upper bound)"
+
+
+def upper_bound(root: Path, world: str) -> ModelEnsemble:
+    """The world's upper-bound model: the adaptation benchmark's ``greedy-v2~2000`` ensemble,
+    fitted on the world's first ``TRAIN_POURS`` train-like pours (cached by ``budget_ensemble``)."""
+    context = Context(models_dir=root / world / "models", train_data=world_dir(root, world, "train"))
+    return budget_ensemble(TRAIN_POURS, context)
+
+
 def run_design_diagnostics(args: DesignDiagnostics) -> dict[str, Any]:
     """Both diagnostics per world (written after each world), printed at the end; returns the result."""
     torch.set_num_threads(1)
@@ -218,12 +230,12 @@ def run_design_diagnostics(args: DesignDiagnostics) -> dict[str, Any]:
         wdir = args.root / world
         paths = sorted((args.design / world / args.policy).glob("sequence-*.json"))[: args.sequences]
         brier = brier_after_correction(ship, wdir, nodes, paths, args.counts, CORRECTIONS)
-        upper = ModelEnsemble.load(wdir / "models" / "pouring_ensemble_2000rows.pt")
+        upper = upper_bound(args.root, world)
         rows = sequence_retries(paths[0])
         candidates = {
             "shipped": ship,
             **{name: corrected(ship, nodes, rows, c) for name, c in CORRECTIONS.items()},
-            "fitted on 2,000 world pours (upper bound)": upper,
+            UPPER_LABEL: upper,
         }
         result["worlds"][world] = {
             "nodes": moved,
@@ -237,7 +249,7 @@ def run_design_diagnostics(args: DesignDiagnostics) -> dict[str, Any]:
     return result
 
 
-AGENT_CORRECTION: Final = {"correction": "finetune", "l2sp": 3.0}
+AGENT_CORRECTION: Final = CORRECTIONS["finetune l2sp=3"]
 """``adaptive-v2``'s correction (``AdaptiveAgent``'s defaults, design try d3)."""
 
 
@@ -271,7 +283,7 @@ def run_retry_data_diagnostic(args: RetryDataDiagnostic) -> dict[str, Any]:
     }
     for world in args.worlds:
         wdir = args.root / world
-        upper = ModelEnsemble.load(wdir / "models" / "pouring_ensemble_2000rows.pt")
+        upper = upper_bound(args.root, world)
         train = load_dataset(wdir / "train").sort_values("trial")
         random_rows = pour_rows(*(train[k].tolist() for k in ("rc", "fu", "rd", "rv", "spilled")))
         paths = sorted((args.final / world / args.policy).glob("sequence-*.json"))[: args.sequences]
@@ -291,8 +303,8 @@ def run_retry_data_diagnostic(args: RetryDataDiagnostic) -> dict[str, Any]:
             head = {k: v[:n] for k, v in random_rows.items()}
             candidates[name] = corrected(ship, nodes, head, AGENT_CORRECTION) if nodes else ship
             kinds[name] = {"data": "random", "n": n, "nodes": nodes}
-        candidates["fitted on 2,000 world pours (upper bound)"] = upper
-        kinds["fitted on 2,000 world pours (upper bound)"] = {"data": "upper"}
+        candidates[UPPER_LABEL] = upper
+        kinds[UPPER_LABEL] = {"data": "upper"}
         scored = planning_surrogate(candidates, wdir, upper)
         result["worlds"][world] = {name: {**kinds[name], **row} for name, row in scored.items()}
         write_json(args.out.with_suffix(".json"), result)
