@@ -8,9 +8,17 @@ the training log read). A clone that has the records but not the checkpoint rebu
 training it again chunk by chunk against ``ReplayVecEnv``, which answers each action with its
 recorded outcome: the gradient steps are redone (seconds to minutes), the pours are not (hours).
 
-Training is a function of (seed, chunk) and the outcomes (``rl_training.start_chunk``), so the
-rebuilt agent is the same, bit for bit, as the one that was trained; the replay checks this at
-every step, raising ``ReplayDiverged`` where the learner would act otherwise than it did.
+Training is a function of (seed, chunk) and the outcomes (``rl_training.start_chunk``), so on
+the machine that trained it the rebuilt agent is the same, bit for bit, as the one that was
+trained; the replay checks this at every step, raising ``ReplayDiverged`` where the learner would
+act otherwise than it did. On another CPU the float rounding of the networks differs (other BLAS
+kernels): a rebuilt PPO stays within ~1e-6 of the recorded actions (``ACTION_ATOL``), while SAC's
+updates amplify the rounding until its actions part from the recorded ones (~1e-2 after ~150
+gradient steps, measured). An off-policy learner is then rebuilt on the recorded transitions
+themselves (``drift_ok``: the recorded action is what enters its replay buffer), the same data and
+updates with other rounding, and ``rl_training.rebuild`` takes the weights from the run's
+snapshots wherever it kept one; ``refill_buffer`` puts a checkpoint's replay buffer back from
+the records alone.
 
 Written by hand: SB3 has no record-and-replay VecEnv (its ``VecMonitor`` logs episodes only).
 """
@@ -24,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
@@ -137,18 +146,34 @@ def read_chunk(algo_dir: Path, chunk: int, steps: int, n_envs: int) -> list[dict
     return events
 
 
+ACTION_ATOL = 1e-4
+"""How far (in v1's normalized action units, a range of 2) a rebuilt learner's action may be from
+the recorded one and still count as the same action: float rounding differs between CPUs (a PPO
+rebuilt on another machine's kernels was at most 7.7e-7 from its 5,000 recorded actions,
+measured), and a pour's outcome does not turn on 1/20,000 of a parameter's range."""
+
+
 class ReplayVecEnv(VecEnv):
     """A VecEnv that answers with a chunk's records instead of simulating.
 
-    ``reset`` returns the recorded observation; ``step`` checks that the action equals the recorded
-    one (``ReplayDiverged`` otherwise) and returns the recorded outcome. Seeding is accepted and
-    ignored: the outcomes are already drawn.
+    ``reset`` returns the recorded observation; ``step`` checks that the action is the recorded
+    one (within ``ACTION_ATOL``; ``ReplayDiverged`` otherwise) and returns the recorded outcome.
+    With ``drift_ok`` (an off-policy learner that stores ``recorded`` in its buffer, not its own
+    choice) only the first action must agree, which catches records of another run; later ones may
+    part from the recorded ones by float rounding grown through the updates, and are counted
+    (``drifted``, ``max_drift``). Seeding is accepted and ignored: the outcomes are already drawn.
     """
 
-    def __init__(self, events: Sequence[dict[str, Any]], like: VecEnv) -> None:
+    def __init__(self, events: Sequence[dict[str, Any]], like: VecEnv, drift_ok: bool = False) -> None:
         super().__init__(like.num_envs, like.observation_space, like.action_space)
         self.events = list(events)
         self.position = 0
+        self.drift_ok = drift_ok
+        self.checked = 0
+        self.drifted = 0
+        self.max_drift = 0.0
+        self.recorded: np.ndarray | None = None
+        """The action recorded for the last step."""
         self._actions: np.ndarray | None = None
         self._dtype = like.observation_space.dtype
 
@@ -161,6 +186,11 @@ class ReplayVecEnv(VecEnv):
         self.position += 1
         return event
 
+    @property
+    def at_reset(self) -> bool:
+        """Whether the next record is a reset."""
+        return self.position < len(self.events) and "reset" in self.events[self.position]
+
     def reset(self) -> VecEnvObs:
         return np.asarray(self._next("reset")["reset"], dtype=self._dtype)
 
@@ -172,10 +202,16 @@ class ReplayVecEnv(VecEnv):
         event = self._next("action")
         chosen = np.asarray(self._actions)
         recorded = np.asarray(event["action"], dtype=chosen.dtype)
-        if not np.array_equal(recorded, chosen):
-            raise ReplayDiverged(
-                f"record {at}: the learner chose {chosen.tolist()}, the run chose {recorded.tolist()}"
-            )
+        gap = float(np.max(np.abs(recorded - chosen))) if recorded.shape == chosen.shape else np.inf
+        if gap > ACTION_ATOL:
+            if not self.drift_ok or self.checked == 0 or not np.isfinite(gap):
+                raise ReplayDiverged(
+                    f"record {at}: the learner chose {chosen.tolist()}, the run chose {recorded.tolist()}"
+                )
+            self.drifted += 1
+        self.checked += 1
+        self.max_drift = max(self.max_drift, gap)
+        self.recorded = recorded
         infos = []
         for info in event["infos"]:
             info = dict(info)
@@ -212,3 +248,26 @@ class ReplayVecEnv(VecEnv):
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
         return [False] * self.num_envs
+
+
+def refill_buffer(model: OffPolicyAlgorithm, events: Sequence[dict[str, Any]], like: VecEnv) -> None:
+    """Store a chunk's recorded transitions in ``model``'s replay buffer as its rollouts did, with
+    SB3's own ``_store_transition`` (terminal observations, time-limit flags) and no policy or
+    gradient step: the buffer of a checkpoint, put back from the records of the chunks before it.
+    Called chunk by chunk in order, it gives the buffer the run had."""
+    replay = ReplayVecEnv(events, like)
+    while not replay.finished:
+        if replay.at_reset:
+            model._last_obs = model._last_original_obs = replay.reset()  # type: ignore[assignment]
+            continue
+        action = np.asarray(replay.events[replay.position]["action"], dtype=np.float32)
+        replay.step_async(action)
+        obs, rewards, dones, infos = replay.step_wait()
+        model._store_transition(
+            model.replay_buffer,  # type: ignore[arg-type]
+            model.policy.scale_action(action),
+            obs,  # type: ignore[arg-type]
+            rewards,
+            dones,
+            infos,
+        )

@@ -28,7 +28,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -37,6 +37,7 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from tqdm.auto import tqdm
 
@@ -47,6 +48,7 @@ from causal_agent.rl_replay import (
     ReplayVecEnv,
     chunk_path,
     read_chunk,
+    refill_buffer,
     write_chunk,
 )
 from pouring_env.dataset import MANIFEST
@@ -227,10 +229,71 @@ class RebuildMismatch(RuntimeError):
     """A rebuilt agent differs from the snapshot the run kept at the same step."""
 
 
-def _same_policy(model: BaseAlgorithm, snapshot: Path) -> bool:
+WEIGHT_ATOL = 1e-5
+"""How far a rebuilt agent's weights may be from the snapshot at the same step and still be that
+agent, by float rounding (a PPO rebuilt on another CPU was 1.2e-6 from its snapshots, measured);
+one update moves them ~1e-4 and more."""
+
+
+def _policy_gap(model: BaseAlgorithm, snapshot: Path) -> float:
+    """The largest difference between ``model``'s weights and the snapshot's (inf: other shapes)."""
     kept = ALGOS[type(model).__name__.lower()].load(snapshot, device="cpu").policy.state_dict()
     now = model.policy.state_dict()
-    return kept.keys() == now.keys() and all(torch.equal(kept[k], now[k]) for k in kept)
+    if kept.keys() != now.keys() or any(kept[k].shape != now[k].shape for k in kept):
+        return float("inf")
+    return max((float((kept[k].double() - now[k].double()).abs().max()) for k in kept), default=0.0)
+
+
+def _snapshots_at_chunks(algo_dir: Path, sizes: Sequence[int]) -> dict[int, Path]:
+    """The run's snapshots by the number of chunks finished when each was copied (its ``.json``);
+    a snapshot whose state disagrees with ``progress.jsonl`` is not used."""
+    ends = list(np.cumsum(sizes))
+    found: dict[int, Path] = {}
+    for snap in algo_dir.glob("model-*p.zip"):
+        meta = snap.with_suffix(".json")
+        if not meta.exists():
+            continue
+        kept = json.loads(meta.read_text())
+        chunks = kept.get("chunks", 0)
+        if 0 < chunks <= len(ends) and ends[chunks - 1] == kept.get("steps"):
+            found[chunks] = snap
+    return found
+
+
+def _load_snapshot(run: Run, snap: Path, venv: VecEnv, steps: int) -> BaseAlgorithm:
+    """A snapshot as the run's agent (weights, optimizers, counters: a checkpoint but the buffer)."""
+    model = ALGOS[run.algo].load(snap, env=venv, device="cpu")
+    if model.num_timesteps != steps:
+        raise RebuildMismatch(
+            f"{run.dir}: snapshot {snap.name} holds an agent of {model.num_timesteps} steps, its state "
+            f"says {steps}; train into another out_dir"
+        )
+    return model
+
+
+def _replay_chunk(model: BaseAlgorithm, run: Run, chunk: int, steps: int, venv: VecEnv) -> ReplayVecEnv:
+    """Chunk ``chunk`` learned again from its records. An off-policy learner stores the recorded
+    action, not its own (``ReplayVecEnv.drift_ok``), so its buffer is the run's whatever rounding."""
+    off_policy = isinstance(model, OffPolicyAlgorithm)
+    replay = ReplayVecEnv(read_chunk(run.dir, chunk, steps, run.n_envs), venv, drift_ok=off_policy)
+    model.set_env(replay)
+    start_chunk(model, run.seed, chunk)
+    if isinstance(model, OffPolicyAlgorithm):
+        store = model._store_transition
+
+        def store_recorded(buffer: Any, _chosen: np.ndarray, *rest: Any) -> None:
+            assert replay.recorded is not None
+            store(buffer, model.policy.scale_action(replay.recorded), *rest)
+
+        model._store_transition = store_recorded  # type: ignore[method-assign,assignment]
+    try:
+        model.learn(total_timesteps=steps, reset_num_timesteps=False, progress_bar=False)
+    finally:
+        if isinstance(model, OffPolicyAlgorithm):
+            del model._store_transition  # the class's own again
+    if not replay.finished:
+        raise ReplayDiverged(f"chunk {chunk} of {run.dir} ended with records left over")
+    return replay
 
 
 def _pour_chunk(
@@ -251,52 +314,95 @@ def _pour_chunk(
     return int(sum(venv.get_attr("pour_count")) - before)
 
 
-def rebuild(run: Run, venv: PourRecorder, progress: bool = True) -> tuple[BaseAlgorithm, int]:
+class Rebuilt(NamedTuple):
+    """What ``rebuild`` gives: the agent and what it took."""
+
+    model: BaseAlgorithm
+    repoured: int
+    """Pours simulated again (chunks that had no records)."""
+    from_chunk: int
+    """Chunks taken whole from a snapshot (0: rebuilt from a fresh agent)."""
+    drifted: int
+    """Replayed steps whose action parted from the recorded one beyond ``ACTION_ATOL``."""
+    max_drift: float
+
+
+def rebuild(run: Run, venv: PourRecorder, progress: bool = True) -> Rebuilt:
     """The agent of ``run`` as its last finished chunk left it, redone from the run's records
-    (``causal_agent.rl_replay``): a fresh model learns each chunk again, seeded as the chunk was,
-    from the recorded outcomes instead of pours. A chunk without records (a run trained before
-    they were kept) is poured again, the same pours since the chunk is a function of its seed,
-    and its records are written. Wherever the run kept a snapshot, the rebuilt agent must equal
-    it. Returns the agent attached to ``venv`` and the pours simulated again.
+    (``causal_agent.rl_replay``) without pouring.
+
+    It starts from the latest snapshot the run kept (a checkpoint in all but SAC's replay buffer,
+    which ``refill_buffer`` puts back from the records of the chunks before it), else from a fresh
+    agent; each later chunk is learned again, seeded as it was, from its recorded outcomes. A chunk
+    without records (a run trained before they were kept) is poured again, the same pours since
+    the chunk is a function of its seed, and its records are written; a SAC whose earlier chunks
+    lack records starts from a fresh agent. Wherever a later chunk ends on a snapshot, the rebuilt
+    agent must be it (to ``WEIGHT_ATOL``, or drifted by rounding: ``ReplayVecEnv.drift_ok``) and
+    goes on as the snapshot's exact weights.
 
     Raises:
         ValueError: a record file is corrupt or does not match ``progress.jsonl``.
-        ReplayDiverged: the learner acted otherwise than the run did (other code or library).
+        ReplayDiverged: the learner acted otherwise than the run did (other records or code).
         RebuildMismatch: the rebuilt agent is not the snapshot kept at that step.
     """
-    model = new_model(run, venv)
-    repoured, total = 0, 0
     sizes = chunk_steps(run.dir)
-    for chunk, steps in enumerate(
-        tqdm(sizes, desc=f"{run.dir.name} rebuilt", unit="chunk", disable=not progress)
+    ends = [int(e) for e in np.cumsum(sizes)]
+    snaps = _snapshots_at_chunks(run.dir, sizes)
+    usable = [
+        c for c in snaps
+        if run.algo != "sac" or all(chunk_path(run.dir, k).exists() for k in range(c))
+    ]  # fmt: skip
+    first = max(usable, default=0)
+    if first:
+        model = _load_snapshot(run, snaps[first], venv, ends[first - 1])
+        if isinstance(model, OffPolicyAlgorithm):
+            for chunk in range(first):
+                refill_buffer(model, read_chunk(run.dir, chunk, sizes[chunk], run.n_envs), venv)
+    else:
+        model = new_model(run, venv)
+    repoured, drifted, max_drift, drifted_since = 0, 0, 0.0, False
+    for chunk in tqdm(
+        range(first, len(sizes)), desc=f"{run.dir.name} rebuilt", unit="chunk", disable=not progress
     ):
         if chunk_path(run.dir, chunk).exists():
-            replay = ReplayVecEnv(read_chunk(run.dir, chunk, steps, run.n_envs), venv)
-            model.set_env(replay)
-            start_chunk(model, run.seed, chunk)
-            model.learn(total_timesteps=steps, reset_num_timesteps=False, progress_bar=False)
-            if not replay.finished:
-                raise ReplayDiverged(f"chunk {chunk} of {run.dir} ended with records left over")
+            replay = _replay_chunk(model, run, chunk, sizes[chunk], venv)
+            drifted += replay.drifted
+            drifted_since = drifted_since or replay.drifted > 0
+            max_drift = max(max_drift, replay.max_drift)
         else:
             model.set_env(venv)
-            repoured += _pour_chunk(model, venv, run, chunk, steps)
-        total += steps
-        snap = snapshot_path(run.dir, total)
-        if snap.exists() and not _same_policy(model, snap):
+            repoured += _pour_chunk(model, venv, run, chunk, sizes[chunk])
+        snap = snaps.get(chunk + 1)
+        if snap is None:
+            continue
+        gap = _policy_gap(model, snap)
+        if gap > WEIGHT_ATOL and not drifted_since:
             raise RebuildMismatch(
-                f"{run.dir}: the agent rebuilt to {total} steps is not its snapshot {snap.name} (the "
-                "records or the code differ from the run's); train into another out_dir"
+                f"{run.dir}: the agent rebuilt to {ends[chunk]} steps is not its snapshot {snap.name} "
+                f"(weights {gap:.2g} apart: the records or the code differ from the run's); train into "
+                "another out_dir"
             )
+        if gap > 0:  # rounding: go on as the snapshot's bits, with the rebuilt buffer (the same data)
+            kept = _load_snapshot(run, snap, venv, ends[chunk])
+            if isinstance(model, OffPolicyAlgorithm) and isinstance(kept, OffPolicyAlgorithm):
+                kept.replay_buffer = model.replay_buffer
+            model = kept
+        drifted_since = False
     model.set_env(venv)
-    return model, repoured
+    return Rebuilt(model, repoured, first, drifted, max_drift)
 
 
 def _rebuilt(run: Run, venv: PourRecorder, state: dict[str, Any], progress: bool) -> BaseAlgorithm:
-    """``rebuild``, counting the pours it simulated again in ``state["repoured"]``: not training
-    data (the same pours as the run's), but compute spent."""
-    model, repoured = rebuild(run, venv, progress)
-    state["repoured"] = state.get("repoured", 0) + repoured
-    return model
+    """``rebuild``, counting the pours it simulated again in ``state["repoured"]`` (not training
+    data: the same pours as the run's, but compute spent) and noting the rebuild in
+    ``state["rebuilds"]``: where it started and how far rounding moved the replayed actions."""
+    done = rebuild(run, venv, progress)
+    state["repoured"] = state.get("repoured", 0) + done.repoured
+    state.setdefault("rebuilds", []).append(
+        {"chunks": len(chunk_steps(run.dir)), "from_snapshot_chunk": done.from_chunk,
+         "drifted_steps": done.drifted, "max_drift": done.max_drift}
+    )  # fmt: skip
+    return done.model
 
 
 def _recorded_envs(run: Run) -> PourRecorder:

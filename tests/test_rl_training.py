@@ -173,6 +173,90 @@ def test_a_run_without_records_is_poured_again_and_checked_against_its_snapshots
 
 
 @pytest.mark.slow
+def test_a_clone_starts_from_the_latest_snapshot_with_sacs_buffer_from_the_records(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The snapshot is the run's weights and optimizers; the buffer is put back from the records
+    (no gradient step redone for the chunks before it), and the run goes on bit for bit."""
+    import numpy as np
+    import torch
+    from stable_baselines3 import SAC
+
+    whole = _run(tmp_path / "whole", 6, snapshots=(4,))
+    train(whole, progress=False)
+    part = _run(tmp_path / "part", 4, snapshots=(4,))
+    train(part, progress=False)
+    kept = SAC.load(part.dir / "model-4p.zip")
+    kept.load_replay_buffer(part.dir / "replay-c2.pkl")
+    _clone(part.dir, tmp_path / "clone" / part.dir.name)
+    clone = replace(part, out_dir=tmp_path / "clone", steps=6)
+
+    def no_fresh_agent(run: Run, env: object) -> None:
+        raise AssertionError("rebuilt from a fresh agent, not from the snapshot")
+
+    monkeypatch.setattr(rl_training, "new_model", no_fresh_agent)
+    venv = rl_training._recorded_envs(clone)
+    try:
+        done = rl_training.rebuild(clone, venv, progress=False)
+    finally:
+        venv.close()
+    assert done.from_chunk == 2 and done.repoured == 0 and done.drifted == 0
+    a, b = kept.replay_buffer, done.model.replay_buffer
+    assert a is not None and b is not None and (a.pos, a.full) == (b.pos, b.full) == (4, False)
+    for field in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts"):
+        assert np.array_equal(getattr(a, field)[:4], getattr(b, field)[:4]), field
+    state = train(clone, progress=False)  # from the snapshot and the refilled buffer, one chunk on
+    assert state["rebuilds"] == [
+        {"chunks": 2, "from_snapshot_chunk": 2, "drifted_steps": 0, "max_drift": 0.0}
+    ]
+    sa, sb = (SAC.load(r.dir / "model-c3.zip").policy.state_dict() for r in (whole, clone))
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def _perturbed(run: Run, step: int, by: float) -> None:
+    """Move one recorded action of chunk 0 by ``by`` and drop the checkpoint: what a rebuild on a
+    CPU whose rounding differs sees."""
+    events = read_chunk(run.dir, 0, 4, 1)
+    event = [e for e in events if "action" in e][step]
+    event["action"] = [[a + by if a + by <= 1 else a - by for a in event["action"][0]]]
+    write_chunk(run.dir, 0, events, 1)
+    (run.dir / json.loads((run.dir / "state.json").read_text())["model_file"]).unlink()
+
+
+PPO_TINY = {"n_steps": 4, "batch_size": 2, "n_epochs": 2, "policy_kwargs": {"net_arch": [8]}}
+
+
+@pytest.mark.slow
+def test_rounding_between_cpus_is_tolerated_and_sacs_buffer_keeps_the_recorded_actions(
+    tmp_path: Path,
+) -> None:
+    import numpy as np
+
+    small = Run("ppo", "sb3", 0, 4, chunk=4, out_dir=tmp_path / "ppo", hyperparameters=PPO_TINY)
+    train(small, progress=False)
+    _perturbed(small, 2, 5e-5)  # within ACTION_ATOL: rounding
+    assert train(replace(small, steps=8), progress=False)["rebuilds"][0]["drifted_steps"] == 0
+    big = replace(small, out_dir=tmp_path / "ppo-big")
+    train(big, progress=False)
+    _perturbed(big, 2, 1e-2)  # an on-policy learner cannot learn from actions it did not take
+    with pytest.raises(ReplayDiverged, match="record"):
+        train(replace(big, steps=8), progress=False)
+    sac = replace(_run(tmp_path / "sac", 4), chunk=4)
+    train(sac, progress=False)
+    _perturbed(sac, 2, 1e-2)  # SAC's rounding grows through its updates: the records are the data
+    venv = rl_training._recorded_envs(sac)
+    try:
+        done = rl_training.rebuild(sac, venv, progress=False)
+    finally:
+        venv.close()
+    assert done.drifted == 1 and 0.0099 < done.max_drift < 0.0101
+    recorded = [e for e in read_chunk(sac.dir, 0, 4, 1) if "action" in e][2]["action"][0]
+    buffer = done.model.replay_buffer
+    assert buffer is not None
+    assert np.array_equal(buffer.actions[2, 0], np.asarray(recorded, dtype=np.float32))
+
+
+@pytest.mark.slow
 def test_bad_pour_records_are_refused_with_the_reason(tmp_path: Path) -> None:
     run = _run(tmp_path / "a", 2)
     train(run, progress=False)
