@@ -159,16 +159,24 @@ class ReplayVecEnv(VecEnv):
     ``reset`` returns the recorded observation; ``step`` checks that the action is the recorded
     one (within ``ACTION_ATOL``; ``ReplayDiverged`` otherwise) and returns the recorded outcome.
     With ``drift_ok`` (an off-policy learner that stores ``recorded`` in its buffer, not its own
-    choice) only the first action must agree, which catches records of another run; later ones may
-    part from the recorded ones by float rounding grown through the updates, and are counted
+    choice) only the first action must agree, which catches records of another run (and not even
+    that with ``strict_first=False``: a learner already drifted in an earlier chunk); later ones
+    may part from the recorded ones by float rounding grown through the updates, and are counted
     (``drifted``, ``max_drift``). Seeding is accepted and ignored: the outcomes are already drawn.
     """
 
-    def __init__(self, events: Sequence[dict[str, Any]], like: VecEnv, drift_ok: bool = False) -> None:
+    def __init__(
+        self,
+        events: Sequence[dict[str, Any]],
+        like: VecEnv,
+        drift_ok: bool = False,
+        strict_first: bool = True,
+    ) -> None:
         super().__init__(like.num_envs, like.observation_space, like.action_space)
         self.events = list(events)
         self.position = 0
         self.drift_ok = drift_ok
+        self.strict_first = strict_first
         self.checked = 0
         self.drifted = 0
         self.max_drift = 0.0
@@ -204,7 +212,7 @@ class ReplayVecEnv(VecEnv):
         recorded = np.asarray(event["action"], dtype=chosen.dtype)
         gap = float(np.max(np.abs(recorded - chosen))) if recorded.shape == chosen.shape else np.inf
         if gap > ACTION_ATOL:
-            if not self.drift_ok or self.checked == 0 or not np.isfinite(gap):
+            if not self.drift_ok or (self.strict_first and self.checked == 0) or not np.isfinite(gap):
                 raise ReplayDiverged(
                     f"record {at}: the learner chose {chosen.tolist()}, the run chose {recorded.tolist()}"
                 )

@@ -271,11 +271,15 @@ def _load_snapshot(run: Run, snap: Path, venv: VecEnv, steps: int) -> BaseAlgori
     return model
 
 
-def _replay_chunk(model: BaseAlgorithm, run: Run, chunk: int, steps: int, venv: VecEnv) -> ReplayVecEnv:
+def _replay_chunk(
+    model: BaseAlgorithm, run: Run, chunk: int, steps: int, venv: VecEnv, drifted: bool
+) -> ReplayVecEnv:
     """Chunk ``chunk`` learned again from its records. An off-policy learner stores the recorded
-    action, not its own (``ReplayVecEnv.drift_ok``), so its buffer is the run's whatever rounding."""
+    action, not its own (``ReplayVecEnv.drift_ok``), so its buffer is the run's whatever rounding;
+    its first action must be the recorded one unless it ``drifted`` already."""
     off_policy = isinstance(model, OffPolicyAlgorithm)
-    replay = ReplayVecEnv(read_chunk(run.dir, chunk, steps, run.n_envs), venv, drift_ok=off_policy)
+    events = read_chunk(run.dir, chunk, steps, run.n_envs)
+    replay = ReplayVecEnv(events, venv, drift_ok=off_policy, strict_first=not drifted)
     model.set_env(replay)
     start_chunk(model, run.seed, chunk)
     if isinstance(model, OffPolicyAlgorithm):
@@ -365,7 +369,7 @@ def rebuild(run: Run, venv: PourRecorder, progress: bool = True) -> Rebuilt:
         range(first, len(sizes)), desc=f"{run.dir.name} rebuilt", unit="chunk", disable=not progress
     ):
         if chunk_path(run.dir, chunk).exists():
-            replay = _replay_chunk(model, run, chunk, sizes[chunk], venv)
+            replay = _replay_chunk(model, run, chunk, sizes[chunk], venv, drifted_since)
             drifted += replay.drifted
             drifted_since = drifted_since or replay.drifted > 0
             max_drift = max(max_drift, replay.max_drift)

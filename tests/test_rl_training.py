@@ -254,6 +254,20 @@ def test_rounding_between_cpus_is_tolerated_and_sacs_buffer_keeps_the_recorded_a
     buffer = done.model.replay_buffer
     assert buffer is not None
     assert np.array_equal(buffer.actions[2, 0], np.asarray(recorded, dtype=np.float32))
+    # drift carried into the next chunk: its first action differs too, and that is rounding
+    fast = Run("sac", "sb3", 0, 8, chunk=4, out_dir=tmp_path / "fast",
+               hyperparameters={**TINY, "learning_rate": 0.5})  # fmt: skip
+    train(fast, progress=False)
+    _perturbed(fast, 1, 0.5)
+    venv = rl_training._recorded_envs(fast)
+    try:
+        done = rl_training.rebuild(fast, venv, progress=False)
+    finally:
+        venv.close()
+    first = next(e for e in read_chunk(fast.dir, 1, 4, 1) if "action" in e)["action"][0]
+    buffer = done.model.replay_buffer
+    assert buffer is not None and done.drifted >= 2
+    assert np.array_equal(buffer.actions[4, 0], np.asarray(first, dtype=np.float32))
 
 
 @pytest.mark.slow
