@@ -244,10 +244,10 @@ def _policy_gap(model: BaseAlgorithm, snapshot: Path) -> float:
     return max((float((kept[k].double() - now[k].double()).abs().max()) for k in kept), default=0.0)
 
 
-def _snapshots_at_chunks(algo_dir: Path, sizes: Sequence[int]) -> dict[int, Path]:
+def _snapshots_at_chunks(algo_dir: Path, ends: Sequence[int]) -> dict[int, Path]:
     """The run's snapshots by the number of chunks finished when each was copied (its ``.json``);
-    a snapshot whose state disagrees with ``progress.jsonl`` is not used."""
-    ends = list(np.cumsum(sizes))
+    a snapshot whose state disagrees with the chunks' end steps ``ends`` (``progress.jsonl``) is
+    not used."""
     found: dict[int, Path] = {}
     for snap in algo_dir.glob("model-*p.zip"):
         meta = snap.with_suffix(".json")
@@ -351,10 +351,11 @@ def rebuild(run: Run, venv: PourRecorder, progress: bool = True) -> Rebuilt:
     """
     sizes = chunk_steps(run.dir)
     ends = [int(e) for e in np.cumsum(sizes)]
-    snaps = _snapshots_at_chunks(run.dir, sizes)
+    snaps = _snapshots_at_chunks(run.dir, ends)
+    refills = issubclass(ALGOS[run.algo], OffPolicyAlgorithm)  # its buffer comes from the records
     usable = [
         c for c in snaps
-        if run.algo != "sac" or all(chunk_path(run.dir, k).exists() for k in range(c))
+        if not refills or all(chunk_path(run.dir, k).exists() for k in range(c))
     ]  # fmt: skip
     first = max(usable, default=0)
     if first:
