@@ -10,11 +10,15 @@
 set -euo pipefail
 export MUJOCO_GL="${MUJOCO_GL:-osmesa}" PYOPENGL_PLATFORM="${PYOPENGL_PLATFORM:-osmesa}"
 
-python -m benchmarks.adaptation --stage final --workers 2   # issue 28, both cores
-python -m benchmarks.rl_search --stage seeds                # issue 27, two runs side by side
-# the long run is one job (one core): the six 10,000-step sealed rows use the other core meanwhile
-python -m benchmarks.rl_search --stage sealed --without-long --parallel 1 &
-python -m benchmarks.rl_search --stage long
-wait "$!"
-python -m benchmarks.rl_search --stage sealed               # adds the long run's row
+python -m benchmarks.adaptation --stage final --workers 2   # issue 28 (finished: re-renders only)
+# Issue 27. The long run (up to 40,000 serial steps, one core) is the critical path, so it starts
+# at once on the algorithm the seeds are expected to pick (SAC: +0.70 at 10,000 steps on seed 0,
+# PPO's three seeds +0.28 to +0.30); the other core runs the seeds, then their sealed rows.
+python -m benchmarks.rl_search --stage long --ahead sac &
+ahead=$!
+python -m benchmarks.rl_search --stage seeds --parallel 1
+python -m benchmarks.rl_search --stage sealed --without-long --parallel 1
+wait "$ahead"
+python -m benchmarks.rl_search --stage long     # long.json (trains only if the seeds picked PPO)
+python -m benchmarks.rl_search --stage sealed   # adds the long run's row
 python -m benchmarks.learning_curves --workers 2

@@ -9,8 +9,10 @@ Run, in order (each stage reads the previous one's choice):
     python -m benchmarks.rl_search --stage long     # the better algorithm, to the plateau or 50,000
     python -m benchmarks.rl_search --stage sealed   # the pre-registered rows on the sealed set
 
-The long stage is one job (one core); ``--stage sealed --without-long --parallel 1`` runs the
-seeds' sealed rows on the other core meanwhile, into the same records.
+The long stage is one job (one core) and the critical path: ``--stage long --ahead sac`` starts
+it before the seeds stage has picked (``--stage seeds --parallel 1`` on the other core), and
+``--stage sealed --without-long --parallel 1`` runs the seeds' sealed rows on that core after
+them, into the same records (``benchmarks/continue.sh`` runs them so).
 
 Writes ``<out-dir>/search.json`` / ``.md``, ``seeds.json``, ``long.json`` and ``sealed.json`` / ``.md``
 (its episodes go to the sealed benchmark's records file).
@@ -28,7 +30,7 @@ import tyro
 from causal_agent.rl import V1_RL_DIR
 from causal_agent.rl_search import (
     Stage,
-    long_job,
+    long_stage,
     progress_table,
     run_jobs,
     sealed_markdown,
@@ -54,6 +56,9 @@ class Args:
     without_long: bool = False
     """``--stage sealed`` before the long run has finished: the seeds' rows alone, e.g. on the
     core the long run (one job) leaves idle; the full stage then pours only the long row"""
+    ahead: str | None = None
+    """``--stage long`` before the seeds stage has picked: start the long run of this algorithm
+    at once (the critical path); ``long.json`` is written once ``seeds.json`` picks the same one"""
     report_only: bool = False
     """write progress.md (every run so far) and the stage's report from what has run (no
     training or pours; the report needs the whole stage)"""
@@ -111,8 +116,10 @@ def _stage(args: Args) -> None:
         (out / "sealed.md").write_text(sealed_markdown(result))
         print((out / "sealed.md").read_text())
         return
-    better = json.loads((out / "seeds.json").read_text())["better"]
-    done = run_jobs([long_job(better, chosen[better], out)], 1)[0]
+    done = long_stage(out, args.ahead)
+    if done is None:
+        print(f"long run of {args.ahead} trained ahead of the seeds' pick; --stage long writes long.json")
+        return
     write_json(out / "long.json", {**_provenance(args), **done})
     print(done)
 

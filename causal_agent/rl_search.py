@@ -160,6 +160,48 @@ def long_job(algo: str, config: str, out_dir: Path = V1_RL_DIR) -> Job:
     )
 
 
+def long_stage(out_dir: Path = V1_RL_DIR, ahead: str | None = None) -> dict[str, Any] | None:
+    """Train and evaluate the long run (``long_job``) of the seeds stage's better algorithm.
+
+    Args:
+        ahead: Start the long run of this algorithm before the seeds stage has picked (the long
+            run is the critical path: up to 40,000 serial steps on one core, while the seeds
+            need only the other core). Its training and evaluations are the ones the pick would
+            run; nothing reads them unless the pick agrees.
+
+    Returns:
+        ``long.json``'s content: the run, its evaluated marks and their returns; None when
+        ``ahead`` ran before ``seeds.json`` existed (the plain stage then writes the result,
+        without training or pouring again).
+
+    Raises:
+        FileNotFoundError: no ``search.json``, or no ``seeds.json`` and no ``ahead``.
+        ValueError: ``ahead`` names an algorithm the search did not choose, or not the one
+            ``seeds.json`` picked.
+    """
+    chosen = json.loads((out_dir / "search.json").read_text())["chosen"]
+    seeds = out_dir / "seeds.json"
+    picked = json.loads(seeds.read_text())["better"] if seeds.exists() else None
+    if ahead is None:
+        if picked is None:
+            raise FileNotFoundError(
+                "run the stage 'seeds' first: python -m benchmarks.rl_search --stage seeds"
+            )
+        algo = picked
+    elif ahead not in chosen:
+        raise ValueError(f"ahead must be one of the searched algorithms {sorted(chosen)}, got {ahead!r}")
+    elif picked is not None and picked != ahead:
+        raise ValueError(f"ahead={ahead!r}, but the seeds stage picked {picked!r} (seeds.json)")
+    else:
+        algo = ahead
+    done = run_job(long_job(algo, chosen[algo], out_dir))
+    if not seeds.exists():
+        return None  # re-read: the seeds stage may have finished meanwhile
+    if json.loads(seeds.read_text())["better"] != algo:
+        return None  # the plain stage trains the pick
+    return done
+
+
 def _episodes(runs_marks: Sequence[tuple[Run, int]]) -> tuple[list[str], Any]:
     """The recorded val-design episodes of these snapshots, as one outcomes table."""
     names: list[str] = []

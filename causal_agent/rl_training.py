@@ -22,10 +22,12 @@ seed-per-chunk training loop, which a run that lasts hours on two cores needs.
 from __future__ import annotations
 
 import copy
+import fcntl
 import json
 import shutil
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -440,15 +442,52 @@ def restore(run: Run, progress: bool = True) -> dict[str, Any]:
     return state
 
 
+class RunBusy(RuntimeError):
+    """Another process is training this run (its ``.train.lock`` is held)."""
+
+
+LOCK_FILE = ".train.lock"
+
+
+@contextmanager
+def _exclusive(run_dir: Path) -> Iterator[None]:
+    """Hold ``run_dir``'s training lock: two processes continuing one run would both append
+    chunk ``k`` and overwrite each other's checkpoint. An OS lock (``flock``) is released when
+    its process dies, so a killed run never leaves a stale lock behind.
+
+    Raises:
+        RunBusy: another process holds it.
+    """
+    with (run_dir / LOCK_FILE).open("a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise RunBusy(f"another process is training {run_dir}; wait for it or stop it first") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def train(run: Run, progress: bool = True) -> dict[str, Any]:
     """Train (or continue) ``run`` to ``run.steps`` retry steps; returns its ``state.json``.
 
     Raises:
         ValueError: ``n_envs`` differs from the run's, or a bad setting (``Run``).
         ReplayDiverged, RebuildMismatch: the records do not rebuild this run (``rebuild``).
+        RunBusy: another process is training the same run.
     """
+    run.dir.mkdir(parents=True, exist_ok=True)
+    state = _start_state(run)
+    if state["steps"] >= run.steps:  # done: a read, which needs no lock
+        return state
+    with _exclusive(run.dir):
+        return _train(run, _start_state(run), progress)  # read again under the lock
+
+
+def _start_state(run: Run) -> dict[str, Any]:
+    """``run``'s ``state.json`` (a new one for a fresh run), checked against ``run``."""
     algo_dir = run.dir
-    algo_dir.mkdir(parents=True, exist_ok=True)
     state_path = algo_dir / "state.json"
     fresh = not state_path.exists()
     state: dict[str, Any] = (
@@ -467,6 +506,12 @@ def train(run: Run, progress: bool = True) -> dict[str, Any]:
         )
     if not fresh and _without_sb3_additions(state.get("hyperparameters", {})) != run.kwargs():
         raise ValueError(f"{algo_dir} was trained with other hyperparameters: {state.get('hyperparameters')}")
+    return state
+
+
+def _train(run: Run, state: dict[str, Any], progress: bool) -> dict[str, Any]:
+    algo_dir = run.dir
+    fresh = not (algo_dir / "state.json").exists()
     if state["steps"] >= run.steps:
         return state
     threads = torch.get_num_threads()

@@ -445,3 +445,41 @@ def test_a_failing_job_leaves_the_others_running_and_is_named(
     with pytest.raises(RuntimeError, match=r"1 of 3 jobs failed: ppo-prev-s0: ValueError"):
         rl_search.run_jobs(search_jobs()[:3], parallel=parallel)
     assert "ppo-prev-s0" in capsys.readouterr().err  # reported when it failed, not only at the end
+
+
+def test_two_processes_cannot_train_one_run_and_a_finished_run_reads_without_the_lock(tmp_path: Path) -> None:
+    run = _run(tmp_path, 2)
+    train(run, progress=False)
+    with rl_training._exclusive(run.dir):  # another open file: flock refuses it as it would another process
+        assert train(run, progress=False)["steps"] == 2  # done: nothing to train, no lock needed
+        with pytest.raises(rl_training.RunBusy, match=r"another process is training .*sac-sb3-s0"):
+            train(replace(run, steps=4), progress=False)
+    assert train(replace(run, steps=4), progress=False)["steps"] == 4  # released with its holder
+
+
+def test_the_long_run_may_start_ahead_of_the_seeds_pick_but_only_the_pick_writes_long_json(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from causal_agent import rl_search
+
+    ran: list[str] = []
+
+    def fake_run_job(job: Any, workers: int = 1) -> dict[str, Any]:
+        ran.append(job.run.dir.name)
+        return {"run": job.run.dir.name, "marks": [10000], "returns": [0.5]}
+
+    monkeypatch.setattr(rl_search, "run_job", fake_run_job)
+    (tmp_path / "search.json").write_text(json.dumps({"chosen": {"ppo": "sb3", "sac": "pendulum"}}))
+    with pytest.raises(FileNotFoundError, match="stage 'seeds'"):
+        rl_search.long_stage(tmp_path)
+    with pytest.raises(ValueError, match=r"ahead must be one of .*'ppo', 'sac'.*'td3'"):
+        rl_search.long_stage(tmp_path, ahead="td3")
+    assert rl_search.long_stage(tmp_path, ahead="sac") is None  # trained, but nothing picked it yet
+    (tmp_path / "seeds.json").write_text(json.dumps({"better": "sac"}))
+    assert rl_search.long_stage(tmp_path, ahead="sac") == rl_search.long_stage(tmp_path)
+    assert rl_search.long_stage(tmp_path)["run"] == "sac-pendulum-s0"  # type: ignore[index]
+    (tmp_path / "seeds.json").write_text(json.dumps({"better": "ppo"}))
+    with pytest.raises(ValueError, match="seeds stage picked 'ppo'"):
+        rl_search.long_stage(tmp_path, ahead="sac")
+    assert rl_search.long_stage(tmp_path)["run"] == "ppo-sb3-s0"  # type: ignore[index]
+    assert ran == ["sac-pendulum-s0"] * 4 + ["ppo-sb3-s0"]
