@@ -181,7 +181,11 @@ def long_stage(out_dir: Path = V1_RL_DIR, ahead: str | None = None) -> dict[str,
     """
     chosen = json.loads((out_dir / "search.json").read_text())["chosen"]
     seeds = out_dir / "seeds.json"
-    picked = json.loads(seeds.read_text())["better"] if seeds.exists() else None
+
+    def seeds_pick() -> str | None:
+        return json.loads(seeds.read_text())["better"] if seeds.exists() else None
+
+    picked = seeds_pick()
     if ahead is None:
         if picked is None:
             raise FileNotFoundError(
@@ -195,11 +199,9 @@ def long_stage(out_dir: Path = V1_RL_DIR, ahead: str | None = None) -> dict[str,
     else:
         algo = ahead
     done = run_job(long_job(algo, chosen[algo], out_dir))
-    if not seeds.exists():
-        return None  # re-read: the seeds stage may have finished meanwhile
-    if json.loads(seeds.read_text())["better"] != algo:
-        return None  # the plain stage trains the pick
-    return done
+    # asked again: the seeds stage may have finished meanwhile; a pick of another algorithm (or
+    # none yet) leaves long.json to the plain stage
+    return done if seeds_pick() == algo else None
 
 
 def _episodes(runs_marks: Sequence[tuple[Run, int]]) -> tuple[list[str], Any]:
