@@ -44,7 +44,7 @@ from pouring_env.adaptation import (
     target_markdown,
 )
 from pouring_env.paths import SOURCE_ROOT
-from pouring_env.provenance import command_line, machine, write_json
+from pouring_env.provenance import command_line, machine, write_json, write_result
 from pouring_env.suites import spill_scenarios
 from pouring_env.worlds import WORLDS, get_world
 
@@ -195,7 +195,7 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
             "changes": {x: WORLDS[x].changes for x in summaries},
             "target": target,
         }
-        write_json(args.out / f"{args.stage}.json", payload)
+        payload = write_result(args.out / f"{args.stage}.json", payload)
         (args.out / f"{args.stage}.md").write_text(markdown(payload, args.stage))
         plot(summaries, args.out / f"{args.stage}.png")
     print((args.out / f"{args.stage}.md").read_text())

@@ -180,12 +180,7 @@ def long_stage(out_dir: Path = V1_RL_DIR, ahead: str | None = None) -> dict[str,
             ``seeds.json`` picked.
     """
     chosen = json.loads((out_dir / "search.json").read_text())["chosen"]
-    seeds = out_dir / "seeds.json"
-
-    def seeds_pick() -> str | None:
-        return json.loads(seeds.read_text())["better"] if seeds.exists() else None
-
-    picked = seeds_pick()
+    picked = seeds_pick(out_dir)
     if ahead is None:
         if picked is None:
             raise FileNotFoundError(
@@ -201,7 +196,14 @@ def long_stage(out_dir: Path = V1_RL_DIR, ahead: str | None = None) -> dict[str,
     done = run_job(long_job(algo, chosen[algo], out_dir))
     # asked again: the seeds stage may have finished meanwhile; a pick of another algorithm (or
     # none yet) leaves long.json to the plain stage
-    return done if seeds_pick() == algo else None
+    return done if seeds_pick(out_dir) == algo else None
+
+
+def seeds_pick(out_dir: Path = V1_RL_DIR) -> str | None:
+    """The seeds stage's better algorithm (``seeds.json``), or None before that stage has
+    finished."""
+    seeds = out_dir / "seeds.json"
+    return str(json.loads(seeds.read_text())["better"]) if seeds.exists() else None
 
 
 def _episodes(runs_marks: Sequence[tuple[Run, int]]) -> tuple[list[str], Any]:
@@ -317,8 +319,8 @@ def adaptation_rl_rows(out_dir: Path = V1_RL_DIR) -> tuple[str, str]:
         )
     search = json.loads((out_dir / "search.json").read_text())
     chosen: dict[str, str] = search["chosen"]
-    if (out_dir / "seeds.json").exists():
-        best, steps = json.loads((out_dir / "seeds.json").read_text())["better"], SEEDS_STEPS
+    if (picked := seeds_pick(out_dir)) is not None:
+        best, steps = picked, SEEDS_STEPS
     else:
         score = {a: search["candidates"][a][c]["mean_return"] for a, c in chosen.items()}
         best, steps = max(score, key=lambda a: score[a]), SEARCH_STEPS
@@ -351,7 +353,8 @@ def sealed_names(out_dir: Path = V1_RL_DIR, long: bool = True) -> list[str]:
     names = [f"{policy_name(a, s, c)}@{SEEDS_STEPS}" for a, c in chosen.items() for s in SEEDS]
     if not long:
         return names
-    better = json.loads((out_dir / "seeds.json").read_text())["better"]
+    better = seeds_pick(out_dir)
+    assert better is not None  # seeds.json exists: checked above
     last = json.loads((out_dir / "long.json").read_text())["marks"][-1]
     return [*names, f"{policy_name(better, 0, chosen[better])}@{last}"]
 

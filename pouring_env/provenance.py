@@ -59,6 +59,28 @@ def write_json(path: Path, payload: dict[str, Any]) -> None:
     atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
+PROVENANCE: tuple[str, ...] = ("command", "machine")
+
+
+def write_result(path: Path, payload: dict[str, Any]) -> dict[str, Any]:
+    """``write_json`` a result, unless ``path`` already holds the same result with other
+    provenance (``PROVENANCE``): a re-render on another machine that measured nothing new keeps
+    the command and machine that measured it, and leaves the committed file untouched.
+
+    Returns:
+        What ``path`` holds now: the old payload when it was kept, else ``payload`` as written.
+    """
+    new = json.loads(json.dumps(payload, default=float))  # as it would read back
+    if path.exists():
+        old = json.loads(path.read_text())
+        if {k: v for k, v in old.items() if k not in PROVENANCE} == {
+            k: v for k, v in new.items() if k not in PROVENANCE
+        }:
+            return dict(old)
+    write_json(path, payload)
+    return new
+
+
 def command_line(argv: list[str] | None = None, cwd: Path | None = None) -> str:
     """The command that produced a result, as a user would type it from the repository root
     (``python -m benchmarks.x --flag`` for a script under ``cwd``, its path for one elsewhere,

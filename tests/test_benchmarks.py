@@ -361,6 +361,22 @@ def test_provenance_names_the_command_and_writes_atomically(tmp_path: Path) -> N
     assert [p.name for p in out.parent.iterdir()] == ["result.json"]  # no temporary file left
 
 
+def test_a_result_rerendered_elsewhere_keeps_the_machine_that_measured_it(tmp_path: Path) -> None:
+    from pouring_env.provenance import write_result
+
+    out = tmp_path / "final.json"
+    rows = {"a": np.float64(0.5)}
+    first = {"command": "python -m benchmarks.x", "machine": {"platform": "A"}, "rows": rows}
+    assert write_result(out, first)["machine"] == {"platform": "A"}
+    text = out.read_text()
+    again = {**first, "machine": {"platform": "B"}}
+    assert write_result(out, again)["machine"] == {"platform": "A"}  # same result: file untouched
+    assert out.read_text() == text
+    changed = {**again, "rows": {"a": 0.75}}  # a new measurement: new provenance with it
+    assert write_result(out, changed) == {**changed, "rows": {"a": 0.75}}
+    assert json.loads(out.read_text())["machine"] == {"platform": "B"}
+
+
 def test_the_adaptation_final_stage_keeps_the_rl_rows_it_started_with(tmp_path: Path) -> None:
     from benchmarks import adaptation
     from causal_agent.adaptation_benchmark import final_rl_rows
