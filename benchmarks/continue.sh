@@ -17,7 +17,9 @@ python -m benchmarks.adaptation --stage final --workers 2   # issue 28 (finished
 python -m benchmarks.rl_search --stage long --ahead sac &
 ahead=$!
 python -m benchmarks.rl_search --stage seeds --parallel 1
-python -m benchmarks.rl_search --stage sealed --without-long --parallel 1
+# the seeds' sealed rows: on both cores if the long run has finished (its plateau may come first)
+kill -0 "$ahead" 2>/dev/null && cores=1 || cores=2
+python -m benchmarks.rl_search --stage sealed --without-long --parallel "$cores"
 wait "$ahead"
 python -m benchmarks.rl_search --stage long     # long.json (trains only if the seeds picked PPO)
 python -m benchmarks.rl_search --stage sealed   # adds the long run's row
