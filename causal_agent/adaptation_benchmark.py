@@ -144,6 +144,8 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
     if args.stage == "final" and not args.rl:
         args = replace(args, rl=final_rl_rows(args))
         print(f"RL rows (pre-registered): {', '.join(args.rl)}")
+    result = args.out / f"{args.stage}.json"
+    before = json.loads(result.read_text()) if result.exists() else None  # kept if nothing changes
     summaries: dict[str, Any] = {}
     for w in worlds:
         world = get_world(w)
@@ -195,7 +197,7 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
             "changes": {x: WORLDS[x].changes for x in summaries},
             "target": target,
         }
-        payload = write_result(args.out / f"{args.stage}.json", payload)
+        payload = write_result(result, payload, before)
         (args.out / f"{args.stage}.md").write_text(markdown(payload, args.stage))
         plot(summaries, args.out / f"{args.stage}.png")
     print((args.out / f"{args.stage}.md").read_text())

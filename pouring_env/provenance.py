@@ -62,23 +62,31 @@ def write_json(path: Path, payload: dict[str, Any]) -> None:
 PROVENANCE: tuple[str, ...] = ("command", "machine")
 
 
-def write_result(path: Path, payload: dict[str, Any]) -> dict[str, Any]:
-    """``write_json`` a result, unless ``path`` already holds the same result with other
+def write_result(path: Path, payload: dict[str, Any], before: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``write_json`` a result, unless it is the result ``path`` held already, with other
     provenance (``PROVENANCE``): a re-render on another machine that measured nothing new keeps
-    the command and machine that measured it, and leaves the committed file untouched.
+    the command and machine that measured it, and the committed file's bytes.
+
+    Args:
+        before: What ``path`` held when the job began, for a result rewritten as each of its
+            parts finishes (default: what it holds now).
 
     Returns:
         What ``path`` holds now: the old payload when it was kept, else ``payload`` as written.
     """
     new = json.loads(json.dumps(payload, default=float))  # as it would read back
-    if path.exists():
-        old = json.loads(path.read_text())
-        if {k: v for k, v in old.items() if k not in PROVENANCE} == {
-            k: v for k, v in new.items() if k not in PROVENANCE
-        }:
-            return dict(old)
+    if before is None and path.exists():
+        before = json.loads(path.read_text())
+    if before is not None and _results(before) == _results(new):
+        if not path.exists() or json.loads(path.read_text()) != before:
+            write_json(path, before)  # a part written meanwhile: the whole, as it was, back
+        return dict(before)
     write_json(path, payload)
     return new
+
+
+def _results(payload: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in payload.items() if k not in PROVENANCE}
 
 
 def command_line(argv: list[str] | None = None, cwd: Path | None = None) -> str:

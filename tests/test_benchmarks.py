@@ -375,6 +375,12 @@ def test_a_result_rerendered_elsewhere_keeps_the_machine_that_measured_it(tmp_pa
     changed = {**again, "rows": {"a": 0.75}}  # a new measurement: new provenance with it
     assert write_result(out, changed) == {**changed, "rows": {"a": 0.75}}
     assert json.loads(out.read_text())["machine"] == {"platform": "B"}
+    # a result rewritten part by part (one world at a time) ends as it began when nothing changed
+    before = json.loads(out.read_text())
+    write_result(out, {"machine": {"platform": "C"}, "rows": {}}, before)  # the first part
+    assert json.loads(out.read_text())["rows"] == {}
+    assert write_result(out, {**changed, "machine": {"platform": "C"}}, before) == before
+    assert json.loads(out.read_text()) == before
 
 
 def test_the_adaptation_final_stage_keeps_the_rl_rows_it_started_with(tmp_path: Path) -> None:
