@@ -478,9 +478,10 @@ def train(run: Run, progress: bool = True) -> dict[str, Any]:
         RunBusy: another process is training the same run.
     """
     run.dir.mkdir(parents=True, exist_ok=True)
-    state = _start_state(run)
-    if state["steps"] >= run.steps:  # done: a read, which needs no lock
-        return state
+    if (run.dir / "state.json").exists():
+        state = _start_state(run)
+        if state["steps"] >= run.steps:  # done: a read, which needs no lock
+            return state
     with _exclusive(run.dir):
         return _train(run, _start_state(run), progress)  # read again under the lock
 
