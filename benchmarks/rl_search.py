@@ -6,7 +6,7 @@ Run, in order (each stage reads the previous one's choice):
 
     python -m benchmarks.rl_search --stage search   # 12 sets x 2,000 steps, val-design
     python -m benchmarks.rl_search --stage seeds    # the chosen sets, seeds 0-2, 10,000 steps
-    python -m benchmarks.rl_search --stage long     # the better algorithm, to the plateau or 50,000
+    python -m benchmarks.rl_search --stage long     # the better algorithm, to the plateau or 30,000
     python -m benchmarks.rl_search --stage sealed   # the pre-registered rows on the sealed set
 
 The long stage is one job (one core) and the critical path: ``--stage long --ahead sac`` starts

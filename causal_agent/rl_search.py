@@ -10,7 +10,8 @@ Stages:
   1,000 / 3,000 / 10,000 run on val-design. The better algorithm: the higher mean over seeds
   of the 10,000-step return.
 * ``long``: the better algorithm's seed 0 trained on, run on val-design every 5,000 steps from
-  10,000, until three consecutive evaluations lie within ``PLATEAU`` (0.01) or 50,000 steps.
+  10,000, until three consecutive evaluations lie within ``PLATEAU`` (0.01) or 30,000 steps
+  (capped on 2026-12-22; 50,000 before).
 
 Every job trains (resumable, ``causal_agent.rl_training``) and then evaluates into its run's own
 records file (``<run>/val-design.jsonl``, resumable), so jobs run side by side, one core each,
@@ -50,7 +51,7 @@ SUITE: Final = SUITES["val-design"]
 SEEDS: Final = (0, 1, 2)
 SEEDS_STEPS: Final = 10_000
 SEEDS_MARKS: Final = (1000, 3000, 10_000)
-LONG_MARKS: Final = tuple(range(10_000, 50_001, 5000))
+LONG_MARKS: Final = tuple(range(10_000, 30_001, 5000))  # capped at 30,000 (2026-12-22)
 PLATEAU: Final = 0.01
 RECORDS: Final = "val-design.jsonl"
 
