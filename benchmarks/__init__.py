@@ -1,1 +1,34 @@
-"""Benchmarks of the simulator, the causal agent and retry policies (run as scripts)."""
+"""The studies of the repository (not installed): one folder per study, its logic, its tables
+and its ``__main__`` (``python -m benchmarks.<study>``), on top of the installed packages.
+
+Their results live in ``benchmarks/results``; the protocol they were run under is
+``benchmarks/PROTOCOL.md``.
+"""
+
+from pathlib import Path
+from typing import Final
+
+ROOT: Final = Path(__file__).resolve().parents[1]
+"""The repository's root."""
+RESULTS: Final = ROOT / "benchmarks" / "results"
+"""Every study's committed results."""
+WORLD_STORE: Final = RESULTS / "worlds"
+"""Per shifted world: its fitted models (``<world>/models``) and episode records
+(``<world>/records.jsonl``); the world's pours themselves ship with ``pouring_env``."""
+RL_V2: Final = RESULTS / "rl-v2"
+"""The first RL runs (``PouringSpill-v0``), behind the sealed benchmark v2's RL rows."""
+RL_V3: Final = RESULTS / "rl-v3"
+"""The RL runs on ``PouringSpill-v1``: the search, the seeds and the long run."""
+
+
+def v0_train_command(
+    algo: str, seed: int, config: str, budget: int, out_dir: Path, checkout: bool = True
+) -> str:
+    """The command that trained (or continues) a first-benchmark run on ``PouringSpill-v0``: its
+    training code is at commit 38d0bdf, not in the package (``causal_agent.rl.HYPERPARAMETERS``);
+    ``checkout=False``: the command alone, as the published tables give it."""
+    command = (
+        f"python -m benchmarks.rl_train --algo {algo} --config {config} "
+        f"--seed {seed} --budget {budget} --out-dir {out_dir}"
+    )
+    return f"git checkout 38d0bdf && {command}" if checkout else command

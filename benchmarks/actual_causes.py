@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import tyro
 
-from causal_agent.agents import CausalRetryAgent
+from causal_agent.agents.causal import CausalRetryAgent
 from pouring_env.evaluation import spill_scenarios, wilson_interval
 from pouring_env.params import PARAM_NAMES
 from pouring_env.provenance import command_line, machine, write_json

@@ -1,4 +1,4 @@
-"""Issue 28, post hoc (``causal_agent.adaptation_design.run_retry_data_diagnostic``): is the
+"""Issue 28, post hoc (``benchmarks.adaptation_design.run_retry_data_diagnostic``): is the
 adaptive agent limited by the retries it learns from or by its correction? Its correction fitted
 on its final sequences' retries, or on as many random pours of the world, planned and scored by
 the world's fitted ensemble. No pour simulated.
@@ -14,12 +14,12 @@ from typing import Any
 
 import tyro
 
-from causal_agent.adaptation_design import RetryDataDiagnostic, run_retry_data_diagnostic
+from benchmarks.adaptation_design import RetryDataDiagnostic, run_retry_data_diagnostic
 
 
 @dataclass
 class Args(RetryDataDiagnostic):
-    """The diagnostic's settings (``causal_agent.adaptation_design.RetryDataDiagnostic``)."""
+    """The diagnostic's settings (``benchmarks.adaptation_design.RetryDataDiagnostic``)."""
 
 
 def main(args: Args) -> dict[str, Any]:

@@ -18,7 +18,7 @@ from typing import Any
 import torch
 import tyro
 
-from causal_agent.agents import CausalRetryAgent
+from causal_agent.agents.causal import CausalRetryAgent
 from causal_agent.core.model import CausalModel
 from pouring_env.dataset import load_dataset
 from pouring_env.provenance import command_line, machine, write_json

@@ -4,7 +4,7 @@
 #
 #   nohup bash benchmarks/continue.sh > runs/continue.log 2>&1 &
 #
-# Commit what finishes as it finishes (benchmarks/results/adaptation/final/, data/worlds/*/records.jsonl,
+# Commit what finishes as it finishes (benchmarks/results/adaptation/final/, benchmarks/results/worlds/*/records.jsonl,
 # benchmarks/results/rl-v3/*/{pours,state.json,progress.jsonl,val-design.jsonl,model-*p.*},
 # benchmarks/results/sealed/records.jsonl); never the checkpoints (model-c*.zip, replay-c*.pkl).
 set -euo pipefail

@@ -22,13 +22,13 @@ import numpy as np
 import tyro
 from tqdm.auto import tqdm
 
-from causal_agent.agents import CausalRetryAgent
+from causal_agent.agents.causal import CausalRetryAgent
 from pouring_env.dataset import TrialTask, load_dataset, map_trials
 from pouring_env.params import PourParams
 from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.records import RecordStore
 from pouring_env.seeding import derive_seed
-from pouring_env.sim import SimConfig
+from pouring_env.sim.pour import SimConfig
 from pouring_env.task import FailedTrial
 
 

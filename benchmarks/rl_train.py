@@ -1,5 +1,5 @@
 """Train stable-baselines3 PPO or SAC on ``PouringSpill-v1`` for a budget of retry steps
-(``causal_agent.rl_training``: resets draw recorded spills and cost no pour, so a step is a pour).
+(``causal_agent.rl.training``: resets draw recorded spills and cost no pour, so a step is a pour).
 
 Resumable: the same command continues a killed run from its last chunk, and a larger
 ``--steps`` continues a finished one; the agent does not depend on how often it was interrupted.
@@ -17,12 +17,12 @@ from typing import Literal
 
 import tyro
 
-from causal_agent.rl_training import Run, train
+from causal_agent.rl.training import Run, train
 
 
 @dataclass(frozen=True)
 class Args(Run):
-    """A run (``causal_agent.rl_training.Run``), with a default set for the command line."""
+    """A run (``causal_agent.rl.training.Run``), with a default set for the command line."""
 
     algo: Literal["ppo", "sac"] = "sac"
     config: str = "sb3"

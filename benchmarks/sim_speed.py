@@ -27,7 +27,7 @@ import tyro
 from pouring_env.dataset import trial_params
 from pouring_env.params import PourParams
 from pouring_env.provenance import command_line, machine, write_json
-from pouring_env.sim import NAIVE_CONFIG, SimConfig, simulate_pour
+from pouring_env.sim.pour import NAIVE_CONFIG, SimConfig, simulate_pour
 
 
 @dataclass

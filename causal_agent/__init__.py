@@ -6,7 +6,7 @@ Layers, each importing only those below it (checked by ``tests/test_layers.py``)
 - ``causal_agent.core``: the domain-free causal model (DAG, mechanisms, discovery, queries,
   actual causation); it works on any DAG of continuous and binary nodes.
 - ``causal_agent.pouring``: the pouring task's variables and the paper's DAG.
-- ``causal_agent.agents`` (the causal agents) and ``causal_agent.baselines`` (the others).
+- ``causal_agent.agents.causal`` (the causal agents) and ``causal_agent.agents.baselines`` (the others).
 - ``causal_agent.cli``: the ``pouring-spill`` command line.
 
 Names are imported lazily, so ``import causal_agent`` (and the CLI) stays light until a model
@@ -19,14 +19,14 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 _EXPORTS = {
-    "AutoCausal": "causal_agent.agents",
-    "CausalRetryAgent": "causal_agent.agents",
-    "JointCausal": "causal_agent.agents",
-    "BreadthFirstSearch": "causal_agent.baselines",
-    "JointGreedy": "causal_agent.baselines",
-    "PredictiveGreedy": "causal_agent.baselines",
-    "RandomRetry": "causal_agent.baselines",
-    "SafeCorner": "causal_agent.baselines",
+    "AutoCausal": "causal_agent.agents.causal",
+    "CausalRetryAgent": "causal_agent.agents.causal",
+    "JointCausal": "causal_agent.agents.causal",
+    "BreadthFirstSearch": "causal_agent.agents.baselines",
+    "JointGreedy": "causal_agent.agents.baselines",
+    "PredictiveGreedy": "causal_agent.agents.baselines",
+    "RandomRetry": "causal_agent.agents.baselines",
+    "SafeCorner": "causal_agent.agents.baselines",
     "CausalModel": "causal_agent.core.model",
     "ModelFileError": "causal_agent.core.model",
     "Variable": "causal_agent.core.variables",
@@ -35,14 +35,14 @@ _EXPORTS = {
 }
 
 if TYPE_CHECKING:
-    from causal_agent.agents import AutoCausal, CausalRetryAgent, JointCausal
-    from causal_agent.baselines import (
+    from causal_agent.agents.baselines import (
         BreadthFirstSearch,
         JointGreedy,
         PredictiveGreedy,
         RandomRetry,
         SafeCorner,
     )
+    from causal_agent.agents.causal import AutoCausal, CausalRetryAgent, JointCausal
     from causal_agent.core.model import CausalModel, ModelFileError
     from causal_agent.core.variables import Variable
     from causal_agent.pouring import POURING_VARIABLES, paper_dag

@@ -1,4 +1,4 @@
-"""``pouring-spill``: the command line of the project (one CLI library, tyro, as the benchmarks).
+"""``pouring-spill``: the command line of the project (one CLI library, tyro, as the studies).
 
 It sits on top of both packages and imports down only; the heavy parts (torch, the agent,
 rendering) are imported inside the commands that need them, so ``pouring-spill pour`` stays light.
@@ -16,7 +16,7 @@ import numpy as np
 import tyro
 
 from pouring_env.params import PourParams, sample_params
-from pouring_env.sim import SimConfig, SimulationError, result_record
+from pouring_env.sim.pour import SimConfig, SimulationError, result_record
 
 Variable = Literal["rd", "fu", "rc"]
 
@@ -60,12 +60,12 @@ def pour(
     params = _params(rc, fu, rd, seed)
     try:
         if video is not None:
-            from pouring_env.render import record_pour, save_video
+            from pouring_env.sim.render import record_pour, save_video
 
             result, frames = record_pour(params, seed)
             save_video(frames, video)
         else:
-            from pouring_env.sim import simulate_pour
+            from pouring_env.sim.pour import simulate_pour
 
             result = simulate_pour(params, seed)
     except SimulationError as err:
@@ -139,8 +139,8 @@ def measure_nfull(seeds: int = 6) -> None:
     Args:
         seeds: Number of random fillings.
     """
-    from pouring_env.geometry import N_FULL
-    from pouring_env.sim import measure_n_full
+    from pouring_env.sim.geometry import N_FULL
+    from pouring_env.sim.pour import measure_n_full
 
     counts = [measure_n_full(s, config=SimConfig()) for s in range(seeds)]
     print(f"counts {counts}; mean {np.mean(counts):.1f}; shipped N_FULL = {N_FULL}")
@@ -203,7 +203,7 @@ def _animation(
     """The side-by-side GIF: a replication of the original that spilled next to one of the
     retry that did not (the first of each, when there is one), each panel labelled with its
     parameters, outcome and replication rate."""
-    from pouring_env.render import PourRenderer, label_frame, record_pour, save_video, side_by_side
+    from pouring_env.sim.render import PourRenderer, label_frame, record_pour, save_video, side_by_side
 
     def pick(runs: tuple[list[bool], list[int]], want_spill: bool) -> int:
         spilled, seeds = runs
@@ -287,7 +287,7 @@ def explain(
         workers: Processes for the replications (default: all cores).
         animation: Write <figures>/pour_retry.gif (and its last frame, .png).
     """
-    from causal_agent.agents import AutoCausal, CausalRetryAgent, JointCausal
+    from causal_agent.agents.causal import AutoCausal, CausalRetryAgent, JointCausal
     from causal_agent.plots import actual_causation_figure, causal_probability_figure
     from pouring_env.task import FailedTrial
 
@@ -296,7 +296,7 @@ def explain(
     params = _params(rc, fu, rd, seed)
     spilled: bool | None = None
     if rv is None:
-        from pouring_env.sim import simulate_pour
+        from pouring_env.sim.pour import simulate_pour
 
         # The analysis is of a spill: pour with seeds seed, seed+1, ... until one spills.
         for attempt in range(20):
@@ -308,7 +308,7 @@ def explain(
             )
             if spilled:
                 break
-    from causal_agent.expected_return import ExpectedReturnAgent, load_shipped_ensemble
+    from causal_agent.agents.expected_return import ExpectedReturnAgent, load_shipped_ensemble
 
     ensemble = load_shipped_ensemble()
     try:
@@ -379,7 +379,7 @@ def explain(
                 f"D = {change:.2f}): {R.if_clean(change) - spill_rate:+.3f} on average over the replications"
             )
             if animation and orig_runs[0] and retry_runs[0]:
-                from pouring_env.render import RenderError
+                from pouring_env.sim.render import RenderError
 
                 try:
                     gif = _animation(params, retry, orig_runs, retry_runs, figures / "pour_retry.gif")
@@ -485,8 +485,8 @@ def fit_ensemble(
     """
     from tqdm.auto import tqdm
 
+    from causal_agent.agents.expected_return import SpillTable
     from causal_agent.core.ensemble import ModelEnsemble
-    from causal_agent.expected_return import SpillTable
     from causal_agent.pouring import POURING_VARIABLES, paper_dag, to_model_frame
     from pouring_env.dataset import load_dataset
 

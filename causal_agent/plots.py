@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from causal_agent.agents import VariableExplanation
+from causal_agent.agents.causal import VariableExplanation
 from causal_agent.core.model import QueryModel
 
 

@@ -1,5 +1,5 @@
 """Retry policies by name: a registry of typed factories, one per kind, and the parser of the
-names the benchmarks and the CLI use.
+names the studies and the CLI use.
 
 A name is parsed once, at the edge (``parse_policy_name``), into a ``PolicySpec``; ``build``
 turns a spec into a policy and loads only the model that policy uses (none for the model-free
@@ -13,22 +13,22 @@ The grammar, ``kind[-variables][@thresholds][~rows]``:
   learning from the episode's pours); ``@k``: pessimism k; ``~n``: the ensemble fitted on the first
   n training pours;
 * ``adaptive-v2`` (greedy-v2 whose model follows its world through the ``observe`` hook: the
-  moved mechanisms are tested and corrected, ``causal_agent.adaptive``), ``adaptive-v2-dense``
-  (every mechanism corrected: the ablation); ``-d<k>`` after either: design try k of issue 28's
-  design stage (``ADAPTIVE_DESIGNS``; without it, the frozen design);
+  moved mechanisms are tested and corrected, ``causal_agent.agents.adaptive``), ``adaptive-v2-dense``
+  (every mechanism corrected: the ablation); ``-d<k>`` after either: the variant ``d<k>`` of
+  ``Context.designs`` (a study's design tries; without it, ``AdaptiveAgent``'s defaults);
 * ``causal-rd`` / ``-fu`` / ``-rc`` (the paper's per-variable agent), ``causal-auto``,
   ``causal-joint``, ``greedy-joint``; ``@0.05,0.1``: thresholds (a margin first, then the plain
   one); ``~n``: the model fitted on the first n training pours;
 * ``greedy-<vars>``, ``bfs-<vars>`` (search on the shipped model), ``random-<vars>``,
   ``corner-<vars>`` (``<vars>``: ``rc+fu+rd`` or a subset), ``repeat``, ``give-up``;
-* ``rl-<algo>[-<config>][-s<seed>][-stochastic][-online][@pours]``: a run of
-  ``benchmarks/rl_train.py`` (``causal_agent.rl``); ``-online``: it goes on learning from its
-  sequence's pours (``OnlineRL``, SAC only).
+* ``rl-<algo>[-<config>][-s<seed>][-stochastic][-online][@pours]``: a training run
+  (``causal_agent.rl``: the published ones ship; ``Context.rl_dir`` for others); ``-online``: it
+  goes on learning from its sequence's pours (``OnlineRL``, SAC only).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -41,7 +41,7 @@ from pouring_env.params import PARAM_NAMES, ParamName
 from pouring_env.task import RetryPolicy
 
 if TYPE_CHECKING:  # torch-backed types, imported by the factories that need them
-    from causal_agent.agents import CausalRetryAgent
+    from causal_agent.agents.causal import CausalRetryAgent
     from causal_agent.core.ensemble import ModelEnsemble
 
 Kind = Literal[
@@ -71,24 +71,10 @@ V2_KINDS: Final = {
 }
 """agent v2 kinds -> (actual_causation, learn)"""
 ADAPTIVE_KINDS: Final = {"adaptive-v2": "sparse", "adaptive-v2-dense": "dense"}
-"""greedy-v2 with a model that follows its world (``causal_agent.adaptive``) -> its mode"""
-ADAPTIVE_DESIGNS: Final[dict[str, dict[str, float | str]]] = {
-    "d0": {"l2": 1.0, "schedule": "episode"},
-    "d1": {"l2": 0.1, "schedule": "episode"},
-    "d2": {"l2": 0.1, "schedule": "retry"},
-    "d3": {"l2": 0.1, "schedule": "episode", "correction": "finetune", "l2sp": 3.0},
-    "d4": {"l2": 0.1, "schedule": "retry", "correction": "finetune", "l2sp": 3.0},
-}
-"""The adaptive agents' design tries on issue 28's design sequences (``AdaptiveAgent``
-settings; d0 is the pre-registered agent), kept so that the design results re-run by name."""
-FROZEN_DESIGN: Final = "d3"
-"""The try frozen for the final stage (benchmarks/PROTOCOL.md): ``adaptive-v2`` without a
-suffix, ``AdaptiveAgent``'s defaults."""
-PROTOCOL_AGENT: Final = "causal-v2"
-"""The agent the sealed benchmark's decision rule is about (``benchmarks/PROTOCOL.md``)."""
+"""greedy-v2 with a model that follows its world (``causal_agent.agents.adaptive``) -> its mode"""
 DEFAULT_AGENT: Final = "greedy-v2"
-"""The agent the sealed decision rule does not beat (``benchmarks/results/sealed/results.json``,
-``default_agent``): the default of ``pouring-spill explain``."""
+"""The package's default agent (the best row of the published sealed benchmark): the default of
+``pouring-spill explain``."""
 DEFAULT_MODELS_DIR: Final = Path("runs/models")
 """Where models fitted on a training budget (``~n``) are cached, under the cwd."""
 
@@ -118,7 +104,7 @@ class PolicySpec:
     pessimism: float = 0.0
     rl: RLSpec | None = None
     design: str | None = None
-    """an adaptive agent's design try (``ADAPTIVE_DESIGNS``; None: the frozen design)"""
+    """an adaptive agent's design variant (``Context.designs``; None: ``AdaptiveAgent``'s defaults)"""
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,14 +112,17 @@ class Context:
     """Where policies find what they load.
 
     Args:
-        rl_dir: RL training runs (default: the published ones, ``causal_agent.rl.DEFAULT_RL_DIR``).
+        rl_dir: RL training runs (default: the published ones, ``causal_agent.rl.PUBLISHED_DIR``).
         models_dir: Cache of models fitted on a training budget (``~n``).
         train_data: The training dataset those are fitted on.
+        designs: Named ``AdaptiveAgent`` settings that ``adaptive-v2-<design>`` selects (a study's
+            variants; none by default).
     """
 
     rl_dir: Path | None = None
     models_dir: Path = DEFAULT_MODELS_DIR
     train_data: str | Path = "train"
+    designs: Mapping[str, Mapping[str, float | str]] | None = None
 
 
 def _variables(text: str, name: str) -> tuple[ParamName, ...]:
@@ -158,8 +147,6 @@ def parse_policy_name(name: str) -> PolicySpec:
     design = None
     head, _, tail = spec.rpartition("-")
     if head in ADAPTIVE_KINDS and tail[:1] == "d" and tail[1:].isdigit():
-        if tail not in ADAPTIVE_DESIGNS:
-            raise ValueError(f"unknown design {tail!r} in {name!r}; valid {sorted(ADAPTIVE_DESIGNS)}")
         spec, design = head, tail
     if spec in ADAPTIVE_KINDS:
         return PolicySpec(
@@ -203,14 +190,14 @@ def parse_policy_name(name: str) -> PolicySpec:
 # ---------------------------------------------------------------------- models, loaded on first use
 @cache
 def _shipped_agent() -> CausalRetryAgent:
-    from causal_agent.agents import CausalRetryAgent
+    from causal_agent.agents.causal import CausalRetryAgent
 
     return CausalRetryAgent.load()
 
 
 @cache
 def _shipped_ensemble() -> ModelEnsemble:
-    from causal_agent.expected_return import load_shipped_ensemble
+    from causal_agent.agents.expected_return import load_shipped_ensemble
 
     return load_shipped_ensemble()
 
@@ -236,7 +223,7 @@ def budget_agent(rows: int, context: Context = Context()) -> CausalRetryAgent:
     Raises:
         ValueError: ``rows`` outside [2, the training pours].
     """
-    from causal_agent.agents import CausalRetryAgent
+    from causal_agent.agents.causal import CausalRetryAgent
     from causal_agent.core.model import CausalModel
 
     path = context.models_dir / f"pouring_nade_{rows}rows.pt"
@@ -255,8 +242,8 @@ def budget_ensemble(rows: int, context: Context = Context(), members: int = 8) -
     Raises:
         ValueError: ``rows`` outside [2, the training pours].
     """
+    from causal_agent.agents.expected_return import SpillTable
     from causal_agent.core.ensemble import ModelEnsemble
-    from causal_agent.expected_return import SpillTable
     from causal_agent.pouring import POURING_VARIABLES, paper_dag, to_model_frame
 
     path = context.models_dir / f"pouring_ensemble_{rows}rows.pt"
@@ -271,7 +258,7 @@ def budget_ensemble(rows: int, context: Context = Context(), members: int = 8) -
 
 def _agent(spec: PolicySpec, context: Context) -> tuple[CausalRetryAgent, float]:
     """The v1 agent at the spec's budget and threshold."""
-    from causal_agent.agents import CausalRetryAgent
+    from causal_agent.agents.causal import CausalRetryAgent
 
     agent = budget_agent(spec.rows, context) if spec.rows else _shipped_agent()
     threshold = spec.thresholds[-1] if spec.thresholds else agent.threshold
@@ -280,7 +267,7 @@ def _agent(spec: PolicySpec, context: Context) -> tuple[CausalRetryAgent, float]
 
 # ---------------------------------------------------------------------- factories, one per kind
 def _v2(spec: PolicySpec, context: Context) -> RetryPolicy:
-    from causal_agent.expected_return import ExpectedReturnAgent
+    from causal_agent.agents.expected_return import ExpectedReturnAgent
 
     ac, learn = V2_KINDS[spec.kind]
     ensemble = budget_ensemble(spec.rows, context) if spec.rows else _shipped_ensemble()
@@ -290,65 +277,71 @@ def _v2(spec: PolicySpec, context: Context) -> RetryPolicy:
 
 
 def _adaptive(spec: PolicySpec, context: Context) -> RetryPolicy:
-    from causal_agent.adaptive import AdaptiveAgent
+    from causal_agent.agents.adaptive import AdaptiveAgent
 
     ensemble = budget_ensemble(spec.rows, context) if spec.rows else _shipped_ensemble()
     mode = ADAPTIVE_KINDS[spec.kind]
-    settings = ADAPTIVE_DESIGNS[spec.design] if spec.design else {}
+    designs = context.designs or {}
+    if spec.design is not None and spec.design not in designs:
+        raise ValueError(
+            f"unknown design {spec.design!r} in {spec.name!r}: the context names {sorted(designs) or 'none'} "
+            "(Context(designs=...))"
+        )
+    settings = designs[spec.design] if spec.design else {}
     return AdaptiveAgent(ensemble, mode=mode, name=spec.name, pessimism=spec.pessimism, **settings)  # type: ignore[arg-type]
 
 
 def _causal(spec: PolicySpec, context: Context) -> RetryPolicy:
-    from causal_agent.agents import CausalRetryAgent
+    from causal_agent.agents.causal import CausalRetryAgent
 
     agent, threshold = _agent(spec, context)
     return CausalRetryAgent(agent.model, variables=spec.variables, threshold=threshold, name=spec.name)
 
 
 def _auto(spec: PolicySpec, context: Context) -> RetryPolicy:
-    from causal_agent.agents import AutoCausal
+    from causal_agent.agents.causal import AutoCausal
 
     agent, _ = _agent(spec, context)
     return AutoCausal(agent, name=spec.name, thresholds=spec.thresholds or (agent.threshold,))
 
 
 def _joint(spec: PolicySpec, context: Context) -> RetryPolicy:
-    from causal_agent.agents import JointCausal
+    from causal_agent.agents.causal import JointCausal
 
     agent, _ = _agent(spec, context)
     return JointCausal(agent, name=spec.name, thresholds=spec.thresholds or (agent.threshold,))
 
 
 def _greedy_joint(spec: PolicySpec, context: Context) -> RetryPolicy:
-    from causal_agent.baselines import JointGreedy
+    from causal_agent.agents.baselines import JointGreedy
 
     agent, _ = _agent(spec, context)
     return JointGreedy(agent, name=spec.name, thresholds=spec.thresholds or (agent.threshold,))
 
 
 def _greedy(spec: PolicySpec, context: Context) -> RetryPolicy:
-    from causal_agent.baselines import PredictiveGreedy
+    from causal_agent.agents.baselines import PredictiveGreedy
 
     agent, threshold = _agent(spec, context)
     return PredictiveGreedy(agent, spec.variables, threshold=threshold, name=spec.name)
 
 
 def _bfs(spec: PolicySpec, context: Context) -> RetryPolicy:
-    from causal_agent.baselines import BreadthFirstSearch
+    from causal_agent.agents.baselines import BreadthFirstSearch
 
     agent, threshold = _agent(spec, context)
     return BreadthFirstSearch(agent, spec.variables, threshold=threshold, name=spec.name)
 
 
 def _rl(spec: PolicySpec, context: Context) -> RetryPolicy:
-    from causal_agent.rl import DEFAULT_RL_DIR, load_policy
+    from causal_agent.rl import PUBLISHED_DIR, load_policy
 
     assert spec.rl is not None
     r = spec.rl
     policy = load_policy(
         r.algo,
         r.seed,
-        context.rl_dir or DEFAULT_RL_DIR,
+        context.rl_dir or PUBLISHED_DIR,
         config=r.config,
         deterministic=not r.stochastic,
         snapshot=r.snapshot,

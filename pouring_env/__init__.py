@@ -9,7 +9,7 @@ are spawned), which import nothing of this package.
 import os
 import sys
 
-from pouring_env.display import headless_linux
+from pouring_env.sim.display import headless_linux
 
 # Headless Linux (no display) and no MUJOCO_GL chosen: render offscreen with OSMesa, as the README
 # says, instead of GLFW, which cannot open a context there. MuJoCo reads MUJOCO_GL when it is
@@ -21,7 +21,7 @@ if "MUJOCO_GL" not in os.environ and "mujoco" not in sys.modules and headless_li
 from gymnasium.envs.registration import register, registry
 
 from pouring_env.params import PourParams, sample_params
-from pouring_env.sim import PourOutcome, PourResult, SimConfig, SimulationError, simulate_pour
+from pouring_env.sim.pour import PourOutcome, PourResult, SimConfig, SimulationError, simulate_pour
 from pouring_env.task import FailedTrial, Proposal, RetryPolicy
 
 __version__ = "0.2.0"

@@ -74,7 +74,7 @@ class RLRetryPolicy:
         action_scaled: True if it was trained behind ``RescaleAction(env, -1, 1)``: actions in
             [-1, 1] are mapped back to each variable's range.
         max_retries: The training env's ``max_retries`` (fills unknown retries left).
-        name: Policy name in benchmarks.
+        name: The policy's name (it keys the records).
         training_pours: Simulator calls spent on training (reported by the retry benchmark).
         training_wall_s: Wall time of that training, in seconds (reported too).
         deterministic: Use the policy's mean action (False: sample, and the policy declares

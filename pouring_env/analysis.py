@@ -1,5 +1,5 @@
-"""The benchmark's analysis, defined once: what every evaluation, benchmark script and published
-table reports (``benchmarks/PROTOCOL.md``).
+"""The benchmark's analysis, defined once: what every evaluation, study and published table
+reports.
 
 An episode's outcome is reduced to a few numbers (``episode_outcomes``); a policy's row is
 computed from those over the suite's scenarios:
@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 RESAMPLES: Final = 10_000
-"""bootstrap resamples of the returns and paired differences (benchmarks/PROTOCOL.md)"""
+"""bootstrap resamples of the returns and paired differences """
 OUTCOME_COLUMNS: Final = (
     "policy",
     "seed",

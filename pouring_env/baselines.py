@@ -1,6 +1,6 @@
 """Retry policies without a model (they need neither torch nor a fitted model, so they run with
 the light install): random retry, the safe corner, repeating unchanged and giving up. The
-model-based baselines are in ``causal_agent.baselines``."""
+model-based baselines are in ``causal_agent.agents.baselines``."""
 
 from __future__ import annotations
 

@@ -37,7 +37,7 @@ from pouring_env.params import PourParams, sample_params
 from pouring_env.paths import dataset_dir
 from pouring_env.provenance import atomic_write
 from pouring_env.seeding import stream
-from pouring_env.sim import SimConfig, SimulationError, result_record, simulate_pour
+from pouring_env.sim.pour import SimConfig, SimulationError, result_record, simulate_pour
 from pouring_env.worlds import world_of
 
 Backend = Literal["process", "ray"]
@@ -294,7 +294,7 @@ def migrate_dataset(path: str | Path, n_full: int | None = None) -> int:
     Each shard is rewritten atomically and marked in its sidecar, so a killed migration resumes.
     Returns the number of shards rewritten.
     """
-    from pouring_env.geometry import N_FULL
+    from pouring_env.sim.geometry import N_FULL
 
     path = Path(path)
     manifest_path = path / MANIFEST

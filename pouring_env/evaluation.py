@@ -57,7 +57,7 @@ from pouring_env.dataset import Backend, TrialTask, map_trials
 from pouring_env.params import PourParams
 from pouring_env.records import SEED_SCHEME, AttemptRecord, RecordStore, read_attempts
 from pouring_env.seeding import RETRY_TAG, derive_seed, stream
-from pouring_env.sim import SimConfig
+from pouring_env.sim.pour import SimConfig
 from pouring_env.suites import Reference, Scenario, Suite, get_suite, spill_scenarios
 from pouring_env.task import (
     DEFAULT_MAX_RETRIES,
@@ -574,7 +574,7 @@ def proposal_latency_ms(policy: RetryPolicy, trials: list[FailedTrial], n: int =
     torch = sys.modules.get("torch")
     threads = torch.get_num_threads() if torch is not None else None
     if torch is not None:
-        torch.set_num_threads(1)  # as benchmarks.agent_speed: comparable on a loaded machine
+        torch.set_num_threads(1)  # one thread per timing: comparable on a loaded machine
     times = []
     try:
         for trial in [unique[0], *unique] if unique else []:

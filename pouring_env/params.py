@@ -76,7 +76,7 @@ def normalized_changes(
 ) -> np.ndarray:
     """|new - old| / range of each of ``names``, one row per name; ``new``'s values may be arrays
     (one candidate per column). Its sum over rows is D, the normalized change of the reward
-    (``pouring_env.task.RetryEpisode``) and of the benchmarks."""
+    (``pouring_env.task.RetryEpisode``) and of the evaluation harness."""
     rows = []
     for n in names:
         lo, hi = PARAM_RANGES[n]

@@ -1,38 +1,38 @@
-"""Where the shipped data lives: resolved from the installed package (or an explicit setting),
-never from the current directory.
+"""Where the shipped data lives: inside the installed package (or an explicit setting), never
+the current directory.
 
-The datasets (``data/train``, ``data/val``, ``data/test``) sit beside the packages in the source
-tree, so an editable install (``pip install -e <clone>``) finds them wherever it is run from. Set
-``POURING_SPILL_DATA`` to a folder holding ``train/``, ``val/`` and ``test/`` to use other
-copies (e.g. with a wheel install, which carries the code but not the datasets).
+The datasets ship as package data (``pouring_env/data``): the splits ``train``, ``val`` and
+``test``, and each shifted world's pours under ``worlds/<world>/{train,val}``. A dataset is named
+the same way everywhere (``load_dataset``, ``PouringSpill-v1``'s ``scenarios=``, the agents'
+training data): ``"val"``, ``"worlds/lip-back/train"``; the older form with a ``data/`` prefix
+(``"data/val"``, which results files and model metadata record) means the same. Set
+``POURING_SPILL_DATA`` to a folder of the same layout to use other copies.
 
-The published reference records of the benchmark suites ship inside the package
-(``pouring_env/reference``) and need no setting.
+The published reference records of the benchmark suites ship inside the package too
+(``pouring_env/reference``).
 """
 
 from __future__ import annotations
 
 import os
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Final, Literal
 
 DATA_ENV: Final = "POURING_SPILL_DATA"
-"""Environment variable naming the folder of the datasets (``train/``, ``val/``, ``test/``)."""
+"""Environment variable naming the folder of the datasets (``train/``, ``val/``, ``test/``, ``worlds/``)."""
 SPLITS: Final = ("train", "val", "test")
 Split = Literal["train", "val", "test"]
 
 PACKAGE_DIR: Final = Path(__file__).resolve().parent
-SOURCE_ROOT: Final = PACKAGE_DIR.parent
-"""The folder holding the packages: the clone's root for an editable install."""
+SHIPPED_DATA: Final = PACKAGE_DIR / "data"
 REFERENCE_DIR: Final = PACKAGE_DIR / "reference"
 
 
 def data_root() -> Path:
-    """The folder of the shipped datasets: ``$POURING_SPILL_DATA``, else ``data/`` of the source
-    tree the package was installed from.
+    """The folder of the shipped datasets: ``$POURING_SPILL_DATA``, else the package's own.
 
     Raises:
-        FileNotFoundError: neither exists (a wheel install without the setting).
+        FileNotFoundError: the setting names no directory.
     """
     setting = os.environ.get(DATA_ENV)
     if setting:
@@ -40,33 +40,54 @@ def data_root() -> Path:
         if not root.is_dir():
             raise FileNotFoundError(f"{DATA_ENV}={setting} is not a directory")
         return root
-    root = SOURCE_ROOT / "data"
-    if not root.is_dir():
-        raise FileNotFoundError(
-            f"the datasets are not beside the installed package ({root}); install from a clone "
-            f"(pip install -e <clone>) or set {DATA_ENV} to a folder holding {', '.join(SPLITS)}"
-        )
-    return root
+    return SHIPPED_DATA
+
+
+def dataset_name(dataset: str | Path) -> str | None:
+    """The shipped dataset a name means (``"val"``, ``"worlds/lip-back/train"``), with or without
+    a ``data/`` prefix; None when it names none (a path of the user's own)."""
+    parts = PurePosixPath(str(dataset).replace("\\", "/")).parts
+    if parts[:1] == ("data",):
+        parts = parts[1:]
+    if len(parts) == 1 and parts[0] in SPLITS:
+        return parts[0]
+    if len(parts) == 3 and parts[0] == "worlds" and parts[2] in ("train", "val"):
+        return "/".join(parts)
+    return None
 
 
 def dataset_dir(dataset: str | Path) -> Path:
-    """A dataset's directory: a shipped split by name (``"val"``), a path that exists, or a
-    shipped split named by its path in the source tree (``"data/val"``, the form the model files'
-    metadata and older results use), resolved from the package when it is not under the cwd."""
+    """A dataset's directory: a path that exists (relative to the cwd), else a shipped dataset by
+    name (``dataset_name``), resolved from the package wherever it is run from."""
     path = Path(dataset)
-    if str(dataset) in SPLITS:
-        return data_root() / str(dataset)
     if path.exists():
         return path
-    if not path.is_absolute() and len(path.parts) == 2 and path.parts[0] == "data" and path.name in SPLITS:
-        return data_root() / path.name
+    name = dataset_name(dataset)
+    if name is not None:
+        return data_root() / name
     return path  # the loader names it in its error
 
 
+def shipped_names() -> list[str]:
+    """The names of the shipped datasets (``"train"``, ..., ``"worlds/<world>/<split>"``)."""
+    root = data_root()
+    names = [s for s in SPLITS if (root / s).is_dir()]
+    names += sorted(
+        f"worlds/{w.name}/{s.name}"
+        for w in (root / "worlds").glob("*")
+        for s in w.glob("*")
+        if s.name in ("train", "val") and s.is_dir()
+    )
+    return names
+
+
 def display_path(path: Path) -> str:
-    """A shipped dataset's path as the source tree names it (``data/val``), anything else as given:
-    what results files record, so they read the same from any directory."""
-    try:
-        return Path(path).resolve().relative_to(SOURCE_ROOT).as_posix()
-    except ValueError:
-        return str(path)
+    """A shipped dataset's path as results files name it (``data/val``,
+    ``data/worlds/lip-back/train``), anything else as given: the same from any directory."""
+    resolved = Path(path).resolve()
+    for root in {data_root().resolve(), SHIPPED_DATA}:
+        try:
+            return "data/" + resolved.relative_to(root).as_posix()
+        except ValueError:
+            continue
+    return str(path)

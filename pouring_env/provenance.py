@@ -1,6 +1,6 @@
 """Where a result came from: the machine, the command, and an atomic JSON writer.
 
-Every committed result (``benchmarks/results/``) records the command that produced it, as a user
+Every committed result records the command that produced it, as a user
 would type it from the repository root, and the machine it ran on: outcomes are bitwise
 reproducible only within one MuJoCo version and CPU architecture, and timings only compare on one
 machine.
@@ -91,7 +91,7 @@ def _results(payload: dict[str, Any]) -> dict[str, Any]:
 
 def command_line(argv: list[str] | None = None, cwd: Path | None = None) -> str:
     """The command that produced a result, as a user would type it from the repository root
-    (``python -m benchmarks.x --flag`` for a script under ``cwd``, its path for one elsewhere,
+    (``python -m <package>.<module> --flag`` for a script under ``cwd``, its path for one elsewhere,
     ``pouring-spill evaluate ...`` for a console script).
 
     Args:

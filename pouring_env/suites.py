@@ -11,7 +11,7 @@ Suites (``SUITES``):
 * ``val-design``: spill trials 1-200 of ``data/val``, where every design choice was made;
 * ``val-confirm``: the spill trials of ``data/val`` after the first 200 (run once per design);
 * ``sealed-v2``: the spill trials of ``data/test`` after the first 200, the sealed benchmark v2
-  (``benchmarks/PROTOCOL.md``). Tune nothing on it.
+  under a protocol written before it was run. Tune nothing on it.
 
 All with 5 retries and the task's reward (``pouring_env.task.TASK_REWARD``); a stochastic policy
 runs 3 seeds per scenario.

@@ -7,7 +7,7 @@ shipped world's; datasets record the world's name in their manifest, and ``Pouri
 takes ``world=`` and reports it in ``info["world"]``.
 
 The magnitudes are fixed here before any adaptation run; which worlds shift the agent enough to
-be kept is measured by ``benchmarks/world_shift.py`` (issue 28).
+be kept is a study's question (the repository's world-shift benchmark).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Final, Literal
 
-from pouring_env.config import SimConfig
+from pouring_env.sim.config import SimConfig
 
 Mechanism = Literal["none", "pose", "tilt speed", "material", "marble size"]
 

@@ -24,7 +24,7 @@ from pouring_env.adaptation import (
 )
 from pouring_env.baselines import RepeatUnchanged
 from pouring_env.params import PourParams
-from pouring_env.sim import SimConfig
+from pouring_env.sim.pour import SimConfig
 from pouring_env.suites import Scenario
 from pouring_env.task import FailedTrial, Proposal
 
@@ -92,7 +92,7 @@ class Widen:
 
 
 def test_the_return_decomposes_into_the_rewards_terms(tmp_path: Path) -> None:
-    from pouring_env.adaptation import decomposition_markdown, return_decomposition
+    from benchmarks.adaptation.summary import decomposition_markdown, return_decomposition
     from pouring_env.params import PARAM_RANGES
 
     run_sequences({"widen": Widen}, POOL, [0, 1], FAST, tmp_path, n_episodes=3, max_retries=2, progress=False)
@@ -170,7 +170,7 @@ def test_env_users_call_the_same_hook() -> None:
 
 
 def test_the_summary_splits_phases_pairs_and_measures_regret() -> None:
-    from pouring_env.adaptation import adaptation_markdown, adaptation_summary
+    from benchmarks.adaptation.summary import adaptation_markdown, adaptation_summary
 
     rng = np.random.default_rng(0)
     n_seq, n_ep = 20, 30
@@ -198,7 +198,12 @@ def test_the_summary_splits_phases_pairs_and_measures_regret() -> None:
 
 
 def test_the_target_needs_every_world_close_to_the_upper_bound_and_above_the_frozen() -> None:
-    from pouring_env.adaptation import adaptation_summary, adaptation_target, pairs_markdown, target_markdown
+    from benchmarks.adaptation.summary import (
+        adaptation_summary,
+        adaptation_target,
+        pairs_markdown,
+        target_markdown,
+    )
 
     rng = np.random.default_rng(1)
     noise = rng.normal(0, 0.05, (20, 30))
@@ -274,15 +279,18 @@ def test_policy_names_for_adaptation_parse() -> None:
     tried = parse_policy_name("adaptive-v2-dense-d2~100")
     assert (tried.kind, tried.design, tried.rows) == ("adaptive-v2-dense", "d2", 100)
     assert parse_policy_name("adaptive-v2").design is None
+    from causal_agent.policies import make_policy
+
     with pytest.raises(ValueError, match="unknown design 'd9'"):
-        parse_policy_name("adaptive-v2-d9")
+        make_policy("adaptive-v2-d9")  # no context names it
 
 
 def test_a_design_try_builds_with_its_settings() -> None:
-    from causal_agent.adaptive import AdaptiveAgent
-    from causal_agent.policies import ADAPTIVE_DESIGNS, make_policy
+    from benchmarks.adaptation_design import ADAPTIVE_DESIGNS
+    from causal_agent.agents.adaptive import AdaptiveAgent
+    from causal_agent.policies import Context, make_policy
 
-    agent = make_policy("adaptive-v2-dense-d0")
+    agent = make_policy("adaptive-v2-dense-d0", Context(designs=ADAPTIVE_DESIGNS))
     assert isinstance(agent, AdaptiveAgent) and agent.mode == "dense"
     assert (agent.l2, agent.schedule) == (ADAPTIVE_DESIGNS["d0"]["l2"], ADAPTIVE_DESIGNS["d0"]["schedule"])
 
@@ -290,7 +298,7 @@ def test_a_design_try_builds_with_its_settings() -> None:
 def test_a_policys_own_predictions_are_checked_against_its_pours(tmp_path: Path) -> None:
     import json
 
-    from pouring_env.adaptation import sequence_calibration
+    from benchmarks.adaptation.summary import sequence_calibration
     from pouring_env.evaluation import predicted_against_observed
 
     assert predicted_against_observed([], []) is None
@@ -315,10 +323,12 @@ def test_a_policys_own_predictions_are_checked_against_its_pours(tmp_path: Path)
 
 
 def test_the_plain_adaptive_agent_is_the_frozen_design() -> None:
-    from causal_agent.adaptive import AdaptiveAgent
-    from causal_agent.policies import ADAPTIVE_DESIGNS, FROZEN_DESIGN, make_policy
+    from benchmarks.adaptation_design import ADAPTIVE_DESIGNS, FROZEN_DESIGN
+    from causal_agent.agents.adaptive import AdaptiveAgent
+    from causal_agent.policies import Context, make_policy
 
-    plain, tried = make_policy("adaptive-v2"), make_policy(f"adaptive-v2-{FROZEN_DESIGN}")
+    plain = make_policy("adaptive-v2")
+    tried = make_policy(f"adaptive-v2-{FROZEN_DESIGN}", Context(designs=ADAPTIVE_DESIGNS))
     assert isinstance(plain, AdaptiveAgent) and isinstance(tried, AdaptiveAgent)
     for key in ADAPTIVE_DESIGNS[FROZEN_DESIGN]:
         assert getattr(plain, key) == getattr(tried, key)

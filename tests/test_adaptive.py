@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from causal_agent.adaptive import AdaptiveAgent, moved_shares, pour_rows
+from benchmarks.adaptation.summary import moved_shares
+from causal_agent.agents.adaptive import AdaptiveAgent, pour_rows
+from causal_agent.agents.expected_return import load_shipped_ensemble
 from causal_agent.core.shift import shift_test, shifted_model, two_sample_shift_test
-from causal_agent.expected_return import load_shipped_ensemble
 from pouring_env.adaptation import PourObservation
 from pouring_env.dataset import load_dataset
 from pouring_env.params import PourParams
@@ -144,7 +145,7 @@ def test_fine_tuning_corrects_the_moved_node_only(val_rows: dict[str, np.ndarray
 def test_design_diagnostics_read_retries_and_correct(tmp_path: Path, val_rows: dict[str, np.ndarray]) -> None:
     import json
 
-    from causal_agent.adaptation_design import brier, corrected, sequence_retries
+    from benchmarks.adaptation_design import brier, corrected, sequence_retries
 
     att = [
         {"rc": 1.0, "fu": 0.6, "rd": 1.0, "rv": 2.5, "spilled": True, "declined": False, "invalid": False},

@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from causal_agent.agents import AutoCausal, CausalRetryAgent, JointCausal
-from causal_agent.baselines import (
+from causal_agent.agents.baselines import (
     BreadthFirstSearch,
     JointGreedy,
     PredictiveGreedy,
     RandomRetry,
     SafeCorner,
 )
+from causal_agent.agents.causal import AutoCausal, CausalRetryAgent, JointCausal
 from pouring_env.adapters import RetryPolicyPredictor, RLRetryPolicy
 from pouring_env.envs import PouringSpillEnv
 from pouring_env.task import FailedTrial, Proposal, RetryPolicy, is_stochastic

@@ -9,10 +9,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from causal_agent.agents.expected_return import ExpectedReturnAgent, SpillTable, stationary_values
 from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.core.mechanisms import TrainConfig
 from causal_agent.core.model import ModelFileError
-from causal_agent.expected_return import ExpectedReturnAgent, SpillTable, stationary_values
 from causal_agent.pouring import NODE, POURING_VARIABLES, paper_dag
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, PourParams
 from pouring_env.task import FailedTrial, RetryEpisode

@@ -10,7 +10,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from benchmarks import calibration, oracle_ablation, sim_speed
+import benchmarks.calibration.__main__ as calibration
+import benchmarks.oracle_ablation.__main__ as oracle_ablation
+from benchmarks import sim_speed
 
 
 @pytest.mark.slow
@@ -42,7 +44,7 @@ def test_calibration_on_fresh_trials(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_sim_convergence_pairs_resumes_and_compares(tmp_path: Path) -> None:
-    from benchmarks import sim_convergence
+    import benchmarks.sim_convergence.__main__ as sim_convergence
 
     args = sim_convergence.Args(configs=("shipped", "trapped"), n=3, workers=1, out_dir=tmp_path)
     first = sim_convergence.main(args)
@@ -61,7 +63,7 @@ def test_sim_convergence_pairs_resumes_and_compares(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_sim_levers_pairs_on_one_core(tmp_path: Path) -> None:
-    from benchmarks import sim_levers
+    import benchmarks.sim_levers.__main__ as sim_levers
 
     out = sim_levers.main(sim_levers.Args(levers=("shipped", "trapped"), n=1, out=tmp_path / "l.json"))
     assert out["levers"]["shipped"]["median_ratio_to_shipped"] == 1.0
@@ -82,7 +84,7 @@ def test_ppo_trains_on_the_env_a_few_steps() -> None:
     from stable_baselines3 import PPO
 
     import pouring_env  # noqa: F401
-    from pouring_env.sim import SimConfig
+    from pouring_env.sim.pour import SimConfig
 
     # pours cut short (nothing pours, so no first pour spills: only_spill=False): the API, fast
     env = gym.make(
@@ -114,7 +116,7 @@ def test_actual_cause_counts_script(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_agent_v2_episodes_quick_and_resumed(tmp_path: Path) -> None:
-    from causal_agent import validation as agent_v2
+    import benchmarks.agent_v2 as agent_v2
 
     kwargs = {"split": "design", "n_trials": 2, "policies": ("causal-v2", "bfs-rc+fu+rd"), "workers": 1}
     res = agent_v2.episodes(**kwargs, out_dir=tmp_path)  # type: ignore[arg-type]
@@ -187,7 +189,7 @@ def test_sealed_decision_rule() -> None:
 
 @pytest.mark.slow
 def test_sealed_benchmark_quick_mode_stays_off_the_sealed_set(tmp_path: Path) -> None:
-    from benchmarks import sealed
+    import benchmarks.sealed.__main__ as sealed
     from pouring_env.records import RecordStore
 
     res = sealed.main(sealed.Args(quick=True, out_dir=tmp_path, workers=1))
@@ -215,13 +217,16 @@ def test_sealed_benchmark_quick_mode_stays_off_the_sealed_set(tmp_path: Path) ->
 def test_sealed_run_adds_the_chosen_rl_runs_only_when_they_are_finished(tmp_path: Path) -> None:
     import json
 
-    from benchmarks import sealed
-    from causal_agent.sealed import rl_policies
+    import benchmarks.sealed.__main__ as sealed
+    from benchmarks.sealed import rl_policies
 
     with pytest.raises(FileNotFoundError, match="rl_select"):
         rl_policies(tmp_path, 10_000)
     (tmp_path / "selection.json").write_text(json.dumps({"chosen": {"ppo": "explore", "sac": "default"}}))
-    with pytest.raises(FileNotFoundError, match="--algo sac --config default --seed 2 --budget 10000"):
+    with pytest.raises(
+        FileNotFoundError,
+        match=r"38d0bdf && python -m benchmarks\.rl_train --algo sac --config default --seed 2 --budget 10000",
+    ):
         rl_policies(tmp_path, 10_000)
     with pytest.raises(SystemExit, match="not finished"):  # the script says it without a traceback
         sealed.main(sealed.Args(rl_dir=tmp_path, out_dir=tmp_path))
@@ -235,8 +240,8 @@ def test_sealed_run_adds_the_chosen_rl_runs_only_when_they_are_finished(tmp_path
 
 
 def test_paper_table_uses_the_papers_definitions() -> None:
-    from causal_agent.agents import CausalRetryAgent
-    from causal_agent.paper import paper_table
+    from benchmarks.sealed.paper import paper_table
+    from causal_agent.agents.causal import CausalRetryAgent
     from pouring_env.evaluation import Episode, spill_scenarios
     from pouring_env.records import AttemptRecord
     from pouring_env.task import RetryEpisode
@@ -276,8 +281,8 @@ def test_paper_table_uses_the_papers_definitions() -> None:
 
 @pytest.mark.slow
 def test_learning_curves_quick(tmp_path: Path) -> None:
-    from benchmarks import learning_curves
-    from causal_agent.learning_curves import family, rl_snapshots
+    import benchmarks.learning_curves.__main__ as learning_curves
+    from benchmarks.learning_curves import family, rl_snapshots
 
     (tmp_path / "rl" / "ppo-s3").mkdir(parents=True)
     for name in ("model-1000p.zip", "model-c4.zip", "model-3000p.json"):
@@ -296,7 +301,7 @@ def test_learning_curves_quick(tmp_path: Path) -> None:
 
 
 def test_pareto_plot_legend_ranks_policies_by_return(tmp_path: Path) -> None:
-    from causal_agent.sealed import pareto_plot
+    from benchmarks.sealed import pareto_plot
 
     def stats(ret: float, rate: float, d: float) -> dict[str, Any]:
         ci = [rate - 0.05, min(rate + 0.05, 1.0)]
@@ -335,7 +340,7 @@ def test_rl_throughput_counts_pours_per_env_step(tmp_path: Path) -> None:
 
 
 def test_adaptation_benchmark_checks_its_arguments_before_simulating(tmp_path: Path) -> None:
-    from benchmarks import adaptation
+    import benchmarks.adaptation.__main__ as adaptation
 
     with pytest.raises(ValueError, match="--episodes must be > 10"):
         adaptation.main(adaptation.Args(episodes=10, out=tmp_path))
@@ -384,8 +389,8 @@ def test_a_result_rerendered_elsewhere_keeps_the_machine_that_measured_it(tmp_pa
 
 
 def test_the_adaptation_final_stage_keeps_the_rl_rows_it_started_with(tmp_path: Path) -> None:
-    from benchmarks import adaptation
-    from causal_agent.adaptation_benchmark import final_rl_rows
+    import benchmarks.adaptation.__main__ as adaptation
+    from benchmarks.adaptation import final_rl_rows
 
     rl_dir = tmp_path / "rl"
     rl_dir.mkdir()
@@ -406,17 +411,19 @@ def test_the_published_tables_are_the_packages_rendering_of_the_committed_result
     validation splits and the adaptation stages and diagnostics, re-rendered by the package from
     their committed JSON, are the committed markdown: a change to the rendering or the results
     that does not update the other fails here."""
-    from causal_agent import reward_check, rl_select, validation
-    from causal_agent.adaptation_benchmark import markdown as adaptation_markdown
-    from causal_agent.adaptation_design import diagnostics_markdown, retry_data_markdown
-    from causal_agent.rl_search import search_markdown
-    from causal_agent.sealed import markdown as sealed_markdown
-    from pouring_env.paths import SOURCE_ROOT
+    import benchmarks.agent_v2 as validation
+    import benchmarks.reward_check as reward_check
+    import benchmarks.rl_select as rl_select
+    from benchmarks import RESULTS
+    from benchmarks.adaptation import markdown as adaptation_markdown
+    from benchmarks.adaptation_design import diagnostics_markdown, retry_data_markdown
+    from benchmarks.rl_search import search_markdown
+    from benchmarks.sealed import markdown as sealed_markdown
 
     def split(result: dict[str, Any]) -> str:
         return validation.markdown(result, validation.split_title(result))
 
-    results = SOURCE_ROOT / "benchmarks" / "results"
+    results = RESULTS
     for render, folder, stem in (
         (sealed_markdown, results / "sealed", "results"),
         (search_markdown, results / "rl-v3", "search"),
@@ -435,7 +442,7 @@ def test_the_published_tables_are_the_packages_rendering_of_the_committed_result
 
 @pytest.mark.slow
 def test_reward_check_rescores_the_same_pours_under_other_costs(tmp_path: Path) -> None:
-    from benchmarks import reward_check
+    import benchmarks.reward_check.__main__ as reward_check
 
     args = reward_check.Args(
         n_trials=2,

@@ -45,7 +45,7 @@ def test_explain_rejects_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
 def test_explain_without_opengl_skips_only_the_animation(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from pouring_env import render
+    from pouring_env.sim import render
 
     def no_gl(self: object, model: object) -> None:
         raise render.RenderError("no OpenGL context (test)")

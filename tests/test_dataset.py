@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from pouring_env.dataset import DatasetError, generate, load_dataset, shard_is_valid, trial_params
-from pouring_env.sim import SimConfig
+from pouring_env.sim.pour import SimConfig
 
 # Cheap pours keep these tests fast: the dataset machinery does not depend on the physics.
 FAST = SimConfig(max_sim_time_s=0.4, settle_time_s=0.1, early_exit=False)
@@ -74,7 +74,7 @@ def test_bad_arguments() -> None:
 KILL_SCRIPT = """
 import sys
 from pouring_env.dataset import generate
-from pouring_env.sim import SimConfig
+from pouring_env.sim.pour import SimConfig
 FAST = SimConfig(max_sim_time_s=0.4, settle_time_s=0.1, early_exit=False)
 generate(16, 21, sys.argv[1], workers=2, config=FAST, shard_size=2, progress=False)
 """

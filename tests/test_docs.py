@@ -72,7 +72,9 @@ def shell_commands(path: Path) -> list[list[str]]:
     return out
 
 
-COMMANDS = [(p.name, c) for p in [*DOCS, ROOT / "data" / "README.md"] for c in shell_commands(p)]
+COMMANDS = [
+    (p.name, c) for p in [*DOCS, ROOT / "pouring_env" / "data" / "README.md"] for c in shell_commands(p)
+]
 
 
 @pytest.mark.parametrize(("doc", "words"), COMMANDS, ids=[" ".join(c[:3]) for _, c in COMMANDS])
@@ -93,6 +95,8 @@ def test_shell_commands_parse(doc: str, words: list[str], monkeypatch: pytest.Mo
         assert called == [words[1]], f"{doc}: {' '.join(words)}"
         return
     module = importlib.import_module(words[2])
+    if not hasattr(module, "Args"):  # a study's package: its command line is its __main__
+        module = importlib.import_module(f"{words[2]}.__main__")
     parsed = tyro.cli(module.Args, args=words[3:])
     assert isinstance(parsed, module.Args), f"{doc}: {' '.join(words)}"
 

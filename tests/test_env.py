@@ -7,7 +7,7 @@ from gymnasium.utils.env_checker import check_env
 
 import pouring_env  # noqa: F401  (registers PouringSpill-v0)
 from pouring_env.envs import PouringSpillEnv
-from pouring_env.sim import SimConfig
+from pouring_env.sim.pour import SimConfig
 
 CHEAP = {"rc": 1.5, "fu": 0.3, "rd": 1.2}  # few marbles: fast pours
 FAST_SIM = SimConfig(max_sim_time_s=0.4)

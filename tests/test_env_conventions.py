@@ -22,10 +22,10 @@ import pytest
 import pouring_env  # noqa: F401  (registers PouringSpill-v0)
 from pouring_env.envs import PouringSpillEnv
 from pouring_env.envs import pouring_spill_v0 as env_module
-from pouring_env.geometry import target_cup
-from pouring_env.outcome import PourOutcome
 from pouring_env.params import PourParams
-from pouring_env.sim import PourDiagnostics, PourResult, SimulationError
+from pouring_env.sim.geometry import target_cup
+from pouring_env.sim.outcome import PourOutcome
+from pouring_env.sim.pour import PourDiagnostics, PourResult, SimulationError
 
 ROOT = Path(__file__).resolve().parents[1]
 CHEAP = {"rc": 1.5, "fu": 0.3, "rd": 1.2}
@@ -161,7 +161,7 @@ def test_human_render_without_a_display_raises_a_catchable_error(env_vars: dict[
             gym.make("PouringSpill-v0", render_mode="human")
         except DependencyNotInstalled as err:
             print("make:", err)
-        from pouring_env.sim import SimConfig
+        from pouring_env.sim.pour import SimConfig
         env = gym.make("PouringSpill-v0", only_spill=False, sim_config=SimConfig(max_sim_time_s=0.4))
         try:
             check_env(env.unwrapped)  # the default render check makes a human env too

@@ -16,7 +16,7 @@ from pouring_env.dataset import load_dataset
 from pouring_env.envs import PouringSpillV1Env, ScenarioBank
 from pouring_env.envs import pouring_spill_v1 as v1
 from pouring_env.params import PourParams
-from pouring_env.sim import SimConfig, simulate_pour
+from pouring_env.sim.pour import SimConfig, simulate_pour
 
 SAFE = np.array([1.0, -1.0, 1.0], dtype=np.float32)  # the safe corner: RC 2, FU 0.3, RD 1.5
 

@@ -4,10 +4,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from pouring_env import geometry as geo
 from pouring_env.params import PourParams
-from pouring_env.scene import build_spec
-from pouring_env.sim import SimConfig
+from pouring_env.sim import geometry as geo
+from pouring_env.sim.pour import SimConfig
+from pouring_env.sim.scene import build_spec
 
 
 def _inner_apothem(model: mujoco.MjModel, prefix: str, center_xy: np.ndarray) -> np.ndarray:

@@ -10,12 +10,12 @@ from pathlib import Path
 import mujoco
 import pytest
 
-from pouring_env.config import SimConfig
 from pouring_env.dataset import load_dataset
 from pouring_env.params import PourParams
-from pouring_env.sim import simulate_pour
+from pouring_env.sim.config import SimConfig
+from pouring_env.sim.pour import simulate_pour
 
-DATA = Path(__file__).resolve().parents[1] / "data"
+DATA = Path(__file__).resolve().parents[1] / "pouring_env" / "data"
 EXACT = ("spilled", "spilled_count", "poured_count", "in_target_count", "remaining_in_source", "steps")
 
 

@@ -23,7 +23,64 @@ def _run(args: list[str], cwd: Path, env: dict[str, str] | None = None) -> subpr
 def test_layer_contracts_hold() -> None:
     result = _run([LINT, "--no-cache"], ROOT)
     assert result.returncode == 0, result.stdout + result.stderr
-    assert "4 kept, 0 broken" in result.stdout
+    assert "0 broken" in result.stdout and " kept" in result.stdout
+
+
+def _layered() -> tuple[set[str], set[str]]:
+    """The modules the layers contracts name (with their descendants) and their containers."""
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+    named, containers = set(), set()
+    for contract in config["contracts"]:
+        if contract["type"] != "layers":
+            continue
+        for container in contract.get("containers", [""]):
+            containers.add(container)
+            for layer in contract["layers"]:
+                for part in layer.split("|"):
+                    named.add(f"{container}.{part.strip()}" if container else part.strip())
+    return named, containers
+
+
+def test_every_module_sits_in_a_layer() -> None:
+    """No module escapes the contracts: each of the three packages' modules is a layer (or inside
+    one) of some layers contract, or the container of one."""
+    import grimp
+
+    graph = grimp.build_graph("pouring_env", "causal_agent", "benchmarks")
+    named, containers = _layered()
+    loose = sorted(
+        m
+        for m in graph.modules
+        if m not in containers and not any(m == n or m.startswith(n + ".") for n in named)
+    )
+    assert not loose, loose
+
+
+def test_only_causal_agent_rl_loads_stable_baselines3() -> None:
+    """Importing any installed module but those of ``causal_agent.rl`` leaves SB3 unloaded."""
+    import pkgutil
+
+    import causal_agent
+    import pouring_env
+
+    modules = [
+        m.name
+        for pkg in (pouring_env, causal_agent)
+        for m in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + ".")
+        if not m.name.startswith("causal_agent.rl")
+    ]
+    assert "causal_agent.policies" in modules and "pouring_env.sim.pour" in modules
+    code = (
+        "import importlib, sys\n"
+        f"for m in {modules!r}:\n"
+        "    importlib.import_module(m)\n"
+        "print([m for m in sys.modules if m.startswith('stable_baselines3')][:3])\n"
+    )
+    result = _run([sys.executable, "-c", code], ROOT)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[]"
 
 
 CONTRACTS = {
@@ -192,18 +249,15 @@ def test_cli_without_its_extra_says_what_to_install() -> None:
     assert "pip install 'pouring-spill[agent]'" in result.stderr
 
 
-def test_the_benchmark_scripts_are_thin() -> None:
-    """Every script in benchmarks/ is a command line: a ``main``, at most two helpers, no class
-    but its ``Args``; the work (and the analysis behind each published table) is the package's."""
-    import ast
+def test_nothing_installed_imports_the_studies() -> None:
+    """The wheel holds pouring_env and causal_agent only; neither names ``benchmarks`` in an import,
+    an issue number or the study protocol (the studies and their records live in the repository)."""
+    import re
 
-    fat = {}
-    for path in sorted((ROOT / "benchmarks").glob("*.py")):
-        if path.name == "__init__.py":
-            continue
-        tree = ast.parse(path.read_text())
-        functions = [n.name for n in tree.body if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef)]
-        classes = [n.name for n in tree.body if isinstance(n, ast.ClassDef)]
-        if "main" not in functions or len(functions) > 3 or set(classes) - {"Args"}:
-            fat[path.name] = (functions, classes)
-    assert not fat, fat
+    bad = {}
+    for path in sorted([*(ROOT / "pouring_env").rglob("*.py"), *(ROOT / "causal_agent").rglob("*.py")]):
+        text = path.read_text()
+        found = re.findall(r"^\s*(?:from|import) benchmarks\b|[Ii]ssue \d+|PROTOCOL", text, flags=re.M)
+        if found:
+            bad[str(path.relative_to(ROOT))] = sorted(set(found))
+    assert not bad, bad

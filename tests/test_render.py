@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from pouring_env.params import PourParams
-from pouring_env.render import label_frame, record_pour, save_video, side_by_side
+from pouring_env.sim.render import label_frame, record_pour, save_video, side_by_side
 
 
 def _red_pixels(frame: np.ndarray) -> int:
@@ -50,8 +50,8 @@ def test_headless_default_renders_without_any_environment_variable() -> None:
     code = (
         "import os, pouring_env\n"
         "from pouring_env.params import PourParams\n"
-        "from pouring_env.sim import Pour, SimConfig\n"
-        "from pouring_env.render import render_frame\n"
+        "from pouring_env.sim.pour import Pour, SimConfig\n"
+        "from pouring_env.sim.render import render_frame\n"
         "frame = render_frame(Pour(PourParams(1.5, 0.3, 1.2), 0, SimConfig()), 80, 60)\n"
         "print(os.environ['MUJOCO_GL'], frame.shape, frame.std() > 5)\n"
     )

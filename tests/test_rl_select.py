@@ -4,9 +4,9 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.rl_select import Args, main
+from benchmarks.rl_select import choose
+from benchmarks.rl_select.__main__ import Args, main
 from causal_agent.rl import policy_name
-from causal_agent.rl_select import choose
 
 
 def test_default_kept_on_a_tie_and_replaced_only_by_a_clear_win() -> None:

@@ -1,5 +1,5 @@
-"""RL training on ``PouringSpill-v1`` (``causal_agent.rl_training``) and the pre-registered
-search's rules (``causal_agent.rl_search``): budgets in retry steps, resumption, snapshots."""
+"""RL training on ``PouringSpill-v1`` (``causal_agent.rl.training``) and the pre-registered
+search's rules (``benchmarks.rl_search``): budgets in retry steps, resumption, snapshots."""
 
 from __future__ import annotations
 
@@ -13,11 +13,11 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from causal_agent import rl_training
-from causal_agent.rl import SEARCH, choose_config, load_policy
-from causal_agent.rl_replay import ReplayDiverged, chunk_path, read_chunk, write_chunk
-from causal_agent.rl_search import evaluate_snapshot, plateaued, search_jobs
-from causal_agent.rl_training import Run, train
+from benchmarks.rl_search import choose_config, evaluate_snapshot, plateaued, search_jobs
+from causal_agent.rl import CONFIGS, load_policy
+from causal_agent.rl import training as rl_training
+from causal_agent.rl.replay import ReplayDiverged, chunk_path, read_chunk, write_chunk
+from causal_agent.rl.training import Run, train
 from pouring_env.suites import Suite
 from pouring_env.task import policy_info
 
@@ -293,15 +293,15 @@ def test_bad_pour_records_are_refused_with_the_reason(tmp_path: Path) -> None:
 
 def test_the_search_space_and_its_rules() -> None:
     for algo in ("ppo", "sac"):
-        assert len(SEARCH[algo]) >= 6
-        assert {c["gamma"] for c in SEARCH[algo].values()} >= {0.9, 0.99, 1.0}
-        for config in SEARCH[algo]:
+        assert len(CONFIGS[algo]) >= 6
+        assert {c["gamma"] for c in CONFIGS[algo].values()} >= {0.9, 0.99, 1.0}
+        for config in CONFIGS[algo]:
             Run(algo, config)  # every PPO n_steps divides the chunk
-    assert {c["learning_rate"] for c in SEARCH["ppo"].values()} >= {1e-4, 3e-4, 1e-3}
-    assert len({c["clip_range"] for c in SEARCH["ppo"].values()}) >= 3
-    assert len({c["n_steps"] for c in SEARCH["ppo"].values()}) >= 3
-    assert len({c.get("target_entropy", "auto") for c in SEARCH["sac"].values()}) >= 3
-    from causal_agent.rl_search import long_job, seeds_jobs
+    assert {c["learning_rate"] for c in CONFIGS["ppo"].values()} >= {1e-4, 3e-4, 1e-3}
+    assert len({c["clip_range"] for c in CONFIGS["ppo"].values()}) >= 3
+    assert len({c["n_steps"] for c in CONFIGS["ppo"].values()}) >= 3
+    assert len({c.get("target_entropy", "auto") for c in CONFIGS["sac"].values()}) >= 3
+    from benchmarks.rl_search import long_job, seeds_jobs
 
     for job in [*seeds_jobs({"ppo": "fast", "sac": "sb3"}), long_job("sac", "sb3")]:
         assert set(job.marks) <= set(job.run.snapshots)  # every evaluated mark keeps its model
@@ -318,7 +318,7 @@ def test_the_search_space_and_its_rules() -> None:
 
 
 def test_evaluated_snapshots_are_those_with_every_episode_recorded(tmp_path: Path) -> None:
-    from causal_agent.rl_search import RECORDS, SUITE, evaluated_snapshots
+    from benchmarks.rl_search import RECORDS, SUITE, evaluated_snapshots
     from pouring_env.records import AttemptRecord, RecordStore
 
     trials = [sc.trial for sc in SUITE.scenarios()]
@@ -332,7 +332,7 @@ def test_evaluated_snapshots_are_those_with_every_episode_recorded(tmp_path: Pat
 
 
 def test_the_sealed_rows_are_the_pre_registered_snapshots(tmp_path: Path) -> None:
-    from causal_agent.rl_search import sealed_names
+    from benchmarks.rl_search import sealed_names
 
     with pytest.raises(FileNotFoundError, match="stage 'search'"):
         sealed_names(tmp_path)
@@ -350,7 +350,7 @@ def test_the_sealed_rows_are_the_pre_registered_snapshots(tmp_path: Path) -> Non
 
 
 def test_the_budget_verdict_reads_the_protocols_definition_of_a_match() -> None:
-    from causal_agent.rl_search import budget_verdict, sealed_markdown
+    from benchmarks.rl_search import budget_verdict, sealed_markdown
 
     def row(steps: int, lo: float, hi: float) -> dict[str, Any]:
         delta = {"mean": (lo + hi) / 2, "ci": [lo, hi], "verdict": "-"}
@@ -395,8 +395,8 @@ def test_the_budget_verdict_reads_the_protocols_definition_of_a_match() -> None:
 
 
 def test_the_adaptation_rl_rows_follow_the_pre_registered_rule(tmp_path: Path) -> None:
+    from benchmarks.rl_search import adaptation_rl_rows
     from causal_agent.policies import parse_policy_name
-    from causal_agent.rl_search import adaptation_rl_rows
 
     with pytest.raises(FileNotFoundError, match="wait for issue 27's search"):
         adaptation_rl_rows(tmp_path)
@@ -420,7 +420,7 @@ def test_a_run_recorded_with_sb3s_additions_continues() -> None:
     kwargs = run.kwargs()
     kwargs["policy_kwargs"]["use_sde"] = False  # what SB3's SAC does to the dict
     assert (
-        "use_sde" not in SEARCH["sac"]["prev"]["policy_kwargs"]
+        "use_sde" not in CONFIGS["sac"]["prev"]["policy_kwargs"]
         and "use_sde" not in run.kwargs()["policy_kwargs"]
     )
     assert rl_training._without_sb3_additions(kwargs) == run.kwargs()
@@ -439,7 +439,7 @@ def _fails_for_ppo_prev(job: Any, workers: int = 1) -> dict[str, Any]:
 def test_a_failing_job_leaves_the_others_running_and_is_named(
     parallel: int, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from causal_agent import rl_search
+    import benchmarks.rl_search as rl_search
 
     monkeypatch.setattr(rl_search, "run_job", _fails_for_ppo_prev)  # forked workers inherit it
     with pytest.raises(RuntimeError, match=r"1 of 3 jobs failed: ppo-prev-s0: ValueError"):
@@ -460,7 +460,7 @@ def test_two_processes_cannot_train_one_run_and_a_finished_run_reads_without_the
 def test_the_long_run_may_start_ahead_of_the_seeds_pick_but_only_the_pick_writes_long_json(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from causal_agent import rl_search
+    import benchmarks.rl_search as rl_search
 
     ran: list[str] = []
 

@@ -3,11 +3,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from pouring_env import geometry as geo
-from pouring_env.outcome import classify, marble_positions
 from pouring_env.params import PourParams
-from pouring_env.scene import TARGET_RIM_Z_M
-from pouring_env.sim import Pour, SimConfig, SimulationError, simulate_pour
+from pouring_env.sim import geometry as geo
+from pouring_env.sim.outcome import classify, marble_positions
+from pouring_env.sim.pour import Pour, SimConfig, SimulationError, simulate_pour
+from pouring_env.sim.scene import TARGET_RIM_Z_M
 
 
 def test_classification_of_hand_placed_marbles() -> None:
@@ -90,7 +90,7 @@ def test_bad_params_name_the_parameter_and_range(field: str, value: float) -> No
 
 
 def test_settings_added_later_keep_the_shipped_hash_until_set() -> None:
-    from pouring_env.config import ADDED_FIELDS
+    from pouring_env.sim.config import ADDED_FIELDS
 
     shipped = SimConfig()
     assert shipped.config_hash() == "4fa8789008b4d727"  # the shipped datasets' (MuJoCo 4.0.1)

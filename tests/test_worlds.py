@@ -13,11 +13,11 @@ import pandas as pd
 import pytest
 
 import pouring_env  # noqa: F401  (registers the envs)
-from pouring_env.config import SimConfig
 from pouring_env.dataset import generate, load_dataset
-from pouring_env.geometry import marble_count
 from pouring_env.params import PourParams
-from pouring_env.sim import simulate_pour
+from pouring_env.sim.config import SimConfig
+from pouring_env.sim.geometry import marble_count
+from pouring_env.sim.pour import simulate_pour
 from pouring_env.worlds import SHIPPED, WORLDS, World, get_world, world_of
 
 SPILLY = PourParams(rc=0.8, fu=0.9, rd=0.7)
@@ -102,7 +102,7 @@ def test_a_world_env_steps_in_that_world() -> None:
 
 
 def test_shift_curves_and_the_paired_change() -> None:
-    from causal_agent.world_shift import shift
+    from benchmarks.world_shift import shift
     from pouring_env.analysis import SPILL_CURVE_BINS as BINS
     from pouring_env.analysis import binned_rates
 
@@ -125,10 +125,10 @@ def test_shift_curves_and_the_paired_change() -> None:
 
 def test_the_committed_shift_table_is_the_packages_rendering_of_its_results(tmp_path: Path) -> None:
     """The published world-shift table is made by the package from the committed results."""
-    from causal_agent.world_shift import shift_markdown, shift_plot
-    from pouring_env.paths import SOURCE_ROOT
+    from benchmarks import RESULTS
+    from benchmarks.world_shift import shift_markdown, shift_plot
 
-    folder = SOURCE_ROOT / "benchmarks" / "results" / "worlds"
+    folder = RESULTS / "worlds"
     result = json.loads((folder / "shift.json").read_text())
     assert shift_markdown(result) == (folder / "shift.md").read_text()
     shift_plot(result, tmp_path / "shift.png")

@@ -6,8 +6,7 @@ mean. ``log_likelihood`` scores observations under every member, so a caller can
 members by what it saw (Bayes' rule over the ensemble: members that predicted the observation
 well gain weight). The bootstrap is the classical cheap stand-in for a posterior (Efron and
 Tibshirani 1993; Lakshminarayanan et al. 2017 for networks): it captures the sampling error of
-the fit, not a wrong model family, so its calibration is measured, not assumed
-(``benchmarks.agent_v2``).
+the fit, not a wrong model family, so its calibration is measured, not assumed.
 """
 
 from __future__ import annotations

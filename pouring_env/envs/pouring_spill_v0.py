@@ -11,9 +11,9 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.error import DependencyNotInstalled
 
-from pouring_env.display import headless_linux
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName, PourParams, sample_params
-from pouring_env.sim import Pour, PourResult, SimConfig, SimulationError, result_record, run_pour
+from pouring_env.sim.display import headless_linux
+from pouring_env.sim.pour import Pour, PourResult, SimConfig, SimulationError, result_record, run_pour
 from pouring_env.task import (
     DEFAULT_CHANGE_COST,
     DEFAULT_MAX_RETRIES,
@@ -51,7 +51,7 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
     A source cup of 514.72 cm^3 holding ``round(FU * N_full)`` glass marbles (1.5 cm) is tilted
     at 1 rad/s about its lip, placed at a fixed pose over a target cup, to 15 degrees past
     horizontal. The target's capacity is ``RC`` times the source's and its rim diameter ``RD``
-    times the source's. Each pour is a MuJoCo simulation (see ``pouring_env.sim``). An episode is
+    times the source's. Each pour is a MuJoCo simulation (see ``pouring_env.sim.pour``). An episode is
     one corrective-action task: the first pour happens in ``reset``; every ``step`` is a retry.
 
     ## Action Space
@@ -113,7 +113,7 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Info
     Every outcome field and the simulation diagnostics of the last pour (see
-    ``pouring_env.sim.result_record``), ``is_success`` (the last pour did not spill; SB3's
+    ``pouring_env.sim.pour.result_record``), ``is_success`` (the last pour did not spill; SB3's
     ``EvalCallback`` and loggers read it), ``original_params``, ``retries_left``,
     ``action_clipped``/``clipped_variables`` and ``parameter_change`` (D) after a step,
     ``sim_errors`` at reset and ``sim_error`` after a failed retry. ``env.unwrapped.pour_count``
@@ -198,8 +198,8 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
         self._episode: RetryEpisode | None = None
         self._last: PourResult | None = None
         self._last_pour: Pour | None = None
-        self._tracker: Any = None  # pouring_env.render.SpillTracker while rendering
-        self._renderer: Any = None  # one pouring_env.render.PourRenderer for the env's life
+        self._tracker: Any = None  # pouring_env.sim.render.SpillTracker while rendering
+        self._renderer: Any = None  # one pouring_env.sim.render.PourRenderer for the env's life
         self._viewer: Any = None
         self._viewer_model: Any = None
         self.pour_count = 0
@@ -219,7 +219,7 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
         self.pour_count += 1
         on_check = None
         if self.render_mode is not None:
-            from pouring_env.render import SpillTracker
+            from pouring_env.sim.render import SpillTracker
 
             self._tracker = SpillTracker()
             on_check = self._on_check
@@ -363,7 +363,7 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
             return None
         pour = self._last_pour
         if self.render_mode == "rgb_array":
-            from pouring_env.render import PourRenderer, RenderError, spilled_now
+            from pouring_env.sim.render import PourRenderer, RenderError, spilled_now
 
             if self._renderer is None:
                 self._renderer = PourRenderer(self.width, self.height)

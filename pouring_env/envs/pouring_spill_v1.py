@@ -18,7 +18,7 @@ from pouring_env.dataset import MANIFEST, load_dataset
 from pouring_env.envs.pouring_spill_v0 import PouringSpillEnv, human_render_problem
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName, PourParams, from_unit
 from pouring_env.paths import dataset_dir
-from pouring_env.sim import SimConfig
+from pouring_env.sim.pour import SimConfig
 from pouring_env.task import DEFAULT_CHANGE_COST, DEFAULT_MAX_RETRIES, DEFAULT_POUR_COST
 from pouring_env.worlds import SHIPPED, get_world
 

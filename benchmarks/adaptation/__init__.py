@@ -1,0 +1,242 @@
+"""Issue 28's adaptation benchmark (pre-registered in ``benchmarks/PROTOCOL.md``): in each kept
+world, sequences of 30 spill episodes (5 retries each, the task's reward) retried by one policy
+instance that may learn through the ``observe`` hook (``pouring_env.adaptation``); common random
+numbers across policies; bootstrap over sequences.
+
+Policies: the frozen shipped agent (greedy-v2), the adaptive agent (adaptive-v2) and its ablation
+(adaptive-v2-dense), BFS on the shipped model, the best RL policy of issue 27 frozen and
+fine-tuned online (the final stage adds them by the pre-registered rule), and the upper bound:
+greedy-v2 fitted on 2,000 of the world's own pours.
+
+Resumable: a finished sequence is a file; the same command continues. ``--stage design`` runs
+the design sequences (tag 0), ``--stage final`` the final ones (tag 1), on the same pools.
+
+Run: ``python -m benchmarks.adaptation --stage final --workers 2`` (``Adaptation``'s fields as
+flags; after issue 27's search; the design stage: ``--stage design --sequences 5 --policies ...``,
+benchmarks/PROTOCOL.md), or ``run_adaptation(Adaptation(...))`` from any directory.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, replace
+from functools import partial
+from pathlib import Path
+from typing import Any, Literal
+
+from benchmarks import RESULTS, RL_V3, WORLD_STORE
+from benchmarks.adaptation.summary import (
+    adaptation_markdown,
+    adaptation_summary,
+    adaptation_target,
+    decomposition_markdown,
+    moved_markdown,
+    moved_shares,
+    pairs_markdown,
+    return_decomposition,
+    sequence_calibration,
+    target_markdown,
+)
+from benchmarks.adaptation_design import ADAPTIVE_DESIGNS
+from benchmarks.world_shift import TRAIN_POURS, world_dir
+from causal_agent.policies import DEFAULT_AGENT, Context, make_policy
+from pouring_env.adaptation import EARLY, read_history, run_sequences, sequence_path, sequence_pours
+from pouring_env.paths import data_root
+from pouring_env.provenance import command_line, machine, write_json, write_result
+from pouring_env.suites import spill_scenarios
+from pouring_env.worlds import WORLDS, get_world
+
+UPPER = f"{DEFAULT_AGENT}~{TRAIN_POURS}"
+ADAPTIVE = "adaptive-v2"
+"""the policy the pre-registered target is about"""
+
+
+@dataclass
+class Adaptation:
+    """The benchmark's settings (the script's flags)."""
+
+    stage: Literal["design", "final"] = "design"
+    worlds: tuple[str, ...] = ()
+    """default: the worlds kept by benchmarks/results/worlds/shift.json"""
+    policies: tuple[str, ...] = (DEFAULT_AGENT, ADAPTIVE, "adaptive-v2-dense", "bfs-rc+fu+rd", UPPER)
+    rl: tuple[str, ...] = ()
+    """RL policy names to add, loaded from --rl-dir (e.g. rl-sac-sb3-s0@2000
+    rl-sac-sb3-s0-online@2000); the final stage without them adds the pre-registered two
+    (``benchmarks.rl_search.adaptation_rl_rows``), and refuses to start before issue 27's
+    search has finished"""
+    rl_dir: Path = RL_V3
+    sequences: int = 20
+    episodes: int = 30
+    workers: int = 2
+    root: Path = data_root() / "worlds"
+    """the worlds' datasets, models and frozen episodes"""
+    shift: Path = RESULTS / "worlds" / "shift.json"
+    out: Path = RESULTS / "adaptation"
+
+
+def kept_worlds(shift: Path) -> tuple[str, ...]:
+    result = json.loads(shift.read_text())
+    return tuple(w for w, r in result["worlds"].items() if r.get("agents", {}).get("kept"))
+
+
+def plot(summaries: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(summaries), figsize=(4.5 * len(summaries), 3.8), squeeze=False)
+    for ax, (world, s) in zip(axes[0], summaries.items(), strict=True):
+        for name, row in s["policies"].items():
+            style = (
+                {"ls": "--"}
+                if name == s["frozen"]
+                else {"ls": ":", "color": "black"}
+                if name == s["upper"]
+                else {}
+            )
+            ax.plot(range(1, len(row["per_episode"]) + 1), row["per_episode"], label=name, **style)
+        ax.axvline(s["early"] + 0.5, color="grey", lw=0.8)  # the phases' boundary
+        ax.set_title(world)
+        ax.set_xlabel("episode in the sequence")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel(f"mean return over {next(iter(summaries.values()))['sequences']} sequences")
+    axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def final_rl_rows(args: Adaptation) -> tuple[str, ...]:
+    """The final stage's RL rows: chosen by the pre-registered rule when the stage first starts
+    (``benchmarks.rl_search.adaptation_rl_rows``) and kept in ``<out>/final-rl-rows.json``, so a
+    resumed or re-reported stage keeps them when issue 27's seeds stage has finished since."""
+    from benchmarks.rl_search import adaptation_rl_rows
+
+    path = args.out / "final-rl-rows.json"
+    if path.exists():
+        return tuple(json.loads(path.read_text())["rows"])
+    rows = adaptation_rl_rows(args.rl_dir)
+    write_json(path, {"rows": list(rows), "chosen_by": "benchmarks.rl_search.adaptation_rl_rows"})
+    return rows
+
+
+def run_adaptation(args: Adaptation) -> dict[str, Any]:
+    """Every policy through every sequence of every world (resumable), then the summaries, the
+    pre-registered target, the tables and the plot (``<out>/<stage>.json`` / ``.md`` / ``.png``);
+    returns the summaries per world.
+
+    Raises:
+        ValueError: too few episodes or sequences for the phases and intervals.
+        FileNotFoundError: the final stage before issue 27's search has finished.
+    """
+    if args.episodes <= EARLY or args.sequences < 2:
+        raise ValueError(
+            f"--episodes must be > {EARLY} (the first phase is episodes 1-{EARLY}) and --sequences >= 2 "
+            "(the intervals are over sequences), "
+            f"got {args.episodes} and {args.sequences}"
+        )
+    worlds = args.worlds or kept_worlds(args.shift)
+    reference = json.loads(args.shift.read_text())["worlds"] if args.shift.exists() else {}
+    tag = 0 if args.stage == "design" else 1
+    if args.stage == "final" and not args.rl:
+        args = replace(args, rl=final_rl_rows(args))
+        print(f"RL rows (pre-registered): {', '.join(args.rl)}")
+    result = args.out / f"{args.stage}.json"
+    before = json.loads(result.read_text()) if result.exists() else None  # kept if nothing changes
+    summaries: dict[str, Any] = {}
+    for w in worlds:
+        world = get_world(w)
+        context = Context(
+            rl_dir=args.rl_dir,
+            models_dir=WORLD_STORE / w / "models",
+            train_data=world_dir(args.root, w, "train"),
+            designs=ADAPTIVE_DESIGNS,  # the design stage's tries, adaptive-v2-d<k>
+        )
+        names = [*args.policies, *args.rl]
+        for n in names:  # fit and cache the upper bound's model once, before the workers need it
+            make_policy(n, context)
+        factories = {n: partial(make_policy, n, context) for n in names}
+        pool = spill_scenarios(world_dir(args.root, w, "val"))
+        out = args.out / args.stage / w
+        indices = list(range(args.sequences))
+        returns = run_sequences(
+            factories,
+            pool,
+            indices,
+            world.config(),
+            out,
+            n_episodes=args.episodes,
+            tag=tag,
+            workers=args.workers,
+            records=WORLD_STORE / w / "records.jsonl",  # shared with world_shift's frozen episodes
+        )
+        others = [n for n in names if n not in (ADAPTIVE, DEFAULT_AGENT, UPPER)] if ADAPTIVE in names else []
+        summary = adaptation_summary(
+            returns, DEFAULT_AGENT, UPPER if UPPER in names else None, pairs=[(ADAPTIVE, n) for n in others]
+        )
+        summary["pours"] = {n: sequence_pours(out, n, indices) for n in names}
+        summary["calibration"] = {n: sequence_calibration(out, n, indices) for n in names}
+        originals = {sc.trial: sc.params for sc in pool}
+        summary["decomposition"] = {n: return_decomposition(out, n, indices, originals) for n in names}
+        histories = {n: [read_history(sequence_path(out, n, i)) for i in indices] for n in names}
+        summary["moved"] = {
+            n: moved_shares([h or [] for h in hs])
+            for n, hs in histories.items()
+            if any(h is not None for h in hs)
+        }
+        summary["reference"] = reference.get(w, {}).get("mechanisms", {}).get("moved")
+        summaries[w] = summary
+        has_target = {ADAPTIVE, UPPER} <= set(names)
+        target = adaptation_target(summaries, ADAPTIVE, worlds=worlds) if has_target else None
+        payload = {
+            "command": command_line(),
+            "machine": machine(),
+            "worlds": summaries,
+            "changes": {x: WORLDS[x].changes for x in summaries},
+            "target": target,
+        }
+        payload = write_result(result, payload, before)
+        (args.out / f"{args.stage}.md").write_text(markdown(payload, args.stage))
+        plot(summaries, args.out / f"{args.stage}.png")
+    print((args.out / f"{args.stage}.md").read_text())
+    return summaries
+
+
+def markdown(payload: dict[str, Any], stage: str) -> str:
+    """A stage's ``<stage>.md`` from its ``<stage>.json`` (``run_adaptation``'s payload)."""
+    summaries = payload["worlds"]
+    first = next(iter(summaries.values()))
+    moved = {
+        w: {"changes": payload["changes"][w], "reference": s["reference"] or [], "moved": s["moved"]}
+        for w, s in summaries.items()
+    }
+    target = payload.get("target")
+    pairs = any(s.get("pairs") for s in summaries.values())
+    parts = any(s.get("decomposition") for s in summaries.values())
+    return "\n".join(
+        [
+            f"# Adaptation in shifted worlds: {stage} sequences (issue 28)",
+            "",
+            f"Command: `{payload['command']}`; {first['sequences']} sequences of {first['episodes']} spill "
+            "episodes per world and policy, 95% bootstrap intervals over sequences.",
+            "",
+            *([target_markdown(target, DEFAULT_AGENT, UPPER)] if target else []),
+            adaptation_markdown(summaries),
+            *(
+                [
+                    f"{ADAPTIVE} minus each of the other policies (paired over sequences):",
+                    "",
+                    pairs_markdown(summaries),
+                ]
+                if pairs
+                else []
+            ),
+            *([decomposition_markdown(summaries)] if parts else []),
+            "Which mechanism moved: the reference is the two-sample test on 1,000 unselected pours "
+            "per world (`benchmarks/results/worlds/shift.json`); the policies' verdicts are their "
+            "last test of each sequence, made from its retries.",
+            "",
+            moved_markdown(moved),
+        ]
+    )

@@ -1,0 +1,386 @@
+"""Trained stable-baselines3 agents as retry policies (the ``rl`` extra: ``pip install
+'pouring-spill[rl]'``): the named hyperparameter sets, where a training run
+(``causal_agent.rl.training``, ``pouring-spill train-rl``) keeps its checkpoints, and loading one,
+or any SB3 ``.zip`` trained on ``PouringSpill-v1``, as a ``RetryPolicy``.
+
+A run lives in ``<rl_dir>/<algo>[-<config>]-s<seed>/``: ``state.json`` (pours, wall time, the
+latest checkpoint) and snapshots ``model-<pours>p.zip`` with their state beside them. The
+snapshots behind published rows ship with the package (``PUBLISHED_DIR``), so they load by name
+from any directory: ``make_policy("rl-sac-pendulum-s0@2000")``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+
+from pouring_env.adapters import RLRetryPolicy
+from pouring_env.params import to_unit
+from pouring_env.task import FailedTrial, Proposal, RetryEpisode
+
+ALGO_NAMES: Final = ("ppo", "sac")
+PUBLISHED_DIR: Final = Path(__file__).resolve().parent / "published"
+"""The snapshots behind published rows, shipped with the package (the default ``rl_dir``)."""
+TRAIN_DIR: Final = Path("runs/rl")
+"""Where ``pouring-spill train-rl`` trains unless told otherwise (under the current directory)."""
+
+
+HYPERPARAMETERS: Final[dict[str, dict[str, dict[str, Any]]]] = {
+    # "default": the settings of the first benchmark (small networks, short horizons: episodes
+    # last a few retries, so a discount of 0.9 and updates every few hundred steps)
+    "ppo": {
+        "default": {"n_steps": 64, "batch_size": 64, "n_epochs": 10, "learning_rate": 3e-4, "ent_coef": 0.0},
+        # candidate for the choice on data/val: more exploration, longer rollouts
+        "explore": {
+            "n_steps": 128,
+            "batch_size": 64,
+            "n_epochs": 10,
+            "learning_rate": 3e-4,
+            "ent_coef": 0.01,
+        },
+    },
+    "sac": {
+        "default": {"learning_starts": 128, "batch_size": 64, "learning_rate": 3e-4, "gradient_steps": -1},
+        # candidate: slower, steadier updates (the default's stochastic success fell while training)
+        "steady": {"learning_starts": 256, "batch_size": 256, "learning_rate": 1e-4, "gradient_steps": 1},
+    },
+}
+"""The sets of the first RL runs (``PouringSpill-v0``, discount 0.9, networks [64, 64]; trained
+at commit 38d0bdf, whose training code is gone): kept to name and load those runs."""
+
+CHUNK_STEPS: Final = 500
+"""Retry steps between checkpoints of a v1 run: every PPO ``n_steps`` below divides it, so a
+chunk ends on a rollout boundary and snapshots fall exactly on their marks."""
+
+_PPO: Final = {"n_epochs": 10, "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0}
+"""What every PPO set shares unless it says otherwise (SB3's defaults)."""
+_SAC: Final = {
+    "learning_rate": 3e-4,
+    "batch_size": 256,
+    "learning_starts": 100,
+    "gamma": 0.99,
+    "train_freq": 1,
+    "gradient_steps": 1,
+    "buffer_size": 100_000,
+}
+"""SB3's SAC defaults as RL Zoo uses them for the MuJoCo tasks (learning_starts 10,000 of 1e6 steps
+there: 1%, so 100 here), which every SAC set starts from."""
+
+CONFIGS: Final[dict[str, dict[str, dict[str, Any]]]] = {
+    # Fixed before any run was trained. Complete keyword arguments of the SB3 class (the training
+    # code adds seed and device only), each set written as what it changes from the shared values.
+    # PPO n_steps must divide CHUNK_STEPS; where a source's value does not, the nearest divisor is
+    # taken (noted).
+    "ppo": {
+        # the sealed v2 run's "default" (n_steps 64 -> 50)
+        "prev": {
+            **_PPO,
+            "n_steps": 50,
+            "batch_size": 50,
+            "learning_rate": 3e-4,
+            "gamma": 0.9,
+            "policy_kwargs": {"net_arch": [64, 64]},
+        },
+        # RL Zoo's tuned Pendulum-v1 (n_steps 1024 x 4 envs -> 500 x 1, batch 64 -> 100)
+        "pendulum": {
+            **_PPO,
+            "n_steps": 500,
+            "batch_size": 100,
+            "learning_rate": 1e-3,
+            "gamma": 0.9,
+            "use_sde": True,
+            "sde_sample_freq": 4,
+        },
+        # SB3's defaults, which RL Zoo uses for the MuJoCo tasks (n_steps 2048 -> 500, batch 64 -> 100)
+        "sb3": {**_PPO, "n_steps": 500, "batch_size": 100, "learning_rate": 3e-4, "gamma": 0.99},
+        # the benchmark's own discount (undiscounted returns), short rollouts
+        "undiscounted": {**_PPO, "n_steps": 100, "batch_size": 50, "learning_rate": 3e-4, "gamma": 1.0},
+        # larger steps: learning rate 1e-3, clip 0.3
+        "fast": {
+            **_PPO,
+            "n_steps": 100,
+            "batch_size": 50,
+            "learning_rate": 1e-3,
+            "gamma": 0.99,
+            "clip_range": 0.3,
+        },
+        # smaller steps, more exploration: learning rate 1e-4, clip 0.1, entropy bonus 0.01
+        "careful": {
+            **_PPO,
+            "n_steps": 250,
+            "batch_size": 50,
+            "learning_rate": 1e-4,
+            "gamma": 1.0,
+            "clip_range": 0.1,
+            "ent_coef": 0.01,
+        },
+    },
+    "sac": {
+        # the sealed v2 run's "default" (one update per step)
+        "prev": {
+            **_SAC,
+            "batch_size": 64,
+            "learning_starts": 128,
+            "gamma": 0.9,
+            "policy_kwargs": {"net_arch": [64, 64]},
+        },
+        "sb3": dict(_SAC),
+        # RL Zoo's Pendulum-v1: SB3's defaults with learning rate 1e-3
+        "pendulum": {**_SAC, "learning_rate": 1e-3},
+        # the benchmark's own discount
+        "undiscounted": {**_SAC, "gamma": 1.0},
+        # a higher entropy target (-1 against the default -dim(A) = -3): more exploration
+        "explore": {**_SAC, "gamma": 0.9, "target_entropy": -1.0},
+        # more updates per pour (4), the pours being the cost; a lower entropy target (-6)
+        "utd4": {**_SAC, "gradient_steps": 4, "target_entropy": -6.0},
+    },
+}
+"""Named hyperparameter sets for ``PouringSpill-v1`` (``causal_agent.rl.training.Run``'s
+``config``), six per algorithm, each with its source in a comment."""
+
+SNAPSHOTS: Final = (1000, 2000, 3000, 10_000, 30_000, 50_000)
+"""Retry steps at which a v1 run keeps a copy of its model (the learning curve's points)."""
+
+
+def algorithms() -> dict[str, Any]:
+    """The SB3 classes by name.
+
+    Raises:
+        ImportError: stable-baselines3 is not installed (the ``rl`` extra).
+    """
+    try:
+        from stable_baselines3 import PPO, SAC
+    except ImportError as err:
+        raise ImportError("RL policies need the rl extra: pip install 'pouring-spill[rl]'") from err
+    return {"ppo": PPO, "sac": SAC}
+
+
+def run_dir(out_dir: Path, algo: str, seed: int, config: str = "default") -> Path:
+    """Where one training run lives: ``out_dir/ppo-s0``, ``out_dir/ppo-explore-s0`` etc."""
+    return out_dir / (f"{algo}-s{seed}" if config == "default" else f"{algo}-{config}-s{seed}")
+
+
+def snapshot_path(algo_dir: Path, pours: int) -> Path:
+    """The copy of a run's model kept at ``pours``; its state beside it (``.json``)."""
+    return algo_dir / f"model-{pours}p.zip"
+
+
+def snapshot_pours(path: Path) -> int | None:
+    """The pours of a snapshot file named by ``snapshot_path`` (None for any other file)."""
+    stem = path.name.removeprefix("model-").removesuffix("p.zip")
+    return int(stem) if path.name == f"model-{stem}p.zip" and stem.isdigit() else None
+
+
+def model_path(algo_dir: Path, state: dict[str, Any]) -> Path:
+    """The checkpoint ``state`` names (runs saved before per-chunk files: ``model.zip``)."""
+    return algo_dir / state.get("model_file", "model.zip")
+
+
+def policy_name(algo: str, seed: int, config: str = "default") -> str:
+    """A run's name as a policy: ``rl-ppo-s0``, ``rl-ppo-explore-s0``; add ``-stochastic`` or
+    ``@pours`` to pick its actions or a snapshot (``causal_agent.policies``)."""
+    return f"rl-{run_dir(Path(), algo, seed, config).name}"
+
+
+def train_command(algo: str, seed: int, config: str, steps: int, out_dir: Path) -> str:
+    """The command that trains (or continues) one run to ``steps`` retry steps, from any
+    directory (a run of a set of ``CONFIGS``; the first runs' sets cannot be trained again)."""
+    return (
+        f"pouring-spill train-rl --algo {algo} --config {config} --seed {seed} "
+        f"--steps {steps} --out-dir {out_dir}"
+    )
+
+
+def load_policy(
+    algo: str,
+    seed: int = 0,
+    out_dir: Path = PUBLISHED_DIR,
+    config: str = "default",
+    deterministic: bool = True,
+    snapshot: int | None = None,
+) -> RLRetryPolicy:
+    """A trained agent as a ``RetryPolicy``, named with its seed and the pours its training
+    used (``rl-ppo-s0-3012p``; ``rl-ppo-explore-s0-...`` for another hyperparameter set, and a
+    ``-stochastic`` suffix when its actions are sampled). ``snapshot``: the copy kept at that
+    many pours instead of the latest checkpoint.
+
+    Raises:
+        ValueError: an unknown algorithm.
+        FileNotFoundError: no such run or snapshot (the message names the training command).
+    """
+    if algo not in ALGO_NAMES:
+        raise ValueError(f"algo must be one of {list(ALGO_NAMES)}, got {algo!r}")
+    algo_dir = run_dir(out_dir, algo, seed, config)
+    if not (algo_dir / "state.json").exists() and not (
+        snapshot and snapshot_path(algo_dir, snapshot).exists()
+    ):
+        published = sorted(p.name for p in PUBLISHED_DIR.glob("*-s*") if p.is_dir())
+        how = (
+            "train it: " + train_command(algo, seed, config, snapshot or 10_000, out_dir)
+            if config in CONFIGS.get(algo, {})
+            else "pass --rl-dir (rl_dir=) to a folder holding it"
+        )
+        raise FileNotFoundError(
+            f"no trained {algo} run {algo_dir.name!r} in {out_dir}; {how}. The published runs "
+            f"(shipped, loadable by name): {published}"
+        )
+    if snapshot is None:
+        state = json.loads((algo_dir / "state.json").read_text())
+        path = model_path(algo_dir, state)
+        if not path.exists():
+            kept = sorted(p.name for p in algo_dir.glob("model-*p.zip"))
+            raise FileNotFoundError(
+                f"{algo_dir} keeps no latest checkpoint ({path.name}); name a snapshot with @pours, "
+                f"one of {kept}"
+            )
+    else:
+        path = snapshot_path(algo_dir, snapshot)
+        if not path.exists():
+            steps = sorted(s for s in (snapshot_pours(q) for q in algo_dir.glob("model-*p.zip")) if s)
+            raise FileNotFoundError(f"no snapshot at {snapshot} pours in {algo_dir}; it keeps {steps}")
+        state = json.loads(path.with_suffix(".json").read_text())
+    model = algorithms()[algo].load(path, device="cpu")
+    max_retries = int(state.get("args", {}).get("max_retries", 5))
+    return RLRetryPolicy(
+        model,
+        action_scaled=True,
+        max_retries=max_retries,
+        name=f"{policy_name(algo, seed, config)}-{state['pours']}p{'' if deterministic else '-stochastic'}",
+        training_pours=int(state["pours"]),
+        training_wall_s=float(state["wall_s"]),
+        deterministic=deterministic,
+    )
+
+
+def zip_algorithm(path: Path) -> str:
+    """The algorithm (``"ppo"``, ``"sac"``) an SB3 ``.zip`` was saved by, read from its policy
+    class.
+
+    Raises:
+        ValueError: not an SB3 file, or one of another algorithm.
+    """
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            data = json.loads(z.read("data"))
+    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path} is not a stable-baselines3 .zip ({err})") from err
+    module = str(data.get("policy_class", {}).get("__module__", ""))
+    found = [a for a in ALGO_NAMES if f".{a}." in f".{module}."]
+    if not found:
+        raise ValueError(
+            f"{path} was saved by {module or 'an unknown class'}; the algorithm must be one of "
+            f"{list(ALGO_NAMES)}: name it (path.zip:sac)"
+        )
+    return found[0]
+
+
+def load_zip(path: Path, algo: str | None = None, deterministic: bool = True) -> RLRetryPolicy:
+    """A user's SB3 model trained on ``PouringSpill-v1`` (actions in [-1, 1] for rc, fu, rd; the
+    env's observation) as a ``RetryPolicy`` named ``rl-zip-<file stem>``.
+
+    Args:
+        algo: ``"ppo"`` or ``"sac"`` (default: read from the file).
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: not an SB3 file, an unknown algorithm, or spaces that are not v1's.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no SB3 model file {path}")
+    algo = algo or zip_algorithm(path)
+    if algo not in ALGO_NAMES:
+        raise ValueError(f"algo must be one of {list(ALGO_NAMES)}, got {algo!r}")
+    model = algorithms()[algo].load(path, device="cpu")
+    action_shape = tuple(getattr(model.action_space, "shape", ()) or ())
+    if action_shape != (3,):
+        raise ValueError(
+            f"{path}: its actions have shape {action_shape}; a PouringSpill-v1 agent sets rc, fu, rd: (3,)"
+        )
+    suffix = "" if deterministic else "-stochastic"
+    return RLRetryPolicy(
+        model, action_scaled=True, name=f"rl-zip-{path.stem}{suffix}", deterministic=deterministic
+    )
+
+
+class OnlineRL(RLRetryPolicy):
+    """A trained off-policy SB3 agent (SAC) that goes on learning from the pours of its own
+    sequence through the ``observe`` hook (``pouring_env.adaptation``): every retry becomes a
+    transition (observation, action, the task's reward, next observation, end of episode, as
+    ``PouringSpill-v1`` would give it) in a replay buffer that starts empty, followed by
+    ``gradient_steps`` SB3 updates once it holds ``learning_starts`` transitions.
+
+    Raises:
+        TypeError: the model has no replay buffer (PPO: on-policy, it cannot learn from a few
+            dozen transitions without a rollout of ``n_steps``).
+    """
+
+    def __init__(
+        self,
+        policy: RLRetryPolicy,
+        gradient_steps: int = 1,
+        learning_starts: int = 8,
+        seed: int = 0,
+        name: str | None = None,
+    ) -> None:
+        model = policy.predictor
+        if not hasattr(model, "replay_buffer") or not hasattr(model, "train"):
+            raise TypeError("online fine-tuning needs an off-policy SB3 model with a replay buffer (SAC)")
+        super().__init__(
+            model,
+            policy.correct,
+            policy.action_scaled,
+            policy.max_retries,
+            name or f"{policy.name}-online",
+            policy.info.training_pours,
+            policy.info.training_wall_s,
+            deterministic=policy.deterministic,
+        )
+        from stable_baselines3.common.logger import configure
+
+        model.set_logger(configure(None, []))  # type: ignore[attr-defined]  # train() logs
+        model.set_random_seed(seed)  # type: ignore[attr-defined]
+        self.gradient_steps, self.learning_starts = gradient_steps, learning_starts
+        self.episode: RetryEpisode | None = None
+        self._pending: tuple[np.ndarray, np.ndarray] | None = None
+        self.updates = 0
+
+    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
+        prop = super().propose(trial, rng)
+        assert prop.params is not None
+        action = [float(to_unit(n, prop.params[n])) for n in self.correct]
+        self._pending = (trial.to_observation(self.max_retries), np.asarray(action, dtype=np.float32))
+        return prop
+
+    def observe(self, pour: Any) -> None:
+        """A first pour starts the episode's bookkeeping; a retry is a transition, then updates."""
+        if pour.selected:
+            self.episode = RetryEpisode(
+                pour.params,
+                rv=pour.rv,
+                spilled=True,
+                spilled_fraction=pour.spilled_fraction,
+                max_retries=self.max_retries,
+            )
+            self._pending = None
+            return
+        if self.episode is None or self._pending is None:
+            return
+        t = self.episode.record(
+            pour.params, spilled=pour.spilled, spilled_fraction=pour.spilled_fraction, rv=pour.rv
+        )
+        obs, action = self._pending
+        self._pending = None
+        buffer = self.predictor.replay_buffer  # type: ignore[attr-defined]
+        done = np.array([t.terminated or t.truncated])  # the end is part of the task (v1)
+        buffer.add(
+            obs[None], self.episode.observation()[None], action[None], np.array([t.reward]), done, [{}]
+        )
+        if buffer.size() >= self.learning_starts:
+            self.predictor.train(gradient_steps=self.gradient_steps, batch_size=self.predictor.batch_size)  # type: ignore[attr-defined]
+            self.updates += self.gradient_steps
