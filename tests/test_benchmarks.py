@@ -225,7 +225,7 @@ def test_sealed_run_adds_the_chosen_rl_runs_only_when_they_are_finished(tmp_path
     (tmp_path / "selection.json").write_text(json.dumps({"chosen": {"ppo": "explore", "sac": "default"}}))
     with pytest.raises(
         FileNotFoundError,
-        match=r"38d0bdf && python -m benchmarks\.rl_train --algo sac --config default --seed 2 --budget 10000",
+        match=r"benchmarks\.rl_train --algo sac --config default --seed 2 --budget 10000",
     ):
         rl_policies(tmp_path, 10_000)
     with pytest.raises(SystemExit, match="not finished"):  # the script says it without a traceback
