@@ -146,7 +146,6 @@ def measure_nfull(seeds: int = 6) -> None:
     print(f"counts {counts}; mean {np.mean(counts):.1f}; shipped N_FULL = {N_FULL}")
 
 
-AgentChoice = Literal["greedy-v2", "causal-v2", "joint", "auto", "per-variable"]
 EXPLAIN_TAG = 41
 """Seed tag of the replications ``explain`` runs (``pouring_env.seeding``)."""
 
@@ -245,7 +244,7 @@ def explain(
     rd: float,
     rv: float | None = None,
     seed: int = 0,
-    agent: AgentChoice = "greedy-v2",
+    agent: str = "greedy-v2",
     threshold: float = 0.1,
     variables: tuple[Variable, ...] = ("rd", "fu", "rc"),
     weights: Path | None = None,
@@ -269,12 +268,12 @@ def explain(
         rd: Target/source rim diameter, in [0.5, 1.5].
         rv: Observed RV; if unset the pour is simulated (seeds seed, seed+1, ... until one spills).
         seed: Seed of the simulated pour and of the replications.
-        agent: Who proposes the retry: "greedy-v2" (the default: the agent v2, the expected
-            return of the rest of the episode under the shipped ensemble, over every
-            parameter's whole range; the sealed benchmark's winner), "causal-v2" (the same within
-            the actual causes' raising regions), "joint" (JointCausal at 0.05 then 0.1), "auto"
-            (AutoCausal, same thresholds) or "per-variable" (the paper's rule: the first of
-            ``variables`` with an alternative under ``threshold``).
+        agent: Who proposes the retry: any policy name of the registry (``causal_agent.policies``):
+            greedy-v2 (the default: the retry with the highest expected return of the rest of
+            the episode under the shipped ensemble; the sealed benchmark's best row), causal-v2
+            (the same within the actual causes' raising regions), causal-joint@0.05,0.1,
+            causal-auto@0.05,0.1, causal-rd+fu+rc (the paper's per-variable rule: the first
+            variable with an alternative under 0.1), bfs-rc+fu+rd, ...
         threshold: Spill probability a per-variable alternative must stay below.
         variables: Variables of the per-variable analysis, in order of preference.
         weights: A single model file for the analysis and the v1 agents (default: the shipped
@@ -287,12 +286,17 @@ def explain(
         workers: Processes for the replications (default: all cores).
         animation: Write <figures>/pour_retry.gif (and its last frame, .png).
     """
-    from causal_agent.agents.causal import AutoCausal, CausalRetryAgent, JointCausal
+    from causal_agent.agents.causal import CausalRetryAgent
     from causal_agent.plots import actual_causation_figure, causal_probability_figure
+    from causal_agent.policies import make_policy
     from pouring_env.task import FailedTrial
 
     if replications < 0:
         _fail(f"replications must be >= 0, got {replications}")
+    try:
+        policy = make_policy(agent)
+    except (ValueError, FileNotFoundError) as err:
+        _fail(f"agent: {err}")
     params = _params(rc, fu, rd, seed)
     spilled: bool | None = None
     if rv is None:
@@ -308,7 +312,7 @@ def explain(
             )
             if spilled:
                 break
-    from causal_agent.agents.expected_return import ExpectedReturnAgent, load_shipped_ensemble
+    from causal_agent.agents.expected_return import load_shipped_ensemble
 
     ensemble = load_shipped_ensemble()
     try:
@@ -343,14 +347,6 @@ def explain(
         if a.extrapolated:
             print("    warning: the trial lies outside the training data's range (extrapolation)")
     rng = np.random.default_rng(seed)
-    if agent in ("greedy-v2", "causal-v2"):
-        policy: Any = ExpectedReturnAgent(ensemble, actual_causation=agent == "causal-v2")
-    elif agent == "joint":
-        policy = JointCausal(per_variable, thresholds=(0.05, 0.1))
-    elif agent == "auto":
-        policy = AutoCausal(per_variable, thresholds=(0.05, 0.1))
-    else:
-        policy = per_variable
     proposal = policy.propose(trial, rng)
     predicted = float(per_variable.predict_spill({k: np.array([v]) for k, v in params.as_dict().items()})[0])
     print(f"\nproposal ({agent} agent):", end=" ")
@@ -516,13 +512,21 @@ SuiteName = Literal["val-design", "val-confirm", "sealed-v2"]
 
 def load_user_policy(spec: str, rl_dir: Path | None = None) -> Any:
     """A policy from ``module:attribute`` or ``path/to/file.py:attribute`` (an instance, or a
-    class or factory called with no arguments), else from a registered name
+    class or factory called with no arguments), an SB3 model file (``model.zip``, or
+    ``model.zip:sac`` to name its algorithm), else from a registered name
     (``causal_agent.policies``, the agent extra). The current directory is importable, as with
     ``python -m``. ``rl_dir``: where RL runs named ``rl-...`` are (default: the published ones)."""
     import importlib
     import importlib.util
 
     module_name, sep, attr = spec.partition(":")
+    if module_name.endswith(".zip"):
+        from causal_agent.rl import load_zip
+
+        try:
+            return load_zip(Path(module_name), algo=attr or None)
+        except (ValueError, FileNotFoundError, ImportError) as err:
+            _fail(str(err))
     if not sep:
         try:
             from causal_agent.policies import Context, make_policy
@@ -563,35 +567,56 @@ def load_user_policy(spec: str, rl_dir: Path | None = None) -> Any:
 def evaluate(
     policies: tyro.conf.Positional[tuple[str, ...]],
     suite: SuiteName = "val-design",
+    world: str | None = None,
     n_trials: int | None = None,
     out: Path = Path("runs"),
     workers: int | None = None,
     against: str | None = None,
+    rows: tuple[str, ...] = (),
+    fresh: bool = False,
     rl_dir: Path | None = None,
 ) -> None:
     """Evaluate retry policies on a suite, in the simulator, beside the suite's published rows.
 
-    Prints each policy's row inside the published table (mean return, first-retry success,
-    success within 5, D) with its paired difference to every published row (common random
-    numbers: the same marble arrangements). Resumable: the attempts are appended to
-    ``<out>/<suite>/records.jsonl`` as pours finish, and the same command continues a killed run.
+    Prints each policy's row among the best published row of each family (mean return,
+    first-retry success, success within 5 retries, D) with its paired difference to each: the
+    same marble arrangements as the published runs, so nothing of theirs is simulated again.
+    Resumable: the attempts go to OUT/SUITE/records.jsonl as pours finish and the same command
+    continues a killed run; a policy changed under the same name is refused (see --fresh).
 
     Args:
-        policies: ``module:attribute`` (a RetryPolicy instance, class or factory; the current
-            directory is importable), ``file.py:attribute``, or a registered name (``greedy-v2``,
-            ``random-rc+fu+rd``: the agent extra).
+        policies: module:attribute (a RetryPolicy instance, class or factory; the current
+            directory is importable), file.py:attribute, an SB3 model file trained on
+            PouringSpill-v1 (model.zip, or model.zip:sac), or a registered name (greedy-v2,
+            random-rc+fu+rd, rl-sac-pendulum-s0@2000: the agent extra).
         suite: val-design (val spills 1-200), val-confirm (the rest of val), sealed-v2 (test
             spills after the first 200: the published benchmark); 5 retries each.
-        n_trials: Only the suite's first n scenarios (a quick check; published rows recomputed
-            on those).
-        out: Output directory (records, results.json, results.md under ``<out>/<suite>/``).
-        workers: Simulation processes (default: all cores).
+        world: Run the suite in a shifted world (lip-back, sticky, big-marbles, fast-tilt): that
+            world's shipped pours, simulated there; there are no published rows to compare with.
+        n_trials: Only the suite's first N scenarios (a quick check; the published rows are
+            recomputed on those; under 30 there is no wins/loses verdict).
+        out: Output folder (records, results.json and results.md under OUT/SUITE).
+        workers: Simulation processes, at least 1 (default: all cores).
         against: The policy whose differences the table shows (default: the first).
-        rl_dir: Where RL runs named ``rl-...`` live (default: the published runs).
+        rows: Published rows to show: names, or "all" (default: the best of each family).
+        fresh: Drop the evaluated policies' earlier records in OUT/SUITE first (after a change
+            to a policy that keeps its name).
+        rl_dir: Where RL runs named rl-... live (default: the published runs shipped with the
+            package).
     """
     from pouring_env.evaluation import evaluate as run
+    from pouring_env.fingerprint import PolicyChanged, forget_policies
     from pouring_env.records import RecordsCorrupt
+    from pouring_env.suites import get_suite
 
+    if workers is not None and workers < 1:
+        _fail(f"workers must be >= 1 (or unset: all cores), got {workers}")
+    if n_trials is not None and n_trials < 1:
+        _fail(f"n_trials must be >= 1 (or unset: the whole suite), got {n_trials}")
+    try:
+        chosen = get_suite(suite, world)
+    except ValueError as err:
+        _fail(str(err))
     loaded = {}
     for spec in policies:
         policy = load_user_policy(spec, rl_dir)
@@ -601,17 +626,57 @@ def evaluate(
         loaded[name] = policy
     if against is not None and against not in loaded:
         _fail(f"--against must be one of the evaluated policies {list(loaded)}, got {against!r}")
-    folder = out / suite
+    folder = out / chosen.name
     folder.mkdir(parents=True, exist_ok=True)
+    records = folder / "records.jsonl"
+    if fresh:
+        dropped = forget_policies(records, loaded)
+        print(f"--fresh: dropped {dropped} earlier records of {', '.join(loaded)} from {records}")
     try:
-        result = run(loaded, suite, n_trials=n_trials, records=folder / "records.jsonl", workers=workers)
+        result = run(loaded, chosen, n_trials=n_trials, records=records, workers=workers)
+        shown: tuple[str, ...] | str | None = "all" if rows == ("all",) else (rows or None)
+        table = result.markdown(against, rows=shown)
+    except PolicyChanged as err:
+        _fail(str(err))
     except (ValueError, RecordsCorrupt) as err:
         _fail(str(err))
     (folder / "results.json").write_text(json.dumps(result.to_json(), indent=2, default=float) + "\n")
-    table = result.markdown(against)
     (folder / "results.md").write_text(table)
     print(table)
     print(f"records, results.json and results.md in {folder}")
+
+
+def train_rl(
+    algo: Literal["ppo", "sac"] = "sac",
+    config: str = "pendulum",
+    seed: int = 0,
+    steps: int = 2000,
+    out_dir: Path = Path("runs/rl"),
+) -> None:
+    """Train stable-baselines3 PPO or SAC on PouringSpill-v1 (the rl extra).
+
+    Resets draw recorded spills and cost no pour, so a step is one pour. Resumable: the same
+    command continues a killed run from its last chunk of 500 steps, and a larger --steps
+    continues a finished one. Evaluate the result by name, e.g.
+    pouring-spill evaluate rl-sac-pendulum-s0@2000 --rl-dir runs/rl.
+
+    Args:
+        algo: ppo or sac.
+        config: A named hyperparameter set (causal_agent.rl.CONFIGS): for sac prev, sb3,
+            pendulum, undiscounted, explore, utd4; for ppo prev, pendulum, sb3, undiscounted,
+            fast, careful.
+        seed: The run's seed.
+        steps: Retry steps (pours) to train to.
+        out_dir: Runs live in OUT_DIR/ALGO-CONFIG-sSEED.
+    """
+    from causal_agent.rl.training import Run, train
+
+    try:
+        run = Run(algo, config, seed, steps, out_dir=out_dir)
+    except ValueError as err:
+        _fail(str(err))
+    state = train(run)
+    print(f"{run.dir}: {state['steps']} retry steps, {state['pours']} pours, {state['wall_s']:.0f} s")
 
 
 COMMANDS: dict[str, Callable[..., Any]] = {
@@ -623,6 +688,7 @@ COMMANDS: dict[str, Callable[..., Any]] = {
     "measure-nfull": measure_nfull,
     "explain": explain,
     "fit": fit,
+    "train-rl": train_rl,
 }
 
 

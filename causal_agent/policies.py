@@ -125,11 +125,44 @@ class Context:
     designs: Mapping[str, Mapping[str, float | str]] | None = None
 
 
+EXAMPLES: Final = (
+    "greedy-v2",
+    "causal-v2",
+    "greedy-v2-static",
+    "causal-v2-static",
+    "adaptive-v2",
+    "adaptive-v2-dense",
+    "causal-rd",
+    "causal-auto",
+    "causal-joint",
+    "greedy-joint",
+    "greedy-rc+fu+rd",
+    "bfs-rc+fu+rd",
+    "random-rc+fu+rd",
+    "corner-rc+fu+rd",
+    "repeat",
+    "give-up",
+    "rl-sac-pendulum-s0@2000",
+)
+"""Names of every kind, for error messages (the grammar: the module docstring)."""
+
+
+def unknown_name(name: str, why: str) -> ValueError:
+    """The error for a name outside the grammar: why, the closest known names, the kinds."""
+    import difflib
+
+    close = difflib.get_close_matches(name.partition("@")[0].partition("~")[0], EXAMPLES, n=3, cutoff=0.6)
+    hint = f"; did you mean {' or '.join(close)}?" if close else "."
+    return ValueError(f"unknown policy {name!r}: {why}{hint} Names look like: {', '.join(EXAMPLES)}")
+
+
 def _variables(text: str, name: str) -> tuple[ParamName, ...]:
     parts = tuple(text.split("+")) if text else ("rd",)
     bad = [v for v in parts if v not in PARAM_NAMES]
     if bad:
-        raise ValueError(f"unknown variables {bad} in policy {name!r}; valid {list(PARAM_NAMES)}")
+        raise unknown_name(
+            name, f"{'+'.join(bad)!r} is not a variable list (variables {list(PARAM_NAMES)}, joined by '+')"
+        )
     return parts  # type: ignore[return-value]
 
 
@@ -184,7 +217,7 @@ def parse_policy_name(name: str) -> PolicySpec:
     kind, _, variables = spec.partition("-")
     if kind in ("causal", "greedy", "bfs", "random", "corner"):
         return PolicySpec(name, kind, _variables(variables, name), thresholds, rows)  # type: ignore[arg-type]
-    raise ValueError(f"unknown policy {name!r}; kinds: {sorted(FACTORIES)}")
+    raise unknown_name(name, "it starts with no known kind")
 
 
 # ---------------------------------------------------------------------- models, loaded on first use

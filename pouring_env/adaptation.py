@@ -79,8 +79,8 @@ class PourObservation:
 
     @classmethod
     def from_info(cls, info: Mapping[str, Any], episode: int = 0) -> PourObservation:
-        """The pour a ``PouringSpill-v1`` ``reset`` (``info["retries_left"]`` at its maximum, no
-        ``retry_params``) or ``step`` (``retry_params``) reported."""
+        """The pour a ``PouringSpill-v1`` ``reset`` (no ``retry_params``) or ``step``
+        (``retry_params``) reported; its attempt from ``info["attempt"]``."""
         first = "retry_params" not in info
         p = info["original_params"] if first else info["retry_params"]
         return cls(
@@ -90,6 +90,7 @@ class PourObservation:
             float(info["spilled_fraction"]),
             selected=first,
             episode=episode,
+            attempt=int(info.get("attempt", 0)),
         )
 
 

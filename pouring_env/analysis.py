@@ -57,6 +57,11 @@ FAMILIES: Final = {
 the protocol's four, then ``causal-v2`` for a decision about another agent)."""
 
 
+MIN_VERDICT_TRIALS: Final = 30
+"""Fewer spill scenarios than this: the tables print intervals but no wins/loses verdict (a
+handful of scenarios can put an interval on either side of 0 by luck of the draw)."""
+
+
 def wilson_interval(successes: float, n: int, z: float = 1.96) -> tuple[float, float]:
     """95% Wilson score interval of a proportion (well behaved near 0 and 1, never of zero width
     for n > 0); ``successes`` may be fractional (a rate averaged over seeds, times ``n``)."""
@@ -360,6 +365,14 @@ def decide(
     }
 
 
+def family_of(name: str, families: Mapping[str, tuple[str, ...]] = FAMILIES) -> str:
+    """The family of a policy name (``FAMILIES``' prefixes, the first match; else "other")."""
+    for fam, prefixes in families.items():
+        if any(name.startswith(p) for p in prefixes):
+            return fam
+    return "other"
+
+
 def ranked(stats: dict[str, Any]) -> list[str]:
     """The policies of ``stats`` (keys starting with "_" are metadata), best mean return first."""
     return sorted((n for n in stats if not n.startswith("_")), key=lambda n: -stats[n]["mean_return"])
@@ -374,12 +387,16 @@ def row_markdown(
     max_retries: int,
     paired: dict[str, Any] | None,
     extra: Mapping[str, Column] | None = None,
+    verdicts: bool = True,
 ) -> str:
-    """One policy's line of the results table (``table_markdown``)."""
+    """One policy's line of the results table (``table_markdown``); ``verdicts=False``: the
+    paired interval without its wins/ties/loses word (too small a sample)."""
     fr, wk = s["first_retry_success"], s[f"success_within_{max_retries}"]
-    diff = (
-        "-" if paired is None else f"{estimate_text(paired['mean'], paired['ci'])}, {verdict(paired['ci'])}"
-    )
+    if paired is None:
+        diff = "-"
+    else:
+        word = verdict(paired["ci"]) if verdicts else "no verdict"
+        diff = f"{estimate_text(paired['mean'], paired['ci'])}, {word}"
     return (
         f"| {name} | {estimate_text(s['mean_return'], s['return_ci'])} | "
         f"{diff} | {fr['successes']}/{fr['n']} ({100 * fr['ci'][0]:.1f}-{100 * fr['ci'][1]:.1f}%) "
@@ -394,14 +411,15 @@ def table_markdown(
     against: str,
     paired: Mapping[str, dict[str, Any]],
     extra: Mapping[str, Column] | None = None,
+    verdicts: bool = True,
 ) -> str:
     """The results table, best mean return first; ``paired``: ``against`` minus each row;
-    ``extra``: more columns, header -> cell of a row."""
+    ``extra``: more columns, header -> cell of a row; ``verdicts=False``: no wins/loses words."""
     extra = extra or {}
     lines = [
         f"| policy | mean return (95% CI) | {against} minus it (95% CI) | first-retry success (Wilson) "
         f"| within {max_retries} | D of first retry | pours |" + "".join(f" {h} |" for h in extra),
         "|---|---|---|---|---|---|---|" + "---|" * len(extra),
     ]
-    lines += [row_markdown(n, stats[n], max_retries, paired.get(n), extra) for n in ranked(stats)]
+    lines += [row_markdown(n, stats[n], max_retries, paired.get(n), extra, verdicts) for n in ranked(stats)]
     return "\n".join(lines) + "\n"

@@ -42,10 +42,12 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from pouring_env.analysis import (
+    MIN_VERDICT_TRIALS,
     RESAMPLES,
     EpisodeOutcome,
     analyse,
     bootstrap_mean_ci,
+    family_of,
     outcomes_frame,
     paired_against,
     per_trial_returns,
@@ -54,6 +56,7 @@ from pouring_env.analysis import (
     wilson_interval,
 )
 from pouring_env.dataset import Backend, TrialTask, map_trials
+from pouring_env.fingerprint import check_policies
 from pouring_env.params import PourParams
 from pouring_env.records import SEED_SCHEME, AttemptRecord, RecordStore, read_attempts
 from pouring_env.seeding import RETRY_TAG, derive_seed, stream
@@ -247,17 +250,21 @@ def run_episodes(
         max_retries: Retries per episode.
         seeds: Episodes per scenario of a stochastic policy (a mapping: per policy name, 1 for
             the names it lacks); deterministic ones run once.
-        records: JSON-lines file to append to and resume from (None: keep nothing).
+        records: JSON-lines file to append to and resume from (None: keep nothing); the
+            policies' fingerprints go beside it (``pouring_env.fingerprint``).
         workers, backend: As for dataset generation (``pouring_env.dataset.map_trials``).
         config: Simulator settings (default: the shipped ones).
-        progress: Show a progress bar per retry.
+        progress: Show one progress bar (episodes finished; the retry and the pours so far).
     """
     scenarios = list(scenarios)
     config = config or SimConfig()
     episodes = new_episodes(policies, scenarios, max_retries, seeds)
     store = RecordStore(records) if records is not None else None
     if store is not None:
-        resume(episodes, read_attempts(store))
+        stored = list(read_attempts(store))
+        # records are reused by name: refuse those of another policy under the same name
+        check_policies(store.path, policies, {r.policy for r in stored})
+        resume(episodes, stored)
     todo = sum(not ep.done for ep in episodes.values())
     if store is None or todo == 0:
         return run_attempts(policies, episodes, max_retries, None, workers, backend, config, progress)
@@ -278,16 +285,31 @@ def run_attempts(
 ) -> list[Episode]:
     """Every episode's retries, attempt by attempt (the pours of one attempt in parallel);
     ``observer`` is called after every attempt is accounted (``pouring_env.adaptation``)."""
+    done = sum(ep.done for ep in episodes.values())
+    bar = tqdm(total=len(episodes), initial=done, desc="episodes", unit="episode", disable=not progress)
+    poured = 0
+
+    def finished(ep: Episode) -> None:
+        if ep.done:
+            bar.update(1)
+
     for attempt in range(1, max_retries + 1):
         active = [ep for ep in episodes.values() if not ep.done and len(ep.attempts) == attempt - 1]
         if not active:
             continue
+        bar.set_postfix(retry=attempt, pours=poured)
         tasks: list[TrialTask] = []
         pending: dict[int, tuple[Episode, Proposal]] = {}
-        for ep in tqdm(active, desc=f"retry {attempt}: proposals", unit="episode", disable=not progress):
+        for ep in active:
             prop: Proposal = policies[ep.policy].propose(
                 ep.rules.failed_trial(), stream(ep.seed, ep.trial, attempt)
             )
+            if not isinstance(prop, Proposal):
+                raise TypeError(
+                    f"policy {ep.policy!r}: propose(trial, rng) must return a Proposal "
+                    "(Proposal.change(trial, rd=...) or Proposal.none(reason), from pouring_env.task), "
+                    f"got {type(prop).__name__} {prop!r:.80}"
+                )
             if prop.params is None:
                 rec = ep.apply(
                     AttemptRecord(
@@ -303,12 +325,12 @@ def run_attempts(
                     sink.append(rec.to_json())
                 if observer is not None:
                     observer(ep, rec)
+                finished(ep)
                 continue
             key = len(tasks)
             params = ep.rules.retry_params(prop.params)
             tasks.append(TrialTask(key, params, retry_seed(ep.trial, ep.seed, attempt), config))
             pending[key] = (ep, prop)
-        bar = tqdm(total=len(tasks), desc=f"retry {attempt}: pours", unit="pour", disable=not progress)
         for out in map_trials(tasks, workers, backend):
             ep, prop = pending[out["trial"]]
             assert prop.params is not None
@@ -339,8 +361,10 @@ def run_attempts(
                 sink.append(rec.to_json())
             if observer is not None:
                 observer(ep, rec)
-            bar.update(1)
-        bar.close()
+            poured += 1
+            bar.set_postfix(retry=attempt, pours=poured, refresh=False)
+            finished(ep)
+    bar.close()
     return list(episodes.values())
 
 
@@ -409,35 +433,76 @@ class Evaluation:
             "max_retries": self.suite.max_retries,
             "trials": len(self.trials),
             "full_suite": self.published is not None and self.published.get("_full_suite", False),
+            "verdicts": self.verdicts,
             "policies": self.stats,
             "published": self.published,
             "versus_published": self.versus_published,
         }
 
-    def markdown(self, against: str | None = None) -> str:
+    @property
+    def verdicts(self) -> bool:
+        """Whether the sample is large enough for wins/loses (``MIN_VERDICT_TRIALS`` scenarios)."""
+        return len(self.trials) >= MIN_VERDICT_TRIALS
+
+    def markdown(self, against: str | None = None, rows: Sequence[str] | str | None = None) -> str:
         """The evaluated rows inside the published table, best mean return first; the difference
         column is ``against`` (default: the first evaluated policy) minus each row.
 
+        Args:
+            against: The evaluated policy the differences are of.
+            rows: The published rows shown: None for the best of each family (``FAMILIES``),
+                ``"all"`` for every one, or a list of names.
+
         Raises:
-            ValueError: ``against`` is not an evaluated policy.
+            ValueError: ``against`` is not an evaluated policy, or ``rows`` names an unknown row.
         """
         k = self.suite.max_retries
         mine = against or self.names[0]
         if mine not in self.names:
             raise ValueError(f"against must be one of the evaluated policies {self.names}, got {mine!r}")
-        rows: dict[str, Any] = {n: self.stats[n] for n in self.names}
+        table: dict[str, Any] = {n: self.stats[n] for n in self.names}
         diffs: dict[str, Any] = {n: d for n, d in self.stats[mine]["paired"].items()}
-        for n, s in (self.published or {}).items():
-            if n.startswith("_") or n in rows:
-                continue
-            rows[f"{n} (published)"] = s
+        published = {
+            n: s for n, s in (self.published or {}).items() if not n.startswith("_") and n not in table
+        }
+        shown = self._published_shown(published, rows)
+        for n in shown:
+            table[f"{n} (published)"] = published[n]
             if n in self.versus_published.get(mine, {}):
                 diffs[f"{n} (published)"] = self.versus_published[mine][n]
         head = (
             f"{self.suite.name}: {len(self.trials)} spill scenarios, up to {k} retries "
             f"(the suite: {self.suite.description})\n\n"
         )
-        return head + table_markdown(rows, k, mine, diffs)
+        if published and len(shown) < len(published):
+            head += (
+                f"Published rows: the best of each family ({len(shown)} of {len(published)}; "
+                "all of them: --rows all).\n\n"
+            )
+        if not self.verdicts:
+            head += (
+                f"Only {len(self.trials)} scenarios (under {MIN_VERDICT_TRIALS}): the intervals are "
+                "printed, but no wins/loses verdict; the sample is too small for one.\n\n"
+            )
+        return head + table_markdown(table, k, mine, diffs, verdicts=self.verdicts)
+
+    @staticmethod
+    def _published_shown(published: Mapping[str, Any], rows: Sequence[str] | str | None) -> list[str]:
+        if rows == "all":
+            return list(published)
+        if rows is not None and not isinstance(rows, str):
+            unknown = [n for n in rows if n not in published]
+            if unknown:
+                raise ValueError(
+                    f"rows must be published rows of the suite {sorted(published)}, got {unknown}"
+                )
+            return list(rows)
+        if isinstance(rows, str):
+            raise ValueError(f"rows must be None, 'all' or a list of published rows, got {rows!r}")
+        best: dict[str, str] = {}
+        for n in sorted(published, key=lambda n: -published[n]["mean_return"]):
+            best.setdefault(family_of(n), n)
+        return list(best.values())
 
 
 def published_rows(
@@ -473,6 +538,7 @@ def evaluate(
     progress: bool = True,
     compare: bool = True,
     resamples: int = RESAMPLES,
+    world: str | None = None,
 ) -> Evaluation:
     """Run policies on a suite and analyse them as the benchmark does, beside its published rows.
 
@@ -486,13 +552,16 @@ def evaluate(
         progress: Progress bars.
         compare: Pair each policy with the suite's published rows (common random numbers).
         resamples: Bootstrap resamples.
+        world: Run the suite in a shifted world (``Suite.in_world``: that world's spills,
+            simulated there; no published rows).
 
     Raises:
         ValueError: an unknown suite, or ``n_trials`` out of range.
+        PolicyChanged: ``records`` holds another policy's records under one of these names.
     """
     if not policies:
         raise ValueError("policies must name at least one policy")
-    suite = get_suite(suite)
+    suite = get_suite(suite, world)
     scenarios = suite.scenarios(n_trials)
     episodes = run_episodes(
         policies,
@@ -502,6 +571,7 @@ def evaluate(
         records=records,
         workers=workers,
         backend=backend,
+        config=suite.config(),
         progress=progress,
     )
     trials = [sc.trial for sc in scenarios]

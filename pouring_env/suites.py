@@ -19,6 +19,7 @@ runs 3 seeds per scenario.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from functools import cache
@@ -29,7 +30,9 @@ import pandas as pd
 
 from pouring_env.dataset import load_dataset
 from pouring_env.params import PourParams
-from pouring_env.paths import REFERENCE_DIR, Split
+from pouring_env.paths import REFERENCE_DIR
+from pouring_env.sim.config import SimConfig
+from pouring_env.worlds import SHIPPED, get_world
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,15 +73,44 @@ class Suite:
         max_retries: Retries per episode.
         seeds: Episodes per scenario of a stochastic policy.
         description: One line for tables.
+        world: The world its pours are simulated in (``pouring_env.worlds``).
     """
 
     name: str
-    dataset: Split
+    dataset: str
     skip: int
     n_trials: int | None
     max_retries: int = 5
     seeds: int = 3
     description: str = ""
+    world: str = SHIPPED
+
+    def config(self) -> SimConfig:
+        """The simulator settings of the suite's world."""
+        return get_world(self.world).config()
+
+    def in_world(self, world: str) -> Suite:
+        """The same suite in a shifted world: the same rules on the spills of that world's
+        shipped pours (``worlds/<world>/val``), simulated there; no published rows.
+
+        Raises:
+            ValueError: an unknown world, or a suite on a split no world ships (``test``).
+        """
+        get_world(world)
+        if world == self.world:
+            return self
+        if self.dataset not in ("val", "train"):
+            raise ValueError(
+                f"suite {self.name!r} is on data/{self.dataset}, which the worlds do not ship (they ship "
+                "train and val): use val-design or val-confirm with a world"
+            )
+        return dataclasses.replace(
+            self,
+            name=f"{self.name}@{world}",
+            dataset=f"worlds/{world}/{self.dataset}",
+            description=f"{self.description}, in world {world}",
+            world=world,
+        )
 
     def scenarios(self, n_trials: int | None = None) -> list[Scenario]:
         """The suite's scenarios, or its first ``n_trials`` (a slice, e.g. for a quick check).
@@ -96,8 +128,8 @@ class Suite:
         return every[:n_trials]
 
     def reference(self) -> Reference | None:
-        """The published records of this suite (None when none ship)."""
-        return load_reference(self.name)
+        """The published records of this suite (None when none ship, as in a shifted world)."""
+        return load_reference(self.name) if self.world == SHIPPED else None
 
 
 SUITES: Final[dict[str, Suite]] = {
@@ -116,17 +148,21 @@ SUITES: Final[dict[str, Suite]] = {
 }
 
 
-def get_suite(name: str | Suite) -> Suite:
-    """A suite by name (or the suite itself).
+def get_suite(name: str | Suite, world: str | None = None) -> Suite:
+    """A suite by name (or the suite itself), in ``world`` when one is given
+    (``Suite.in_world``; ``"val-design@lip-back"`` names the same).
 
     Raises:
-        ValueError: an unknown name.
+        ValueError: an unknown name or world.
     """
     if isinstance(name, Suite):
-        return name
-    if name not in SUITES:
+        return name if world is None else name.in_world(world)
+    base, _, at = name.partition("@")
+    if base not in SUITES:
         raise ValueError(f"suite must be one of {list(SUITES)}, got {name!r}")
-    return SUITES[name]
+    if at and world is not None and at != world:
+        raise ValueError(f"suite {name!r} is in world {at!r}, but world={world!r} was given")
+    return SUITES[base].in_world(world or at or SHIPPED)
 
 
 @dataclass(frozen=True)

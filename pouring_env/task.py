@@ -315,6 +315,11 @@ class RetryEpisode:
     def __post_init__(self) -> None:
         if self.max_retries < 1:
             raise ValueError(f"max_retries must be >= 1, got {self.max_retries}")
+        if isinstance(self.correct, str):
+            raise ValueError(
+                f"correct must be a sequence of variable names from {list(PARAM_NAMES)}, such as "
+                f"('rd',) or ('rc', 'fu', 'rd'); got the string {self.correct!r}"
+            )
         unknown = [c for c in self.correct if c not in PARAM_NAMES]
         if unknown or not self.correct or len(set(self.correct)) != len(self.correct):
             raise ValueError(

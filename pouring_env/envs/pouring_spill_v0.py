@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, Final
 
 import gymnasium as gym
@@ -141,6 +141,8 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
       variables; ``only_spill=False``; ``TimeLimit(5)`` from the registration.
     """
 
+    _RESET_OPTIONS: tuple[str, ...] = ("params", "only_spill")
+
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 25}  # noqa: RUF012 (gymnasium API)
 
     def __init__(
@@ -156,6 +158,11 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
         height: int = 360,
     ) -> None:
         self.reward = Reward(change_cost, pour_cost)  # validates the costs
+        if isinstance(correct, str):
+            raise ValueError(
+                f"correct must be a sequence of variable names from {list(PARAM_NAMES)}, such as "
+                f"('rd',) or ('rc', 'fu', 'rd'); got the string {correct!r}"
+            )
         # the episode rules validate max_retries and correct
         probe = RetryEpisode(
             PourParams(1.0, 0.7, 1.0),
@@ -263,6 +270,11 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(
+                f"options must be a dict (keys {self._RESET_OPTIONS}) or None, got {type(options).__name__} "
+                f"{options!r:.60}"
+            )
         options = dict(options or {})
         unknown = set(options) - {"params", "only_spill"}
         if unknown:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import functools
 import json
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Final
 
@@ -117,9 +117,14 @@ class PouringSpillV1Env(PouringSpillEnv):
       after the end raises before pouring; reset options type-checked; given parameters that
       rarely spill fail fast; ``info["reset_pours"]``, ``info["scenario"]``,
       ``info["retry_params"]``; the last retry terminates the episode (v0: truncates), with
-      ``info["retries_exhausted"]``; ``world=`` (physics variants, ``info["world"]``).
+      ``info["retries_exhausted"]``; ``world=`` (physics variants, ``info["world"]``). Since
+      package 0.3.1: ``info["attempt"]`` (0 at reset, k after the k-th retry), and
+      ``info["config_hash"]`` at a reset from the bank is the env's configuration, as in
+      ``step`` (it was the row's older hash, now ``info["recorded_config_hash"]``).
     - v0: see ``PouringSpillEnv``; unchanged, for the published results.
     """
+
+    _RESET_OPTIONS: tuple[str, ...] = ("params", "only_spill", "scenario")
 
     def __init__(
         self,
@@ -199,6 +204,11 @@ class PouringSpillV1Env(PouringSpillEnv):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(
+                f"options must be a dict (keys {self._RESET_OPTIONS}) or None, got {type(options).__name__} "
+                f"{options!r:.60}"
+            )
         options = dict(options or {})
         unknown = set(options) - {"params", "only_spill", "scenario"}
         if unknown:
@@ -240,6 +250,11 @@ class PouringSpillV1Env(PouringSpillEnv):
             reset_pours=0,
             world=self.world.name,
             scenario={"index": index, "trial": int(row["trial"]), "seed": int(row["seed"])},
+            # one meaning in reset and step: the configuration this env simulates (the bank's
+            # rows keep the hash they were recorded under, before the MuJoCo version entered it)
+            config_hash=self.sim_config.config_hash(),
+            recorded_config_hash=row.get("config_hash"),
+            attempt=0,
         )
         return self._observation(), info
 
@@ -273,6 +288,7 @@ class PouringSpillV1Env(PouringSpillEnv):
             info = self._info(action_clipped=False, clipped_variables=[], sim_errors=sim_errors)
         info["reset_pours"] = self.pour_count - before
         info["world"] = self.world.name
+        info["attempt"] = 0
         return obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -288,6 +304,7 @@ class PouringSpillV1Env(PouringSpillEnv):
         # make SB3 bootstrap from a state in which no action is ever taken). v0 truncates.
         info["retries_exhausted"] = bool(truncated)
         info["world"] = self.world.name
+        info["attempt"] = self.max_retries - self._episode.retries_left
         return obs, reward, terminated or truncated, False, info
 
     def render(self) -> np.ndarray | None:
