@@ -102,9 +102,9 @@ def generate(
         out: Dataset directory (created; resumed if it exists).
         seed: Dataset seed: trial i depends only on (seed, i).
         workers: Worker processes (default: all cores).
-        backend: Where the pours run: local processes, or a Ray cluster (``RAY_ADDRESS``).
+        backend: Where the pours run: local processes, or a Ray cluster (RAY_ADDRESS).
         shard_size: Trials per shard.
-        world: The physics (``pouring_env.worlds.WORLDS``: shipped, lip-back, fast-tilt, sticky,
+        world: The physics (pouring_env.worlds.WORLDS: shipped, lip-back, fast-tilt, sticky,
             big-marbles), recorded in the manifest.
     """
     from pouring_env.dataset import DatasetError
@@ -258,7 +258,7 @@ def explain(
 
     Prints the paper's per-variable analysis (actual cause or not, the alternative) on the
     shipped ensemble (its members' mean), the proposal of the chosen agent, and the original's
-    and the retry's spill rates over ``replications`` fresh pours each (95% Wilson intervals)
+    and the retry's spill rates over replications fresh pours each (95% Wilson intervals)
     next to the model's predictions; writes the figures and a side-by-side animation of the
     spilling pour and the retry.
 
@@ -268,7 +268,7 @@ def explain(
         rd: Target/source rim diameter, in [0.5, 1.5].
         rv: Observed RV; if unset the pour is simulated (seeds seed, seed+1, ... until one spills).
         seed: Seed of the simulated pour and of the replications.
-        agent: Who proposes the retry: any policy name of the registry (``causal_agent.policies``):
+        agent: Who proposes the retry: any policy name of the registry (causal_agent.policies):
             greedy-v2 (the default: the retry with the highest expected return of the rest of
             the episode under the shipped ensemble; the sealed benchmark's best row), causal-v2
             (the same within the actual causes' raising regions), causal-joint@0.05,0.1,
@@ -278,10 +278,10 @@ def explain(
         variables: Variables of the per-variable analysis, in order of preference.
         weights: A single model file for the analysis and the v1 agents (default: the shipped
             ensemble's mean).
-        single_model: Analyse with the shipped single model (``pouring_nade.pt``, the paper's one
+        single_model: Analyse with the shipped single model (pouring_nade.pt, the paper's one
             NADE model) instead of the shipped ensemble's mean.
         figures: Output directory: the figures, the animation and the replications' records
-            (``replications.jsonl``: the same command resumes from them).
+            (replications.jsonl: the same command resumes from them).
         replications: Pours of the original and of the retry each (0: none, no animation).
         workers: Processes for the replications (default: all cores).
         animation: Write <figures>/pour_retry.gif (and its last frame, .png).
@@ -404,8 +404,8 @@ def fit(
     """Discover the DAG (bootstrap PC, DG-LRT, tiers) and fit the per-node estimators.
 
     Args:
-        data: Training dataset (a directory; ``data/train`` is the shipped one, from any directory).
-        out: Model file to write (the shipped weights are in the package: ``causal_agent/weights``).
+        data: Training dataset (a directory; data/train is the shipped one, from any directory).
+        out: Model file to write (the shipped weights are in the package: causal_agent/weights).
         dag: Fit the paper's DAG, or the one bootstrap PC discovers.
         resamples: PC bootstrap resamples.
         alpha: PC significance level.
@@ -472,10 +472,10 @@ def fit_ensemble(
     """Fit the agent v2's bootstrap ensemble (paper DAG) and its spill table, in one file.
 
     Args:
-        data: Training dataset (a directory; ``data/train`` is the shipped one, from any directory).
+        data: Training dataset (a directory; data/train is the shipped one, from any directory).
         out: Ensemble file to write.
         members: Bootstrap members.
-        rows: Fit on the first ``rows`` pours by trial index (default: all).
+        rows: Fit on the first rows pours by trial index (default: all).
         seed: Resampling and training seed.
         points: Grid points per parameter of the stored spill table.
     """
@@ -679,6 +679,12 @@ def train_rl(
     print(f"{run.dir}: {state['steps']} retry steps, {state['pours']} pours, {state['wall_s']:.0f} s")
 
 
+DESCRIPTION = (
+    "PouringSpill: why did the robot spill, and what should it change on the retry? Explain a "
+    "spill, evaluate retry policies in the simulator beside the published ones, fit models, "
+    "generate datasets, train RL agents. Each command's --help says more."
+)
+
 COMMANDS: dict[str, Callable[..., Any]] = {
     "evaluate": evaluate,
     "fit-ensemble": fit_ensemble,
@@ -695,7 +701,9 @@ COMMANDS: dict[str, Callable[..., Any]] = {
 def main(args: list[str] | None = None) -> None:
     """The ``pouring-spill`` entry point."""
     try:
-        tyro.extras.subcommand_cli_from_dict(COMMANDS, prog="pouring-spill", description=__doc__, args=args)
+        tyro.extras.subcommand_cli_from_dict(
+            COMMANDS, prog="pouring-spill", description=DESCRIPTION, args=args
+        )
     except ImportError as err:  # the light install: a command that needs an extra says which
         extra = {"stable_baselines3": "rl", "imageio": "video"}.get((err.name or "").split(".")[0], "agent")
         _fail(f"this command needs the {extra} extra ({err}): pip install 'pouring-spill[{extra}]'")

@@ -1,4 +1,5 @@
-"""PouringSpill: a MuJoCo robot-pouring simulator and the ``PouringSpill-v0`` / ``-v1`` Gymnasium envs.
+"""PouringSpill: a MuJoCo robot-pouring simulator and the ``PouringSpill-v0``, ``-v1`` and ``-v2``
+Gymnasium envs.
 
 Importing this package registers both; they are also reachable without an import as
 ``gymnasium.make("pouring_env:PouringSpill-v1")``, the form that works in fresh worker processes
@@ -32,6 +33,8 @@ if "PouringSpill-v0" not in registry:
     register(id="PouringSpill-v0", entry_point="pouring_env.envs.pouring_spill_v0:PouringSpillEnv")
 if "PouringSpill-v1" not in registry:
     register(id="PouringSpill-v1", entry_point="pouring_env.envs.pouring_spill_v1:PouringSpillV1Env")
+if "PouringSpill-v2" not in registry:
+    register(id="PouringSpill-v2", entry_point="pouring_env.envs.pouring_spill_v2:PouringSpillV2Env")
 
 __all__ = [
     "FailedTrial",

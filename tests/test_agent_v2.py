@@ -232,5 +232,7 @@ def test_policy_names_build_the_agent_v2_variants() -> None:
     assert v2.actual_causation and v2.learn and v2.name == "causal-v2"
     assert not greedy.actual_causation and greedy.pessimism == 0.5
     assert not static.learn
-    with pytest.raises(ValueError, match="unknown policy 'causal-v3': 'v3' is not a variable list.*did you mean causal-v2"):
+    with pytest.raises(
+        ValueError, match=r"unknown policy 'causal-v3': 'v3' is not a variable list.*did you mean causal-v2"
+    ):
         make_policy("causal-v3")

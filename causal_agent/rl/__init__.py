@@ -214,12 +214,13 @@ def load_policy(
     if algo not in ALGO_NAMES:
         raise ValueError(f"algo must be one of {list(ALGO_NAMES)}, got {algo!r}")
     algo_dir = run_dir(out_dir, algo, seed, config)
-    if not (algo_dir / "state.json").exists() and not (
-        snapshot and snapshot_path(algo_dir, snapshot).exists()
-    ):
+    kept = sorted(s for s in (snapshot_pours(q) for q in algo_dir.glob("model-*p.zip")) if s)
+    if not (algo_dir / "state.json").exists() and not kept:
         published = sorted(p.name for p in PUBLISHED_DIR.glob("*-s*") if p.is_dir())
+        where = TRAIN_DIR if out_dir == PUBLISHED_DIR else out_dir
         how = (
-            "train it: " + train_command(algo, seed, config, snapshot or 10_000, out_dir)
+            f"train it: {train_command(algo, seed, config, snapshot or 10_000, where)}, then load it "
+            f"from there (--rl-dir {where})"
             if config in CONFIGS.get(algo, {})
             else "pass --rl-dir (rl_dir=) to a folder holding it"
         )
@@ -228,10 +229,11 @@ def load_policy(
             f"(shipped, loadable by name): {published}"
         )
     if snapshot is None:
+        if not (algo_dir / "state.json").exists():
+            raise FileNotFoundError(f"{algo_dir} keeps only snapshots: name one with @pours, one of {kept}")
         state = json.loads((algo_dir / "state.json").read_text())
         path = model_path(algo_dir, state)
         if not path.exists():
-            kept = sorted(p.name for p in algo_dir.glob("model-*p.zip"))
             raise FileNotFoundError(
                 f"{algo_dir} keeps no latest checkpoint ({path.name}); name a snapshot with @pours, "
                 f"one of {kept}"
@@ -239,8 +241,7 @@ def load_policy(
     else:
         path = snapshot_path(algo_dir, snapshot)
         if not path.exists():
-            steps = sorted(s for s in (snapshot_pours(q) for q in algo_dir.glob("model-*p.zip")) if s)
-            raise FileNotFoundError(f"no snapshot at {snapshot} pours in {algo_dir}; it keeps {steps}")
+            raise FileNotFoundError(f"no snapshot at {snapshot} pours in {algo_dir}; it keeps {kept}")
         state = json.loads(path.with_suffix(".json").read_text())
     model = algorithms()[algo].load(path, device="cpu")
     max_retries = int(state.get("args", {}).get("max_retries", 5))

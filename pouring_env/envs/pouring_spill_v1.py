@@ -154,9 +154,10 @@ class PouringSpillV1Env(PouringSpillEnv):
             simulated_resets = world != SHIPPED and scenarios is None
             if simulated_resets:
                 warnings.warn(
-                    f"world {world!r} has no scenario bank: resets simulate first pours until one "
-                    "spills (info['reset_pours'] counts them); pass scenarios= a dataset of that world "
-                    "for free resets",
+                    f"PouringSpill-v1 in world {world!r} simulates first pours until one spills "
+                    f"(info['reset_pours'] counts them); for free resets pass "
+                    f"scenarios='worlds/{world}/train' (its shipped pours, where the world ships them) "
+                    "or use PouringSpill-v2, which does so by default",
                     stacklevel=2,
                 )
         scenarios = "train" if scenarios is None else scenarios

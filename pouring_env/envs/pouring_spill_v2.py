@@ -1,0 +1,39 @@
+"""``PouringSpill-v2``: ``PouringSpill-v1`` whose shifted worlds reset from their shipped banks."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pouring_env.envs.pouring_spill_v1 import PouringSpillV1Env
+from pouring_env.paths import dataset_dir
+from pouring_env.worlds import SHIPPED, get_world
+
+
+def world_bank(world: str) -> str | None:
+    """The shipped dataset whose spills a world's episodes start from (``worlds/<world>/train``;
+    ``"train"`` for the shipped world), None when that world ships none."""
+    if get_world(world).name == SHIPPED:
+        return "train"
+    name = f"worlds/{world}/train"
+    return name if (dataset_dir(name) / "manifest.json").exists() else None
+
+
+class PouringSpillV2Env(PouringSpillV1Env):
+    """``PouringSpill-v1`` in which ``world=`` also picks the scenario bank: a shifted world's
+    resets draw the spills of its shipped pours (``worlds/<world>/train``, recorded in that world)
+    at no pour, as the shipped world's do, instead of simulating first pours.
+
+    ## Arguments
+    As ``PouringSpill-v1`` (keywords only). ``scenarios`` still overrides the bank; a world that
+    ships no pours simulates its first pours, with a warning, as in v1.
+
+    ## Version History
+    - v2 (package 0.3.1): a shifted world resets from its shipped bank by default.
+    - v1: a shifted world simulates its first pours unless ``scenarios`` is given.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        world = kwargs.get("world", SHIPPED)
+        if kwargs.get("scenarios") is None and not kwargs.get("simulated_resets"):
+            kwargs["scenarios"] = world_bank(world)
+        super().__init__(**kwargs)
