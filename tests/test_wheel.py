@@ -49,23 +49,11 @@ def user(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """A fresh venv holding the built wheel, and an empty working folder outside the clone."""
     base = tmp_path_factory.mktemp("wheel")
     dist = base / "dist"
-    subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pip",
-            "wheel",
-            "--no-deps",
-            "--no-build-isolation",
-            "-q",
-            "-w",
-            str(dist),
-            str(ROOT),
-        ],
-        check=True,
-        capture_output=True,
-        timeout=600,
-    )
+    build = [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(dist), str(ROOT)]
+    # this environment's setuptools when it is new enough (no download), else an isolated build
+    done = subprocess.run([*build, "--no-build-isolation"], capture_output=True, timeout=600)
+    if done.returncode != 0:
+        subprocess.run(build, check=True, capture_output=True, timeout=600)
     wheel = next(dist.glob("pouring_spill-*.whl"))
     env_dir = base / "venv"
     venv.EnvBuilder(with_pip=False).create(env_dir)
