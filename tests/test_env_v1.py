@@ -30,6 +30,11 @@ def test_checkers_pass_with_default_arguments_and_no_warning() -> None:
     bank = ScenarioBank(ScenarioBank.from_dataset("train").rows, fast.config_hash())
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        # Gymnasium's note that v2 exists (it differs from v1 in shifted worlds only) is the one
+        # warning allowed
+        warnings.filterwarnings(
+            "ignore", message=".*PouringSpill-v1 is out of date", category=DeprecationWarning
+        )
         check_env(gym.make("PouringSpill-v1", sim_config=fast, scenarios=bank).unwrapped)
         sb3_check_env(gym.make("PouringSpill-v1", sim_config=fast, scenarios=bank).unwrapped, warn=True)
 

@@ -155,7 +155,12 @@ def test_a_hand_written_and_a_registered_policy_on_a_slice_of_the_sealed_suite(t
     run = _cli(args, tmp_path, block_torch=False)
     assert run.returncode == 0, run.stderr[-2000:]
     assert "sealed-v2: 1 spill scenarios" in run.stdout and "| widen |" in run.stdout
-    assert "| rl-sac-s0-10210p (published) |" in run.stdout and "| give-up (published) |" in run.stdout
+    shown = run.stdout.count("(published) |")
+    assert 3 <= shown <= 6 and "| rl-sac-s0-10210p (published) |" in run.stdout  # the best RL row
+    assert "| give-up (published) |" not in run.stdout  # not the best of its family
+    every = _cli([*args, "--rows", "all"], tmp_path, block_torch=False)  # no pour: the records
+    assert every.returncode == 0, every.stderr[-2000:]
+    assert every.stdout.count("(published) |") == 23 and "| give-up (published) |" in every.stdout
     result = json.loads((tmp_path / "runs" / "sealed-v2" / "results.json").read_text())
     assert result["versus_published"]["greedy-v2"]["greedy-v2"]["mean"] == 0.0  # its own records
     assert len(result["versus_published"]["widen"]) == 24

@@ -77,7 +77,7 @@ def test_the_env_takes_a_world_and_reports_it() -> None:
     env = gym.make("PouringSpill-v1")
     _, info = env.reset(seed=0)
     assert info["world"] == SHIPPED
-    with pytest.warns(UserWarning, match="no scenario bank"):
+    with pytest.warns(UserWarning, match="simulates first pours until one spills"):
         sticky = gym.make("PouringSpill-v1", world="sticky", sim_config=None)
     assert sticky.unwrapped.sim_config == WORLDS["sticky"].config()  # type: ignore[attr-defined]
     with pytest.raises(ValueError, match="not both"):
@@ -88,6 +88,9 @@ def test_the_env_takes_a_world_and_reports_it() -> None:
         gym.make("PouringSpill-v1", world="sticky", scenarios="train")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        warnings.filterwarnings(
+            "ignore", message=".*PouringSpill-v1 is out of date", category=DeprecationWarning
+        )
         gym.make("PouringSpill-v1", world="sticky", simulated_resets=True)  # asked for: no warning
 
 
