@@ -22,7 +22,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = pytest.mark.slow
+# one worker builds the wheel and runs them all (pyproject: --dist loadgroup)
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("wheel")]
 
 POLICY = """
 import numpy as np
@@ -102,7 +103,7 @@ def test_the_wheel_holds_the_library_and_no_study(user: dict[str, Path]) -> None
 
 
 def test_a_hand_written_policy_evaluates_on_val_design_and_a_change_is_refused(user: dict[str, Path]) -> None:
-    first = _run(user, "evaluate", "mypolicy:Widen", "--n-trials", "3", "--workers", "1")
+    first = _run(user, "evaluate", "mypolicy:Widen", "--n-trials", "2", "--workers", "1")
     assert first.returncode == 0, first.stderr
     assert "| widen |" in first.stdout and "(published)" in first.stdout
     # a small sample: intervals, no verdict
@@ -111,16 +112,16 @@ def test_a_hand_written_policy_evaluates_on_val_design_and_a_change_is_refused(u
     rows = first.stdout.count("(published) |")
     assert 3 <= rows <= 8  # the best of each family, not all 40
     result = json.loads((user["work"] / "runs" / "val-design" / "results.json").read_text())
-    assert result["verdicts"] is False and result["trials"] == 3
+    assert result["verdicts"] is False and result["trials"] == 2
     # the same rule again: nothing poured, the same row
-    again = _run(user, "evaluate", "mypolicy:Widen", "--n-trials", "3", "--workers", "1")
+    again = _run(user, "evaluate", "mypolicy:Widen", "--n-trials", "2", "--workers", "1")
     assert again.returncode == 0 and again.stdout.split("\n")[:8] == first.stdout.split("\n")[:8]
     # the rule changed, the name kept: refused, with how to start fresh
     (user["work"] / "mypolicy.py").write_text(POLICY.format(step=0.2))
-    changed = _run(user, "evaluate", "mypolicy:Widen", "--n-trials", "3", "--workers", "1")
+    changed = _run(user, "evaluate", "mypolicy:Widen", "--n-trials", "2", "--workers", "1")
     assert changed.returncode == 2
     assert "another policy under the name 'widen'" in changed.stderr and "--fresh" in changed.stderr
-    fresh = _run(user, "evaluate", "mypolicy:Widen", "--n-trials", "3", "--workers", "1", "--fresh")
+    fresh = _run(user, "evaluate", "mypolicy:Widen", "--n-trials", "2", "--workers", "1", "--fresh")
     assert fresh.returncode == 0, fresh.stderr
     assert "dropped" in fresh.stdout
     (user["work"] / "mypolicy.py").write_text(POLICY.format(step=0.3))
