@@ -81,6 +81,10 @@ class RLRetryPolicy:
             itself ``stochastic``, so the harness runs it once per seed).
     """
 
+    version = "1"
+    """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
+    raise it when a change alters what the policy proposes."""
+
     def __init__(
         self,
         predictor: object,

@@ -25,6 +25,10 @@ def _variables(variables: Sequence[str]) -> tuple[str, ...]:
 class RandomRetry:
     """Uniform in range on the same variable(s): the 'extreme opposite' of the paper's intro."""
 
+    version = "1"
+    """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
+    raise it when a change alters what the policy proposes."""
+
     def __init__(self, variables: Sequence[str] = ("rd",), name: str | None = None) -> None:
         self.variables = _variables(variables)
         self.name = name or f"random-{'+'.join(self.variables)}"
@@ -40,6 +44,10 @@ class SafeCorner:
     """No model, no search: every corrected variable goes to the end of its range that physics
     says is safest (largest target RC, emptiest source FU, widest rim RD). It shows what success
     costs when the size of the change does not matter."""
+
+    version = "1"
+    """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
+    raise it when a change alters what the policy proposes."""
 
     SAFEST: ClassVar[dict[str, float]] = {
         "rc": PARAM_RANGES["rc"][1],
@@ -60,6 +68,10 @@ class RepeatUnchanged:
     """No change at all: pour again with the same parameters. Marbles are chaotic, so a repeat
     of a pour that spilled often succeeds; it is the zero-change end of the reward's trade-off."""
 
+    version = "1"
+    """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
+    raise it when a change alters what the policy proposes."""
+
     def __init__(self, name: str = "repeat") -> None:
         self.name = name
         self.info = PolicyInfo(training_pours=0)
@@ -71,6 +83,10 @@ class RepeatUnchanged:
 class GiveUp:
     """Declines every retry: the episode ends after the first pour with return 0. A constant
     policy any headline metric must rank below a policy that fixes spills."""
+
+    version = "1"
+    """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
+    raise it when a change alters what the policy proposes."""
 
     def __init__(self, name: str = "give-up") -> None:
         self.name = name

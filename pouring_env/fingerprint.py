@@ -6,12 +6,14 @@ old numbers, so every records file has a sidecar (``records.policies.json``) hol
 name, the fingerprint of the policy that wrote them, and a run refuses to mix records of a
 different policy under the same name (``PolicyChanged``, with how to start fresh).
 
-A fingerprint is the policy's class, a hash of that class's source (its AST without docstrings:
-a comment, a docstring or formatting does not count, a changed rule does), a hash of its state
-(its attributes, down to model weights and arrays), and its ``version`` attribute when it has
-one. A policy may define ``fingerprint() -> dict`` to say itself what identifies it. What the
-hash of the class cannot see: a helper function outside the class that the rule calls; give the
-policy a ``version`` and change it when such a helper changes.
+A fingerprint is the policy's class, a hash of its state (its attributes, down to model weights
+and arrays), and either its ``version`` attribute or, without one, a hash of the class's source
+(its AST without docstrings: a comment, a docstring or formatting does not count, a changed rule
+does). The package's agents carry a ``version`` (a refactor that keeps their behaviour keeps
+their records); a user's class is judged by its source. A policy may define
+``fingerprint() -> dict`` to say itself what identifies it. What the source hash cannot see: a
+helper function outside the class that the rule calls; give such a policy a ``version`` and
+change it when the helper changes.
 
 Records written before fingerprints (no sidecar, or no entry for a name that has records) are
 adopted: the first run that uses them records its policy's fingerprint, with ``"adopted": true``.
@@ -126,14 +128,12 @@ def fingerprint(policy: object) -> dict[str, Any]:
     cls = type(policy)
     h = hashlib.sha256()
     _feed(h, getattr(policy, "__dict__", {}) or {}, _DEPTH, {})
-    out = {
-        "class": f"{cls.__module__}.{cls.__qualname__}",
-        "source": _source_hash(cls),
-        "state": h.hexdigest()[:16],
-    }
+    out = {"class": f"{cls.__module__}.{cls.__qualname__}", "state": h.hexdigest()[:16]}
     version = getattr(policy, "version", None)
-    if version is not None:
+    if version is not None:  # an explicit version stands for the source (the package's agents)
         out["version"] = str(version)
+    else:
+        out["source"] = _source_hash(cls)
     return out
 
 

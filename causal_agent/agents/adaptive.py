@@ -144,6 +144,10 @@ class AdaptiveAgent:
         **agent: Settings of the planner (``ExpectedReturnAgent``; default greedy-v2's).
     """
 
+    version = "1"
+    """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
+    raise it when a change alters what the policy proposes."""
+
     def __init__(
         self,
         ensemble: ModelEnsemble,

@@ -23,6 +23,10 @@ class PredictiveGreedy:
     (RV sampled from its mechanism) is below the threshold; over several variables, the smallest
     normalized change."""
 
+    version = "1"
+    """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
+    raise it when a change alters what the policy proposes."""
+
     def __init__(
         self,
         agent: CausalRetryAgent,
@@ -64,6 +68,10 @@ class BreadthFirstSearch:
     until the predicted success 1 - P(S | do(RC, FU, RD)) at a bin centre clears
     ``1 - threshold``. Their network is a discrete CBN; here the prediction comes from the same
     learned model as the other policies, so the comparison isolates the search strategy."""
+
+    version = "1"
+    """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
+    raise it when a change alters what the policy proposes."""
 
     def __init__(
         self,
@@ -130,6 +138,10 @@ class BreadthFirstSearch:
 class JointGreedy(JointCausal):
     """Ablation of ``JointCausal``: the same joint search and selection, over every variable's
     whole range (``per_variable`` evenly spaced values each), with no actual-causation test."""
+
+    version = "1"
+    """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
+    raise it when a change alters what the policy proposes."""
 
     def __init__(
         self,

@@ -67,6 +67,10 @@ class CausalRetryAgent:
     ``params`` is None and whose ``reason`` says why.
     """
 
+    version = "1"
+    """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
+    raise it when a change alters what the policy proposes."""
+
     def __init__(
         self,
         model: QueryModel,
@@ -225,6 +229,10 @@ class AutoCausal:
     closest-value selection otherwise meets head on.
     """
 
+    version = "1"
+    """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
+    raise it when a change alters what the policy proposes."""
+
     def __init__(
         self, agent: CausalRetryAgent, name: str = "causal-auto", thresholds: tuple[float, ...] = ()
     ) -> None:
@@ -284,6 +292,10 @@ class JointCausal:
     one proposal scores at most ``per_variable ** 3`` combinations. Its ablation without the
     actual-causation test is ``causal_agent.agents.baselines.JointGreedy``.
     """
+
+    version = "1"
+    """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
+    raise it when a change alters what the policy proposes."""
 
     def __init__(
         self,

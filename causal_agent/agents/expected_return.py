@@ -162,6 +162,10 @@ class ExpectedReturnAgent:
         name: Policy name.
     """
 
+    version = "1"
+    """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
+    raise it when a change alters what the policy proposes."""
+
     def __init__(
         self,
         ensemble: ModelEnsemble,

@@ -321,6 +321,10 @@ class OnlineRL(RLRetryPolicy):
             dozen transitions without a rollout of ``n_steps``).
     """
 
+    version = "1"
+    """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
+    raise it when a change alters what the policy proposes."""
+
     def __init__(
         self,
         policy: RLRetryPolicy,
