@@ -19,6 +19,9 @@ The grammar, ``kind[-variables][@thresholds][~rows]``:
 * ``causal-rd`` / ``-fu`` / ``-rc`` (the paper's per-variable agent), ``causal-auto``,
   ``causal-joint``, ``greedy-joint``; ``@0.05,0.1``: thresholds (a margin first, then the plain
   one); ``~n``: the model fitted on the first n training pours;
+* ``blackbox-gbm``, ``blackbox-mlp`` (greedy-v2's planning on a model of P(S | RC, FU, RD)
+  that ignores the DAG: gradient boosting or an MLP, ``causal_agent.agents.blackbox``); ``~n``:
+  fitted on the first n training pours (default all);
 * ``greedy-<vars>``, ``bfs-<vars>`` (search on the shipped model), ``random-<vars>``,
   ``corner-<vars>`` (``<vars>``: ``rc+fu+rd`` or a subset), ``repeat``, ``give-up``;
 * ``rl-<algo>[-<config>][-s<seed>][-stochastic][-online][@pours]``: a training run
@@ -32,7 +35,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
-from typing import TYPE_CHECKING, Final, Literal
+from typing import TYPE_CHECKING, Any, Final, Literal
 
 import pandas as pd
 
@@ -62,7 +65,11 @@ Kind = Literal[
     "repeat",
     "give-up",
     "rl",
+    "blackbox-gbm",
+    "blackbox-mlp",
 ]
+BLACKBOX_KINDS: Final = {"blackbox-gbm": "gbm", "blackbox-mlp": "mlp"}
+"""greedy-v2's planning on a model that ignores the DAG (``causal_agent.agents.blackbox``) -> its family"""
 V2_KINDS: Final = {
     "causal-v2": (True, True),
     "greedy-v2": (False, True),
@@ -142,6 +149,7 @@ EXAMPLES: Final = (
     "corner-rc+fu+rd",
     "repeat",
     "give-up",
+    "blackbox-gbm~1000",
     "rl-sac-pendulum-s0@2000",
 )
 """Names of every kind, for error messages (the grammar: the module docstring)."""
@@ -194,6 +202,8 @@ def parse_policy_name(name: str) -> PolicySpec:
         return PolicySpec(name, spec, PARAM_NAMES, rows=rows, pessimism=float(at) if at else 0.0)  # type: ignore[arg-type]
     if spec in ("repeat", "give-up"):
         return PolicySpec(name, spec)  # type: ignore[arg-type]
+    if spec in BLACKBOX_KINDS:
+        return PolicySpec(name, spec, PARAM_NAMES, rows=rows)  # type: ignore[arg-type]
     thresholds = tuple(float(t) for t in at.split(",")) if at else ()
     if spec.startswith("rl-"):
         parts = spec.split("-")[1:]
@@ -309,6 +319,28 @@ def _v2(spec: PolicySpec, context: Context) -> RetryPolicy:
     )
 
 
+def blackbox_model(family: str, rows: int | None, context: Context = Context()) -> Any:
+    """The black-box ensemble of ``family`` fitted on the first ``rows`` training pours (None:
+    all of them), as the causal ensemble at that budget is (seed 0, 8 members), cached in
+    ``context.models_dir``."""
+    from causal_agent.agents.blackbox import BlackBoxEnsemble
+    from pouring_env.dataset import load_dataset
+
+    n = rows if rows is not None else len(load_dataset(context.train_data))
+    path = context.models_dir / f"blackbox_{family}_{n}rows.pt"
+    if path.exists():
+        return BlackBoxEnsemble.load(path)
+    model = BlackBoxEnsemble(family, members=8, seed=0).fit(training_pours(n, context))  # type: ignore[arg-type]
+    model.save(path)
+    return model
+
+
+def _blackbox(spec: PolicySpec, context: Context) -> RetryPolicy:
+    from causal_agent.agents.blackbox import BlackBoxPlanner
+
+    return BlackBoxPlanner(blackbox_model(BLACKBOX_KINDS[spec.kind], spec.rows, context), name=spec.name)
+
+
 def _adaptive(spec: PolicySpec, context: Context) -> RetryPolicy:
     from causal_agent.agents.adaptive import AdaptiveAgent
 
@@ -390,6 +422,7 @@ Factory = Callable[[PolicySpec, Context], RetryPolicy]
 FACTORIES: Final[dict[str, Factory]] = {
     **dict.fromkeys(V2_KINDS, _v2),
     **dict.fromkeys(ADAPTIVE_KINDS, _adaptive),
+    **dict.fromkeys(BLACKBOX_KINDS, _blackbox),
     "causal": _causal,
     "causal-auto": _auto,
     "causal-joint": _joint,

@@ -196,7 +196,8 @@ class ExpectedReturnAgent:
         self.continuation_top = continuation_top
         self.pessimism = pessimism
         self.table = table if table is not None else SpillTable.cached(ensemble, points)
-        self.explainer = CausalRetryAgent(ensemble.members[0])
+        # the actual-causation analysis, for the restriction only
+        self.explainer = CausalRetryAgent(ensemble.members[0]) if actual_causation else None
         self.name = name or ("causal-v2" if actual_causation else "greedy-v2") + ("" if learn else "-static")
         self.info = PolicyInfo(training_pours=int(ensemble.extra.get("rows", 0)) or None)
 
@@ -239,6 +240,7 @@ class ExpectedReturnAgent:
             return {v: np.union1d(self.table.axes[v], keep[v]) for v in PARAM_NAMES}, []
         causes: list[str] = []
         axes = {}
+        assert self.explainer is not None
         explanations = self.explainer.explain(trial, variables=PARAM_NAMES)
         for v in PARAM_NAMES:
             analysis = explanations[v].analysis
