@@ -4,23 +4,28 @@
 #
 #   git worktree add --detach ../compute <commit>   # then, there: a venv and benchmarks/continue.sh
 #   nohup bash benchmarks/sync_worktree.sh ../compute > runs/sync.log 2>&1 &
+#   nohup bash benchmarks/sync_worktree.sh ../compute2 benchmarks/results/blackbox benchmarks/results/models &
 #
 # Only files the job wrote travel; .gitignore keeps checkpoints (model-c*.zip) and replay
 # buffers (*.pkl) out of both trees.
 set -uo pipefail
 src="$(cd "${1:?the worktree}" && pwd)"
 cd "$(dirname "$0")/.."
-paths=(benchmarks/results/rl-v3 benchmarks/results/sealed benchmarks/results/adaptation)
+shift
+paths=("$@")
+[ ${#paths[@]} -eq 0 ] && paths=(benchmarks/results/rl-v3 benchmarks/results/sealed benchmarks/results/adaptation)
 interval="${SYNC_INTERVAL_S:-1800}"
 while true; do
-  (cd "$src" && .venv/bin/python -m benchmarks.rl_search --stage long --report-only >/dev/null 2>&1)
+  case " ${paths[*]} " in *" benchmarks/results/rl-v3 "*)
+    (cd "$src" && .venv/bin/python -m benchmarks.rl_search --stage long --report-only >/dev/null 2>&1) ;;
+  esac
   # only what the job changed since its commit (git status there: ignored checkpoints never
   # show), so a file removed on main is not brought back
   (cd "$src" && git status --porcelain -uall -- "${paths[@]}" | sed 's/^...//') > /tmp/sync.list
   [ -s /tmp/sync.list ] && tar -C "$src" --ignore-failed-read -cf - -T /tmp/sync.list 2>/dev/null | tar -xf -
   git add -- "${paths[@]}"
   if ! git diff --cached --quiet -- "${paths[@]}"; then
-    git commit -q -m "RL seeds and long run (worktree $(cd "$src" && git rev-parse --short HEAD)): chunks as they finish; progress.md regenerated" -- "${paths[@]}" \
+    git commit -q -m "Long runs (worktree $(cd "$src" && git rev-parse --short HEAD)): ${paths[*]} as they finish" -- "${paths[@]}" \
       && echo "$(date -u +%H:%M) committed" || echo "$(date -u +%H:%M) commit failed (retry next round)"
   fi
   sleep "$interval"

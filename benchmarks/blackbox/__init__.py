@@ -1,0 +1,209 @@
+"""What the causal model buys: greedy-v2's planning on a model that ignores the DAG, at the
+causal agent's training budgets (``benchmarks/PROTOCOL.md``, amendment of 2026-12-22).
+
+Stages (each resumable; the episodes go to ``<out>/records.jsonl``):
+
+* ``choose``: both families at 6,000 pours on val-design; ``gbm`` unless ``mlp`` is higher by
+  more than ``TIE``;
+* ``budgets``: the chosen family at every budget, paired with greedy-v2 at the same budget (its
+  committed val-design episodes);
+* ``calibration``: Brier and ECE of each planner's spill table on the pours of ``data/val``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final, Literal
+
+import numpy as np
+
+from benchmarks import RESULTS
+from causal_agent.policies import Context, blackbox_model, budget_ensemble, make_policy
+from pouring_env.analysis import analyse, estimate_text
+from pouring_env.dataset import load_dataset
+from pouring_env.evaluation import episodes_from_records, outcomes, run_episodes
+from pouring_env.params import PARAM_NAMES
+from pouring_env.provenance import command_line, machine, write_json
+from pouring_env.suites import SUITES
+
+Stage = Literal["choose", "budgets", "calibration"]
+SUITE: Final = SUITES["val-design"]
+BUDGETS: Final = (100, 300, 1000, 3000, 6000)
+FULL: Final = 6000
+TIE: Final = 0.01
+OUT: Final = RESULTS / "blackbox"
+MODELS: Final = RESULTS / "models"
+CAUSAL_RECORDS: Final = RESULTS / "agent_v2" / "design" / "records.jsonl"
+"""greedy-v2's val-design episodes at every budget (the agent v2's design stage)."""
+
+
+def name(family: str, rows: int) -> str:
+    return f"blackbox-{family}" if rows == FULL else f"blackbox-{family}~{rows}"
+
+
+def greedy_name(rows: int) -> str:
+    return "greedy-v2" if rows == FULL else f"greedy-v2~{rows}"
+
+
+@dataclass
+class BlackBox:
+    """The study's settings (its command line's flags)."""
+
+    stage: Stage = "choose"
+    out: Path = OUT
+    workers: int = 1
+    models: Path = MODELS
+
+
+def _run(names: list[str], args: BlackBox) -> dict[str, Any]:
+    context = Context(models_dir=args.models)
+    policies = {n: make_policy(n, context) for n in names}
+    scenarios = SUITE.scenarios()
+    episodes = run_episodes(
+        policies, scenarios, max_retries=SUITE.max_retries, seeds=1, records=args.out / "records.jsonl",
+        workers=args.workers,
+    )  # fmt: skip
+    return {"episodes": episodes, "trials": [sc.trial for sc in scenarios]}
+
+
+def choose(args: BlackBox) -> dict[str, Any]:
+    """Both families at 6,000 pours, and the pre-registered choice between them."""
+    names = [name("gbm", FULL), name("mlp", FULL)]
+    ran = _run(names, args)
+    stats = analyse(outcomes(ran["episodes"]), names, ran["trials"], SUITE.max_retries)
+    gbm, mlp = (stats[n]["mean_return"] for n in names)
+    chosen = "mlp" if mlp > gbm + TIE else "gbm"
+    return {"stage": "choose", "suite": SUITE.name, "rule": f"gbm unless mlp is higher by more than {TIE}",
+            "rows": {n: _row(stats[n]) for n in names}, "chosen": chosen}  # fmt: skip
+
+
+def _row(s: dict[str, Any]) -> dict[str, Any]:
+    k = SUITE.max_retries
+    return {
+        "mean_return": s["mean_return"],
+        "return_ci": s["return_ci"],
+        "first_retry_success": s["first_retry_success"],
+        f"success_within_{k}": s[f"success_within_{k}"],
+        "mean_first_retry_change_D": s["mean_first_retry_change_D"],
+        "mean_pours": s["mean_pours"],
+    }
+
+
+def chosen_family(out: Path = OUT) -> str:
+    """The family the ``choose`` stage picked.
+
+    Raises:
+        FileNotFoundError: that stage has not run.
+    """
+    path = out / "choose.json"
+    if not path.exists():
+        raise FileNotFoundError(
+            f"run the stage 'choose' first: python -m benchmarks.blackbox --stage choose ({path})"
+        )
+    return str(json.loads(path.read_text())["chosen"])
+
+
+def budgets(args: BlackBox) -> dict[str, Any]:
+    """The chosen family at every budget, each paired with greedy-v2 at that budget."""
+    family = chosen_family(args.out)
+    names = [name(family, n) for n in BUDGETS]
+    ran = _run(names, args)
+    greedy = [greedy_name(n) for n in BUDGETS]
+    theirs = episodes_from_records(CAUSAL_RECORDS, SUITE.scenarios(), SUITE.max_retries, greedy)
+    table = outcomes([*ran["episodes"], *theirs])
+    stats = analyse(table, [*greedy, *names], ran["trials"], SUITE.max_retries)
+    rows = []
+    for n, g, b in zip(BUDGETS, greedy, names, strict=True):
+        rows.append(
+            {
+                "pours": n,
+                "causal": g,
+                "blackbox": b,
+                "causal_row": _row(stats[g]),
+                "blackbox_row": _row(stats[b]),
+                "causal_minus_blackbox": stats[g]["paired"][b],
+            }
+        )
+    return {"stage": "budgets", "suite": SUITE.name, "family": family, "rows": rows}
+
+
+def _table_at(table: Any, pours: Any) -> np.ndarray:
+    """Each member's P(S) from a spill table at the given pours: (members, n)."""
+    probs = []
+    for r in pours.itertuples():
+        one = {v: np.array([getattr(r, v)]) for v in PARAM_NAMES}
+        probs.append(table.at(one).reshape(-1))
+    return np.stack(probs, axis=1)
+
+
+def calibration_stage(args: BlackBox) -> dict[str, Any]:
+    """Brier and ECE of each planner's own spill table (its members' mean) on data/val's pours."""
+    from causal_agent.agents.blackbox import calibration
+    from causal_agent.agents.expected_return import SpillTable
+
+    family = chosen_family(args.out)
+    val = load_dataset("val").sort_values("trial")
+    context = Context(models_dir=args.models)
+    rows = []
+    for n in BUDGETS:
+        box = blackbox_model(family, n, context).table()
+        causal = SpillTable.cached(budget_ensemble(n, context) if n != FULL else _shipped())
+        rows.append({
+            "pours": n,
+            "causal": calibration(_table_at(causal, val).mean(0), val["spilled"].to_numpy()),
+            "blackbox": calibration(_table_at(box, val).mean(0), val["spilled"].to_numpy()),
+        })  # fmt: skip
+    return {"stage": "calibration", "dataset": "data/val", "pours": len(val), "family": family, "rows": rows}
+
+
+def _shipped() -> Any:
+    from causal_agent.agents.expected_return import load_shipped_ensemble
+
+    return load_shipped_ensemble()
+
+
+def markdown(result: dict[str, Any]) -> str:
+    """A stage's table."""
+    if result["stage"] == "choose":
+        lines = [f"Rule: {result['rule']}; chosen: **{result['chosen']}**.", "",
+                 "| policy | mean return (95% CI) | pours |", "|---|---|---|"]  # fmt: skip
+        lines += [f"| {n} | {estimate_text(r['mean_return'], r['return_ci'])} | {r['mean_pours']:.2f} |"
+                  for n, r in result["rows"].items()]  # fmt: skip
+        return "\n".join(lines) + "\n"
+    if result["stage"] == "budgets":
+        lines = [
+            "| training pours | greedy-v2 (causal model) | black-box planner | causal minus black-box |",
+            "|---|---|---|---|",
+        ]
+        for r in result["rows"]:
+            d = r["causal_minus_blackbox"]
+            c, b = r["causal_row"], r["blackbox_row"]
+            lines.append(
+                f"| {r['pours']:,} | {estimate_text(c['mean_return'], c['return_ci'])} "
+                f"| {estimate_text(b['mean_return'], b['return_ci'])} | {estimate_text(d['mean'], d['ci'])} |"
+            )
+        return "\n".join(lines) + "\n"
+    lines = [
+        "| training pours | causal Brier | causal ECE | black-box Brier | black-box ECE |",
+        "|---|---|---|---|---|",
+    ]
+    for r in result["rows"]:
+        c, b = r["causal"], r["blackbox"]
+        lines.append(
+            f"| {r['pours']:,} | {c['brier']:.4f} | {c['ece']:.4f} | {b['brier']:.4f} | {b['ece']:.4f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+STAGES: Final = {"choose": choose, "budgets": budgets, "calibration": calibration_stage}
+
+
+def run_stage(args: BlackBox) -> dict[str, Any]:
+    """Run one stage, write ``<out>/<stage>.json`` and ``.md``."""
+    result = STAGES[args.stage](args)
+    payload = {"command": command_line(), "machine": machine(), **result}
+    write_json(args.out / f"{args.stage}.json", payload)
+    (args.out / f"{args.stage}.md").write_text(markdown(result))
+    return payload
