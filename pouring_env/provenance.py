@@ -106,7 +106,9 @@ def command_line(argv: list[str] | None = None, cwd: Path | None = None) -> str:
         return " ".join([script.name, *argv[1:]])
     try:
         rel = script.resolve().relative_to((cwd or Path.cwd()).resolve())
-        head = "python -m " + ".".join(rel.with_suffix("").parts)
+        parts = rel.with_suffix("").parts
+        parts = parts[:-1] if parts[-1] == "__main__" else parts  # python -m <package>
+        head = "python -m " + ".".join(parts)
     except ValueError:
         head = f"python {script.as_posix()}"
     return " ".join([head, *argv[1:]])

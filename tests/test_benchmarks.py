@@ -356,6 +356,8 @@ def test_provenance_names_the_command_and_writes_atomically(tmp_path: Path) -> N
     script = tmp_path / "benchmarks" / "sim_speed.py"
     typed = command_line([str(script), "--pours", "3"], cwd=tmp_path)
     assert typed == "python -m benchmarks.sim_speed --pours 3"
+    study = tmp_path / "benchmarks" / "sealed" / "__main__.py"  # a study's folder: its package
+    assert command_line([str(study), "--quick"], cwd=tmp_path) == "python -m benchmarks.sealed --quick"
     assert command_line([str(script)], cwd=tmp_path / "elsewhere") == f"python {script.as_posix()}"
     console = command_line(["/venv/bin/pouring-spill", "evaluate", "m:P"], cwd=tmp_path)
     assert console == "pouring-spill evaluate m:P" and command_line(["-c"]) == "python -c ..."
