@@ -43,6 +43,15 @@ class PolicyChanged(ValueError):
     """A policy's records were written by another policy of the same name."""
 
 
+def _replace(path: Path, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path``, then move it onto ``path``: a killed
+    job leaves the old file or the new one (``pouring_env.provenance.atomic_write``'s way; that
+    module is a sibling layer, so not imported here)."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def sidecar_path(records: str | Path) -> Path:
     """The fingerprints file beside a records file (``records.jsonl`` -> ``records.policies.json``)."""
     path = Path(records)
@@ -178,9 +187,7 @@ def check_policies(records: str | Path, policies: Mapping[str, object], recorded
             "<folder>), or drop its records (pouring-spill evaluate --fresh)"
         )
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(stored, indent=1, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    _replace(path, json.dumps(stored, indent=1, sort_keys=True) + "\n")
 
 
 def forget_policies(records: str | Path, names: Iterable[str]) -> int:
@@ -200,13 +207,9 @@ def forget_policies(records: str | Path, names: Iterable[str]) -> int:
                 dropped += 1
             else:
                 kept.append(line)
-        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-        tmp.write_text("".join(kept))
-        os.replace(tmp, path)
+        _replace(path, "".join(kept))
     side = sidecar_path(path)
     if side.exists():
         stored = {k: v for k, v in json.loads(side.read_text()).items() if k not in drop}
-        tmp = side.with_name(f".{side.name}.tmp-{os.getpid()}")
-        tmp.write_text(json.dumps(stored, indent=1, sort_keys=True) + "\n")
-        os.replace(tmp, side)
+        _replace(side, json.dumps(stored, indent=1, sort_keys=True) + "\n")
     return dropped
