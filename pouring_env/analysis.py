@@ -52,9 +52,11 @@ FAMILIES: Final = {
     "model-free": ("random", "repeat", "corner", "give-up"),
     "RL": ("rl-",),
     "agent v2 with actual causation": ("causal-v2",),
+    "black-box planner": ("blackbox-",),
 }
 """Policy families of the sealed benchmark's decision rule, by name prefix (the first match wins;
-the protocol's four, then ``causal-v2`` for a decision about another agent)."""
+the protocol's four, then ``causal-v2`` for a decision about another agent, then greedy-v2's
+planner on a model that ignores the DAG)."""
 
 
 MIN_VERDICT_TRIALS: Final = 30

@@ -7,7 +7,10 @@ Stages (each resumable; the episodes go to ``<out>/records.jsonl``):
   more than ``TIE``;
 * ``budgets``: the chosen family at every budget, paired with greedy-v2 at the same budget (its
   committed val-design episodes);
-* ``calibration``: Brier and ECE of each planner's spill table on the pours of ``data/val``.
+* ``calibration``: Brier and ECE of each planner's spill table on the pours of ``data/val``;
+* ``sealed``: the chosen family at the smallest and largest budget on ``sealed-v2``, with the
+  sealed benchmark's runner and statistics (``benchmarks.sealed``), its records in
+  ``<out>/sealed/`` seeded with the committed sealed episodes of causal-v2 and greedy-v2.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from pouring_env.params import PARAM_NAMES
 from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.suites import SUITES
 
-Stage = Literal["choose", "budgets", "calibration"]
+Stage = Literal["choose", "budgets", "calibration", "sealed"]
 SUITE: Final = SUITES["val-design"]
 BUDGETS: Final = (100, 300, 1000, 3000, 6000)
 FULL: Final = 6000
@@ -37,6 +40,9 @@ OUT: Final = RESULTS / "blackbox"
 MODELS: Final = RESULTS / "models"
 CAUSAL_RECORDS: Final = RESULTS / "agent_v2" / "design" / "records.jsonl"
 """greedy-v2's val-design episodes at every budget (the agent v2's design stage)."""
+SEALED_RECORDS: Final = RESULTS / "sealed" / "records.jsonl"
+"""The sealed benchmark's episodes (causal-v2's and greedy-v2's are paired against)."""
+SEALED_BUDGETS: Final = (BUDGETS[0], FULL)
 
 
 def name(family: str, rows: int) -> str:
@@ -158,6 +164,50 @@ def calibration_stage(args: BlackBox) -> dict[str, Any]:
     return {"stage": "calibration", "dataset": "data/val", "pours": len(val), "family": family, "rows": rows}
 
 
+def seed_records(source: Path, dest: Path, policies: tuple[str, ...]) -> int:
+    """Copy ``policies``' episodes from one records file into a new one (the same episodes, so
+    the new rows pair with them on common random numbers); a ``dest`` that exists is kept (a
+    killed run resumes). Returns the number of records ``dest`` holds of those policies."""
+    if not dest.exists():
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        keep = [ln for ln in source.read_text().splitlines() if json.loads(ln)["policy"] in policies]
+        tmp = dest.with_suffix(".tmp")
+        tmp.write_text("".join(ln + "\n" for ln in keep))
+        tmp.replace(dest)
+    return sum(json.loads(ln)["policy"] in policies for ln in dest.read_text().splitlines())
+
+
+def sealed_stage(args: BlackBox) -> dict[str, Any]:
+    """The chosen family at the smallest and largest budget on the sealed set, read with the
+    protocol's decision rule against causal-v2 and greedy-v2."""
+    from benchmarks.sealed import AGENT, DEFAULT_AGENT, Sealed, run_sealed
+
+    family = chosen_family(args.out)
+    out = args.out / "sealed"
+    seed_records(SEALED_RECORDS, out / "records.jsonl", (AGENT, DEFAULT_AGENT))
+    names = [name(family, n) for n in SEALED_BUDGETS]
+    result = run_sealed(
+        Sealed(policies=(AGENT, DEFAULT_AGENT, *names), rl=False, out_dir=out, workers=args.workers)
+    )
+    stats = result["policies"]
+    decisions = {AGENT: result["decision"], DEFAULT_AGENT: result["default_agent"]["decision"]}
+    rows = [
+        {
+            "pours": n,
+            "blackbox": b,
+            "blackbox_row": _row(stats[b]),
+            **{f"{ref}_minus_blackbox": stats[ref]["paired"][b] for ref in (AGENT, DEFAULT_AGENT)},
+        }
+        for n, b in zip(SEALED_BUDGETS, names, strict=True)
+    ]
+    return {
+        "stage": "sealed", "suite": result["suite"], "family": family, "spill_trials": result["spill_trials"],
+        "references": {ref: _row(stats[ref]) for ref in (AGENT, DEFAULT_AGENT)},
+        "decisions": {ref: d["against"] for ref, d in decisions.items()},
+        "rows": rows,
+    }  # fmt: skip
+
+
 def _shipped() -> Any:
     from causal_agent.agents.expected_return import load_shipped_ensemble
 
@@ -171,6 +221,26 @@ def markdown(result: dict[str, Any]) -> str:
                  "| policy | mean return (95% CI) | pours |", "|---|---|---|"]  # fmt: skip
         lines += [f"| {n} | {estimate_text(r['mean_return'], r['return_ci'])} | {r['mean_pours']:.2f} |"
                   for n, r in result["rows"].items()]  # fmt: skip
+        return "\n".join(lines) + "\n"
+    if result["stage"] == "sealed":
+        refs = list(result["references"])
+        lines = [f"{result['spill_trials']} spill trials of {result['suite']}.", "",
+                 "| policy | training pours | mean return (95% CI) | "
+                 + " | ".join(f"{r} minus it (verdict of {r})" for r in refs) + " |",
+                 "|---|---|---|" + "---|" * len(refs)]  # fmt: skip
+        for r in result["rows"]:
+            b = r["blackbox"]
+            diffs = [
+                f"{estimate_text(r[f'{ref}_minus_blackbox']['mean'], r[f'{ref}_minus_blackbox']['ci'])} "
+                f"({result['decisions'][ref][b]})"
+                for ref in refs
+            ]
+            row = r["blackbox_row"]
+            lines.append(f"| {b} | {r['pours']:,} | {estimate_text(row['mean_return'], row['return_ci'])} | "
+                         + " | ".join(diffs) + " |")  # fmt: skip
+        for ref, row in result["references"].items():
+            lines.append(f"| {ref} | 6,000 | {estimate_text(row['mean_return'], row['return_ci'])} |"
+                         + " |" * len(refs))  # fmt: skip
         return "\n".join(lines) + "\n"
     if result["stage"] == "budgets":
         lines = [
@@ -197,7 +267,12 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-STAGES: Final = {"choose": choose, "budgets": budgets, "calibration": calibration_stage}
+STAGES: Final = {
+    "choose": choose,
+    "budgets": budgets,
+    "calibration": calibration_stage,
+    "sealed": sealed_stage,
+}
 
 
 def run_stage(args: BlackBox) -> dict[str, Any]:
