@@ -15,14 +15,16 @@ shift
 paths=("$@")
 [ ${#paths[@]} -eq 0 ] && paths=(benchmarks/results/rl-v3 benchmarks/results/sealed benchmarks/results/adaptation)
 interval="${SYNC_INTERVAL_S:-1800}"
+list="$(mktemp)"   # one per loop: two loops (two worktrees) may run at once
+trap 'rm -f "$list"' EXIT
 while true; do
   case " ${paths[*]} " in *" benchmarks/results/rl-v3 "*)
     (cd "$src" && .venv/bin/python -m benchmarks.rl_search --stage long --report-only >/dev/null 2>&1) ;;
   esac
   # only what the job changed since its commit (git status there: ignored checkpoints never
   # show), so a file removed on main is not brought back
-  (cd "$src" && git status --porcelain -uall -- "${paths[@]}" | sed 's/^...//') > /tmp/sync.list
-  [ -s /tmp/sync.list ] && tar -C "$src" --ignore-failed-read -cf - -T /tmp/sync.list 2>/dev/null | tar -xf -
+  (cd "$src" && git status --porcelain -uall -- "${paths[@]}" | sed 's/^...//') > "$list"
+  [ -s "$list" ] && tar -C "$src" --ignore-failed-read -cf - -T "$list" 2>/dev/null | tar -xf -
   git add -- "${paths[@]}"
   if ! git diff --cached --quiet -- "${paths[@]}"; then
     git commit -q -m "Long runs (worktree $(cd "$src" && git rev-parse --short HEAD)): ${paths[*]} as they finish" -- "${paths[@]}" \
