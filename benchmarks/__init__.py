@@ -19,6 +19,8 @@ RL_V2: Final = RESULTS / "rl-v2"
 """The first RL runs (``PouringSpill-v0``), behind the sealed benchmark v2's RL rows."""
 RL_V3: Final = RESULTS / "rl-v3"
 """The RL runs on ``PouringSpill-v1``: the search, the seeds and the long run."""
+RL_V4: Final = RESULTS / "rl-v4"
+"""RL given the causal agent's information (``benchmarks.rl_relabel``)."""
 
 
 def v0_train_command(

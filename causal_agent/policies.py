@@ -216,7 +216,7 @@ def parse_policy_name(name: str) -> PolicySpec:
         rl = RLSpec(
             parts[0],
             seeds[0] if seeds else 0,
-            configs[0] if configs else "default",
+            "-".join(configs) if configs else "default",  # a set's name may hold hyphens
             stochastic,
             int(at) if at else None,
             online,

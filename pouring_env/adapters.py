@@ -11,7 +11,14 @@ from __future__ import annotations
 import numpy as np
 
 from pouring_env.params import PARAM_NAMES, ParamName, from_unit, to_unit
-from pouring_env.task import DEFAULT_MAX_RETRIES, FailedTrial, PolicyInfo, Proposal, RetryPolicy
+from pouring_env.task import (
+    DEFAULT_MAX_RETRIES,
+    FailedTrial,
+    PolicyInfo,
+    Proposal,
+    RetryPolicy,
+    check_observation,
+)
 
 
 class RetryPolicyPredictor:
@@ -79,11 +86,15 @@ class RLRetryPolicy:
         training_wall_s: Wall time of that training, in seconds (reported too).
         deterministic: Use the policy's mean action (False: sample, and the policy declares
             itself ``stochastic``, so the harness runs it once per seed).
+        observation: The training env's observation (``"last"`` or ``"history"``,
+            ``pouring_env.task.OBSERVATIONS``).
     """
 
     version = "1"
     """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
     raise it when a change alters what the policy proposes."""
+    observation: str = "last"
+    """The observation it acts on (``__init__``'s ``observation``)."""
 
     def __init__(
         self,
@@ -95,6 +106,7 @@ class RLRetryPolicy:
         training_pours: int | None = None,
         training_wall_s: float | None = None,
         deterministic: bool = True,
+        observation: str = "last",
     ) -> None:
         if not callable(getattr(predictor, "predict", None)):
             raise TypeError("predictor must have a predict(obs, deterministic=...) method")
@@ -104,6 +116,11 @@ class RLRetryPolicy:
         self.max_retries = max_retries
         self.name = name
         self.deterministic = deterministic
+        if check_observation(observation) != type(self).observation:
+            # set only where it differs from the class's default, so the state fingerprint of a
+            # last-pour agent (``pouring_env.fingerprint``: its __dict__) is what it was before
+            # the option existed and its published records still pair with it
+            self.observation = observation
         self.info = PolicyInfo(
             stochastic=not deterministic, training_pours=training_pours, training_wall_s=training_wall_s
         )
@@ -117,7 +134,7 @@ class RLRetryPolicy:
             if callable(reseed):
                 reseed(int(rng.integers(2**31 - 1)))
         action, _ = self.predictor.predict(  # type: ignore[attr-defined]
-            trial.to_observation(self.max_retries), deterministic=self.deterministic
+            trial.to_observation(self.max_retries, self.observation), deterministic=self.deterministic
         )
         action = np.asarray(action, dtype=float).reshape(-1)
         new = {}

@@ -135,6 +135,56 @@ def observation_bounds(max_retries: int) -> tuple[np.ndarray, np.ndarray]:
     return low, high
 
 
+OBSERVATIONS: Final = ("last", "history")
+"""The observations an env can show: ``"last"`` (``OBSERVATION_FIELDS``: the original and the
+last pour, v1's default) or ``"history"`` (those fields, then ``HISTORY_FIELDS`` for each of the
+episode's earlier pours: every pour the episode has made so far)."""
+HISTORY_FIELDS: Final = ("rc", "fu", "rd", "rv", "spilled", "present")
+"""One earlier pour in a ``"history"`` observation (``max_retries`` slots, oldest first; a slot
+that holds no pour yet is all zeros, ``present`` 0)."""
+
+
+def check_observation(kind: str) -> str:
+    """``kind`` if it is one of ``OBSERVATIONS``.
+
+    Raises:
+        ValueError: it is not.
+    """
+    if kind not in OBSERVATIONS:
+        raise ValueError(f"observation must be one of {list(OBSERVATIONS)}, got {kind!r}")
+    return kind
+
+
+def observation_size(max_retries: int, kind: str = "last") -> int:
+    """The length of an observation of ``kind``."""
+    return len(OBSERVATION_FIELDS) + (
+        len(HISTORY_FIELDS) * max_retries if check_observation(kind) == "history" else 0
+    )
+
+
+def history_bounds(max_retries: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of a ``"history"`` observation (``observation_bounds``, then the slots')."""
+    low, high = observation_bounds(max_retries)
+    p_high = [PARAM_RANGES[n][1] for n in PARAM_NAMES]
+    slot_high = np.array([*p_high, RV_MAX, 1.0, 1.0], dtype=np.float32)
+    return (
+        np.concatenate([low, np.zeros(len(HISTORY_FIELDS) * max_retries, np.float32)]),
+        np.concatenate([high, np.tile(slot_high, max_retries)]).astype(np.float32),
+    )
+
+
+def history_slots(history: Sequence[PastPour], max_retries: int) -> np.ndarray:
+    """The ``"history"`` observation's slots for an episode's earlier pours (oldest first)."""
+    if len(history) > max_retries:
+        raise ValueError(
+            f"an episode of {max_retries} retries has at most {max_retries} earlier pours, got {len(history)}"
+        )
+    slots = np.zeros((max_retries, len(HISTORY_FIELDS)), dtype=np.float32)
+    for i, p in enumerate(history):
+        slots[i] = (p.rc, p.fu, p.rd, min(p.rv, RV_MAX), float(p.spilled), 1.0)
+    return slots.reshape(-1)
+
+
 class PastPour(NamedTuple):
     """An earlier pour of the episode and what it showed."""
 
@@ -187,10 +237,15 @@ class FailedTrial:
             retries_left=round(float(obs[9])),
         )
 
-    def to_observation(self, max_retries: int = DEFAULT_MAX_RETRIES) -> np.ndarray:
+    def to_observation(self, max_retries: int = DEFAULT_MAX_RETRIES, kind: str = "last") -> np.ndarray:
         """The ``PouringSpill-v0`` observation an env would show after this pour (the inverse of
         ``from_observation``): an unknown spilled fraction is 0 when nothing spilled, else 0.5;
-        unknown retries left are ``max_retries``."""
+        unknown retries left are ``max_retries``. ``kind="history"`` appends the earlier pours
+        (``OBSERVATIONS``; ``history`` as the env's ``observation="history"`` shows it)."""
+        if check_observation(kind) == "history":
+            return np.concatenate(
+                [self.to_observation(max_retries), history_slots(self.history, max_retries)]
+            ).astype(np.float32)
         frac = self.spilled_fraction
         if not np.isfinite(frac):
             frac = 0.5 if self.spilled else 0.0
@@ -387,8 +442,13 @@ class RetryEpisode:
             history=tuple(self.history),
         )
 
-    def observation(self) -> np.ndarray:
-        """The ``PouringSpill-v0`` observation (fields ``OBSERVATION_FIELDS``, clipped to bounds)."""
+    def observation(self, kind: str = "last") -> np.ndarray:
+        """The ``PouringSpill-v0`` observation (fields ``OBSERVATION_FIELDS``, clipped to bounds);
+        ``kind="history"`` appends the episode's earlier pours (``OBSERVATIONS``)."""
+        if check_observation(kind) == "history":
+            return np.concatenate([self.observation(), history_slots(self.history, self.max_retries)]).astype(
+                np.float32
+            )
         low, high = observation_bounds(self.max_retries)
         obs = np.concatenate(
             [

@@ -382,12 +382,19 @@ def sealed_rows(out_dir: Path, records: Path, workers: int = 2, long: bool = Tru
     decision rule against ``causal-v2`` (pre-registered) and ``greedy-v2`` (post hoc), with the
     budget at which RL matches each (``budget_verdict``); ``long=False``: the seeds' rows alone
     (``sealed_names``; ``"complete": False`` in the result)."""
+    return {**named_sealed_rows(sealed_names(out_dir, long), out_dir, records, workers), "complete": long}
+
+
+def named_sealed_rows(names: Sequence[str], out_dir: Path, records: Path, workers: int = 2) -> dict[str, Any]:
+    """RL snapshots ``names`` (of runs in ``out_dir``) on the sealed set, resumable into
+    ``records``, each read by the protocol's decision rule against the published ``causal-v2``
+    and ``greedy-v2`` rows (``budget_verdict``: the budget at which RL matches each)."""
     from pouring_env.analysis import verdict
     from pouring_env.evaluation import evaluate
 
     context = Context(rl_dir=out_dir)
     policies, steps = {}, {}
-    for name in sealed_names(out_dir, long):
+    for name in names:
         p = make_policy(name, context)
         policies[p.name] = p
         spec = parse_policy_name(name).rl
@@ -408,7 +415,6 @@ def sealed_rows(out_dir: Path, records: Path, workers: int = 2, long: bool = Tru
     bank = bank_pours(BANK)
     return {
         "suite": SEALED_SUITE,
-        "complete": long,
         "rows": rows,
         "bank_pours": bank,
         "budget": {agent: budget_verdict(rows, agent, bank) for agent in AGENTS},

@@ -21,7 +21,13 @@ from pouring_env.adapters import RLRetryPolicy
 from pouring_env.params import to_unit
 from pouring_env.task import FailedTrial, Proposal, RetryEpisode
 
-ALGO_NAMES: Final = ("ppo", "sac")
+ALGO_NAMES: Final = ("ppo", "sac", "td3", "tqc")
+CONTRIB: Final = ("tqc",)
+"""The algorithms of sb3-contrib (installed with the ``rl`` extra)."""
+RUN_KEYS: Final = ("observation", "offline", "action_noise")
+"""Keys of a set in ``CONFIGS`` that are the run's, not the SB3 class's: the env's observation
+(``pouring_env.task.OBSERVATIONS``), the offline stage (``causal_agent.rl.relabel.Offline``'s
+fields) and the scale of a Gaussian action noise (TD3)."""
 PUBLISHED_DIR: Final = Path(__file__).resolve().parent / "published"
 """The snapshots behind published rows, shipped with the package (the default ``rl_dir``)."""
 TRAIN_DIR: Final = Path("runs/rl")
@@ -68,6 +74,37 @@ _SAC: Final = {
 }
 """SB3's SAC defaults as RL Zoo uses them for the MuJoCo tasks (learning_starts 10,000 of 1e6 steps
 there: 1%, so 100 here), which every SAC set starts from."""
+
+_TD3: Final = {
+    "learning_rate": 1e-3,
+    "batch_size": 256,
+    "learning_starts": 100,
+    "gamma": 0.99,
+    "train_freq": 1,
+    "gradient_steps": 1,
+    "buffer_size": 100_000,
+    "action_noise": 0.1,
+}
+"""SB3's TD3 as RL Zoo runs it on the MuJoCo tasks (``action_noise``: Gaussian, scale 0.1)."""
+OFFLINE: Final = {"transitions": 100_000, "gradient_steps": 10_000, "dataset": "train"}
+"""The offline stage of the relabelled sets (``causal_agent.rl.relabel.Offline``)."""
+UTDS: Final = (1, 5, 20)
+"""Updates per pour of the relabelled sets' online fine-tuning."""
+
+
+def _relabelled(base: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The sets that learn from the training pours first (``OFFLINE``: the causal agent's 6,000
+    pours, relabelled), then fine-tune online: the last-pour or the history observation
+    (``relabel``, ``relabel-history``), the online updates per pour ``UTDS`` (``-utd5``...; 1
+    unnamed); no warm-up (the buffer is full) and room for the online steps in it."""
+    sets = {}
+    for obs in ("last", "history"):
+        for utd in UTDS:
+            name = "relabel" + ("-history" if obs == "history" else "") + (f"-utd{utd}" if utd > 1 else "")
+            sets[name] = {**base, "learning_starts": 0, "buffer_size": 200_000, "gradient_steps": utd,
+                          "observation": obs, "offline": dict(OFFLINE)}  # fmt: skip
+    return sets
+
 
 CONFIGS: Final[dict[str, dict[str, dict[str, Any]]]] = {
     # Fixed before any run was trained. Complete keyword arguments of the SB3 class (the training
@@ -136,7 +173,12 @@ CONFIGS: Final[dict[str, dict[str, dict[str, Any]]]] = {
         "explore": {**_SAC, "gamma": 0.9, "target_entropy": -1.0},
         # more updates per pour (4), the pours being the cost; a lower entropy target (-6)
         "utd4": {**_SAC, "gradient_steps": 4, "target_entropy": -6.0},
+        **_relabelled({**_SAC, "learning_rate": 1e-3}),
     },
+    # TD3 with RL Zoo's MuJoCo settings (learning rate 1e-3, Gaussian exploration noise 0.1)
+    "td3": _relabelled({**_TD3}),
+    # TQC (sb3-contrib) with RL Zoo's MuJoCo settings (SAC's, 25 quantiles, 2 dropped per net)
+    "tqc": _relabelled({**_SAC, "learning_rate": 1e-3, "top_quantiles_to_drop_per_net": 2}),
 }
 """Named hyperparameter sets for ``PouringSpill-v1`` (``causal_agent.rl.training.Run``'s
 ``config``), six per algorithm, each with its source in a comment."""
@@ -145,17 +187,19 @@ SNAPSHOTS: Final = (1000, 2000, 3000, 10_000, 30_000, 50_000)
 """Retry steps at which a v1 run keeps a copy of its model (the learning curve's points)."""
 
 
-def algorithms() -> dict[str, Any]:
-    """The SB3 classes by name.
+def algorithms(contrib_only: bool = False) -> dict[str, Any]:
+    """The SB3 (and sb3-contrib) classes by name.
 
     Raises:
-        ImportError: stable-baselines3 is not installed (the ``rl`` extra).
+        ImportError: stable-baselines3 or sb3-contrib is not installed (the ``rl`` extra).
     """
     try:
-        from stable_baselines3 import PPO, SAC
+        from sb3_contrib import TQC
+        from stable_baselines3 import PPO, SAC, TD3
     except ImportError as err:
         raise ImportError("RL policies need the rl extra: pip install 'pouring-spill[rl]'") from err
-    return {"ppo": PPO, "sac": SAC}
+    contrib = {"tqc": TQC}
+    return contrib if contrib_only else {"ppo": PPO, "sac": SAC, "td3": TD3, **contrib}
 
 
 def run_dir(out_dir: Path, algo: str, seed: int, config: str = "default") -> Path:
@@ -245,15 +289,25 @@ def load_policy(
         state = json.loads(path.with_suffix(".json").read_text())
     model = algorithms()[algo].load(path, device="cpu")
     max_retries = int(state.get("args", {}).get("max_retries", 5))
+    hyper = state.get("hyperparameters", {})
     return RLRetryPolicy(
         model,
         action_scaled=True,
         max_retries=max_retries,
         name=f"{policy_name(algo, seed, config)}-{state['pours']}p{'' if deterministic else '-stochastic'}",
-        training_pours=int(state["pours"]),
+        training_pours=training_pours(state),
         training_wall_s=float(state["wall_s"]),
         deterministic=deterministic,
+        observation=str(hyper.get("observation", "last")),
     )
+
+
+def training_pours(state: dict[str, Any]) -> int:
+    """The simulator pours a run learned from: its own (``state["pours"]``) plus, with an offline
+    stage, every pour of the dataset it relabelled (a bank's pours that resets only draw from
+    are not counted: the learner never sees them)."""
+    offline = state.get("offline")
+    return int(state["pours"]) + (int(state["bank"]["pours"]) if offline else 0)
 
 
 def zip_algorithm(path: Path) -> str:
@@ -345,6 +399,7 @@ class OnlineRL(RLRetryPolicy):
             policy.info.training_pours,
             policy.info.training_wall_s,
             deterministic=policy.deterministic,
+            observation=policy.observation,
         )
         from stable_baselines3.common.logger import configure
 
@@ -359,7 +414,10 @@ class OnlineRL(RLRetryPolicy):
         prop = super().propose(trial, rng)
         assert prop.params is not None
         action = [float(to_unit(n, prop.params[n])) for n in self.correct]
-        self._pending = (trial.to_observation(self.max_retries), np.asarray(action, dtype=np.float32))
+        self._pending = (
+            trial.to_observation(self.max_retries, self.observation),
+            np.asarray(action, dtype=np.float32),
+        )
         return prop
 
     def observe(self, pour: Any) -> None:
@@ -384,7 +442,12 @@ class OnlineRL(RLRetryPolicy):
         buffer = self.predictor.replay_buffer  # type: ignore[attr-defined]
         done = np.array([t.terminated or t.truncated])  # the end is part of the task (v1)
         buffer.add(
-            obs[None], self.episode.observation()[None], action[None], np.array([t.reward]), done, [{}]
+            obs[None],
+            self.episode.observation(self.observation)[None],
+            action[None],
+            np.array([t.reward]),
+            done,
+            [{}],
         )
         if buffer.size() >= self.learning_starts:
             self.predictor.train(gradient_steps=self.gradient_steps, batch_size=self.predictor.batch_size)  # type: ignore[attr-defined]

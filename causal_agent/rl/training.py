@@ -35,15 +35,28 @@ from typing import Any, NamedTuple
 import gymnasium as gym
 import numpy as np
 import torch
-from stable_baselines3 import PPO, SAC
+from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from tqdm.auto import tqdm
 
-from causal_agent.rl import CHUNK_STEPS, CONFIGS, SNAPSHOTS, TRAIN_DIR, model_path, run_dir, snapshot_path
+from causal_agent.rl import (
+    CHUNK_STEPS,
+    CONFIGS,
+    RUN_KEYS,
+    SNAPSHOTS,
+    TRAIN_DIR,
+    algorithms,
+    model_path,
+    run_dir,
+    snapshot_path,
+)
+from causal_agent.rl.relabel import Offline, fill, offline_transitions
 from causal_agent.rl.replay import (
     PourRecorder,
     ReplayDiverged,
@@ -60,7 +73,7 @@ from pouring_env.provenance import atomic_write
 from pouring_env.seeding import derive_seed
 from pouring_env.task import DEFAULT_MAX_RETRIES, TASK_REWARD
 
-ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
+ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3, **algorithms(contrib_only=True)}
 ENV_ID = "pouring_env:PouringSpill-v1"
 """The module form of the id: it works in SubprocVecEnv's fresh worker processes too."""
 
@@ -108,8 +121,10 @@ class Run:
                 f"config must be one of {sorted(CONFIGS[self.algo])} for {self.algo}, got {self.config!r}"
             )
         for name in ("steps", "chunk", "n_envs", "max_retries"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+            # steps 0: the offline stage alone, for a run that has one
+            least = 0 if name == "steps" and self.offline is not None else 1
+            if getattr(self, name) < least:
+                raise ValueError(f"{name} must be >= {least}, got {getattr(self, name)}")
         n_steps = self.kwargs().get("n_steps")
         if self.algo == "ppo" and n_steps is not None and self.chunk % (n_steps * self.n_envs):
             raise ValueError(
@@ -118,27 +133,89 @@ class Run:
             )
 
     def kwargs(self) -> dict[str, Any]:
-        """The SB3 keyword arguments of the run's set (``hyperparameters`` override them): a deep
-        copy, since SB3 writes into the ``policy_kwargs`` it is given (``use_sde``)."""
+        """The run's set (``hyperparameters`` override it): SB3 keyword arguments and the run's own
+        keys (``RUN_KEYS``); a deep copy, since SB3 writes into the ``policy_kwargs`` it is given
+        (``use_sde``)."""
         return copy.deepcopy({**CONFIGS[self.algo][self.config], **self.hyperparameters})
+
+    def sb3_kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of the SB3 class: ``kwargs`` less ``RUN_KEYS``, a Gaussian action
+        noise of the given scale where the set names one (``action_noise``: TD3's exploration)."""
+        kw = {k: v for k, v in self.kwargs().items() if k not in RUN_KEYS}
+        noise = self.kwargs().get("action_noise")
+        if noise is not None:
+            kw["action_noise"] = NormalActionNoise(np.zeros(3), float(noise) * np.ones(3))
+        return kw
+
+    @property
+    def observation(self) -> str:
+        """The env's observation (``pouring_env.task.OBSERVATIONS``; the set's, default ``"last"``)."""
+        return str(self.kwargs().get("observation", "last"))
+
+    @property
+    def offline(self) -> Offline | None:
+        """What the run learns before its first pour (the set's ``offline``; None: nothing)."""
+        return Offline.from_dict(self.kwargs().get("offline"))
 
     @property
     def dir(self) -> Path:
         return run_dir(self.out_dir, self.algo, self.seed, self.config)
 
 
-def make_env(scenarios: str, max_retries: int) -> gym.Env:
+def make_env(scenarios: str, max_retries: int, observation: str = "last") -> gym.Env:
     """A v1 env with the task's reward, its episodes recorded by SB3's ``Monitor``."""
-    return Monitor(gym.make(ENV_ID, max_retries=max_retries, scenarios=scenarios))
+    return Monitor(gym.make(ENV_ID, max_retries=max_retries, scenarios=scenarios, observation=observation))
 
 
-def _env_factory(scenarios: str, max_retries: int) -> Callable[[], gym.Env]:
-    return lambda: make_env(scenarios, max_retries)
+def _env_factory(scenarios: str, max_retries: int, observation: str = "last") -> Callable[[], gym.Env]:
+    return lambda: make_env(scenarios, max_retries, observation)
 
 
 def new_model(run: Run, env: VecEnv) -> BaseAlgorithm:
-    """A fresh agent with the run's hyperparameters."""
-    return ALGOS[run.algo]("MlpPolicy", env, seed=run.seed, device="cpu", **run.kwargs())
+    """A fresh agent with the run's hyperparameters; with an offline stage (``Run.offline``),
+    its replay buffer filled with the relabelled training pours and trained on them
+    (``pretrain``), a function of the run's seed."""
+    model = ALGOS[run.algo]("MlpPolicy", env, seed=run.seed, device="cpu", **run.sb3_kwargs())
+    if run.offline is not None:
+        pretrain(model, run)
+    return model
+
+
+OFFLINE_TAG = 61
+"""Seed tag of a run's offline updates (``pouring_env.seeding``)."""
+
+
+def fill_offline(model: BaseAlgorithm, run: Run) -> int:
+    """Put the run's relabelled transitions into ``model``'s replay buffer (first, in order: a
+    rebuild puts them back before the chunks' records); returns how many."""
+    offline = run.offline
+    if offline is None:
+        return 0
+    if not isinstance(model, OffPolicyAlgorithm):
+        raise ValueError(f"an offline stage needs an off-policy learner with a replay buffer, not {run.algo}")
+    data = offline_transitions(offline, run.seed, run.max_retries, run.observation)
+    fill(model.replay_buffer, data)
+    return len(data)
+
+
+def pretrain(model: BaseAlgorithm, run: Run) -> dict[str, Any]:
+    """The offline stage: the relabelled transitions into the buffer, then ``gradient_steps``
+    updates on them (SB3's ``train``; no pour, ``num_timesteps`` stays 0). Returns its cost."""
+    offline = run.offline
+    assert offline is not None and isinstance(model, OffPolicyAlgorithm)
+    t0 = time.perf_counter()
+    n = fill_offline(model, run)
+    filled = time.perf_counter() - t0
+    model.set_logger(configure(None, []))  # train() logs; learn() sets its own logger later
+    model.set_random_seed(derive_seed(run.seed, OFFLINE_TAG))
+    t1, c1 = time.perf_counter(), time.process_time()
+    model.train(gradient_steps=offline.gradient_steps, batch_size=model.batch_size)
+    wall, cpu = time.perf_counter() - t1, time.process_time() - c1
+    return {
+        "transitions": n, "gradient_steps": offline.gradient_steps, "dataset": offline.dataset,
+        "fill_wall_s": filled, "train_wall_s": wall, "train_cpu_s": cpu,
+        "cpu_ms_per_update": 1000 * cpu / offline.gradient_steps,
+    }  # fmt: skip
 
 
 class EpisodeLog(BaseCallback):
@@ -183,10 +260,10 @@ def _save(model: BaseAlgorithm, algo_dir: Path, state: dict[str, Any]) -> None:
     is replaced atomically; only then are the previous chunk's files removed."""
     c = state["chunks"]
     files = {"model_file": f"model-c{c}.zip"}
-    if isinstance(model, SAC):
+    if isinstance(model, OffPolicyAlgorithm):
         files["buffer_file"] = f"replay-c{c}.pkl"
     atomic_write(algo_dir / files["model_file"], model.save)
-    if isinstance(model, SAC):
+    if isinstance(model, OffPolicyAlgorithm):
         atomic_write(algo_dir / files["buffer_file"], model.save_replay_buffer)
     state.update(files)
     _write_state(algo_dir, state)
@@ -363,6 +440,7 @@ def rebuild(run: Run, venv: PourRecorder, progress: bool = True) -> Rebuilt:
     if first:
         model = _load_snapshot(run, snaps[first], venv, ends[first - 1])
         if isinstance(model, OffPolicyAlgorithm):
+            fill_offline(model, run)  # the relabelled pours first, as the run's buffer has them
             for chunk in range(first):
                 refill_buffer(model, read_chunk(run.dir, chunk, sizes[chunk], run.n_envs), venv)
     else:
@@ -414,7 +492,7 @@ def _rebuilt(run: Run, venv: PourRecorder, state: dict[str, Any], progress: bool
 
 def _recorded_envs(run: Run) -> PourRecorder:
     """The run's envs (one process each when more than one), their pours recorded."""
-    fns = [_env_factory(run.scenarios, run.max_retries) for _ in range(run.n_envs)]
+    fns = [_env_factory(run.scenarios, run.max_retries, run.observation) for _ in range(run.n_envs)]
     return PourRecorder(SubprocVecEnv(fns) if run.n_envs > 1 else DummyVecEnv(fns))
 
 
@@ -513,16 +591,23 @@ def _start_state(run: Run) -> dict[str, Any]:
 def _train(run: Run, state: dict[str, Any], progress: bool) -> dict[str, Any]:
     algo_dir = run.dir
     fresh = not (algo_dir / "state.json").exists()
-    if state["steps"] >= run.steps:
+    if state["steps"] >= run.steps and not (fresh and run.offline is not None):
         return state
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # the pours are the work; torch's own threads would only contend
     venv = _recorded_envs(run)
     if fresh:
-        model = new_model(run, venv)
+        model = ALGOS[run.algo]("MlpPolicy", venv, seed=run.seed, device="cpu", **run.sb3_kwargs())
+        if run.offline is not None:  # the offline policy is the run's snapshot at 0 pours
+            state["offline"] = pretrain(model, run)
+            state["wall_s"] += state["offline"]["fill_wall_s"] + state["offline"]["train_wall_s"]
+            state["cpu_s"] += state["offline"]["train_cpu_s"]
+            state["run"] = {k: str(v) for k, v in asdict(run).items() if k != "hyperparameters"}
+            _save(model, algo_dir, state)
+            _keep_snapshots(algo_dir, state, [0])
     elif model_path(algo_dir, state).exists():  # this machine's checkpoint: the quick way on
         model = ALGOS[run.algo].load(model_path(algo_dir, state), env=venv, device="cpu")
-        if isinstance(model, SAC) and "buffer_file" in state:
+        if isinstance(model, OffPolicyAlgorithm) and "buffer_file" in state:
             model.load_replay_buffer(algo_dir / state["buffer_file"])
     else:  # a clone keeps no checkpoints: redo the learning on the recorded pours
         model = _rebuilt(run, venv, state, progress)

@@ -344,13 +344,13 @@ class PouringSpillEnv(gym.Env[np.ndarray, np.ndarray]):
             t = self._episode.abort(params)
             info = self._info(**extra, parameter_change=t.change, sim_error=str(err))
             info["is_success"] = False
-            return self._episode.observation(), t.reward, t.terminated, t.truncated, info
+            return self._observation(), t.reward, t.terminated, t.truncated, info
         out = result.outcome
         t = self._episode.record(
             params, spilled=out.spilled, spilled_fraction=out.spilled_fraction, rv=out.rv
         )
         info = self._info(**extra, parameter_change=t.change)
-        return self._episode.observation(), t.reward, t.terminated, t.truncated, info
+        return self._observation(), t.reward, t.terminated, t.truncated, info
 
     # ------------------------------------------------------------------ rendering
     def _show(self, pour: Pour) -> None:

@@ -19,7 +19,13 @@ from pouring_env.envs.pouring_spill_v0 import PouringSpillEnv, human_render_prob
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName, PourParams, from_unit
 from pouring_env.paths import dataset_dir
 from pouring_env.sim.pour import SimConfig
-from pouring_env.task import DEFAULT_CHANGE_COST, DEFAULT_MAX_RETRIES, DEFAULT_POUR_COST
+from pouring_env.task import (
+    DEFAULT_CHANGE_COST,
+    DEFAULT_MAX_RETRIES,
+    DEFAULT_POUR_COST,
+    check_observation,
+    history_bounds,
+)
 from pouring_env.worlds import SHIPPED, get_world
 
 GIVEN_PARAMS_DRAWS: Final = 10
@@ -96,6 +102,14 @@ class PouringSpillV1Env(PouringSpillEnv):
     ``options={"params": {...}}``, which gives up after 10 pours without a spill (with
     ``only_spill=True``) rather than pouring for minutes.
 
+    ## Observation Space
+    ``PouringSpill-v0``'s 10 fields (``pouring_env.task.OBSERVATION_FIELDS``: the original pour,
+    the last pour and its outcome, the retries left). ``observation="history"`` appends, for each
+    of the episode's earlier pours (``max_retries`` slots, oldest first, zeros until filled),
+    rc, fu, rd, rv, spilled and a presence flag (``HISTORY_FIELDS``): every pour the episode has
+    made, which a policy that plans from the whole episode sees too. A retry policy built on such
+    an agent passes ``kind="history"`` to ``FailedTrial.to_observation``.
+
     ## Episode End
     As ``PouringSpill-v0`` (a retry without spill ends it), except that running out of retries
     (or a retry the simulator could not run) is a termination, not a truncation: the retries
@@ -106,7 +120,8 @@ class PouringSpillV1Env(PouringSpillEnv):
     As ``PouringSpill-v0``, plus ``scenarios`` (a ``ScenarioBank`` or a dataset: its spills;
     default ``"train"``), ``simulated_resets`` (bool; default False in the shipped world) and
     ``world`` (a name of ``pouring_env.worlds.WORLDS``, default ``"shipped"``: physics variants
-    such as ``"lip-back"``; reported in ``info["world"]``). A world other than the shipped one
+    such as ``"lip-back"``; reported in ``info["world"]``) and ``observation`` (``"last"``, the
+    default, or ``"history"``; ``pouring_env.task.OBSERVATIONS``). A world other than the shipped one
     ships no bank: its resets are simulated (with a warning) unless ``scenarios`` is a dataset
     recorded in that world. ``only_spill`` applies to simulated resets only. On a machine where
     ``render_mode="human"`` cannot open a window, it is left out of ``metadata["render_modes"]``,
@@ -120,7 +135,8 @@ class PouringSpillV1Env(PouringSpillEnv):
       ``info["retries_exhausted"]``; ``world=`` (physics variants, ``info["world"]``). Since
       package 0.3.1: ``info["attempt"]`` (0 at reset, k after the k-th retry), and
       ``info["config_hash"]`` at a reset from the bank is the env's configuration, as in
-      ``step`` (it was the row's older hash, now ``info["recorded_config_hash"]``).
+      ``step`` (it was the row's older hash, now ``info["recorded_config_hash"]``). Then:
+      ``observation="history"``, an option (the default observation is unchanged).
     - v0: see ``PouringSpillEnv``; unchanged, for the published results.
     """
 
@@ -137,6 +153,7 @@ class PouringSpillV1Env(PouringSpillEnv):
         simulated_resets: bool | None = None,
         sim_config: SimConfig | None = None,
         world: str = SHIPPED,
+        observation: str = "last",
         render_mode: str | None = None,
         width: int = 480,
         height: int = 360,
@@ -178,9 +195,16 @@ class PouringSpillV1Env(PouringSpillEnv):
                 )
         k = len(self.correct)
         self.action_space = spaces.Box(-1.0, 1.0, (k,), dtype=np.float32)
+        self.observation_kind = check_observation(observation)
+        if observation == "history":
+            self.observation_space = spaces.Box(*history_bounds(self.max_retries), dtype=np.float32)
         if human_render_problem() is not None:  # no window here: check_env must not try one
             self.metadata = {**self.metadata, "render_modes": ["rgb_array"]}
         self._first_record: dict[str, Any] | None = None
+
+    def _observation(self) -> np.ndarray:
+        assert self._episode is not None
+        return self._episode.observation(self.observation_kind)
 
     # ------------------------------------------------------------------ actions
     def physical(self, action: Any) -> dict[str, float]:
