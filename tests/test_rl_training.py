@@ -14,7 +14,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from benchmarks.rl_search import choose_config, evaluate_snapshot, plateaued, search_jobs
-from causal_agent.rl import CONFIGS, load_policy
+from causal_agent.rl import CONFIGS, SEARCH_SETS, load_policy
 from causal_agent.rl import training as rl_training
 from causal_agent.rl.replay import ReplayDiverged, chunk_path, read_chunk, write_chunk
 from causal_agent.rl.training import Run, train
@@ -103,7 +103,7 @@ def test_a_run_refuses_bad_settings_by_name(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="config must be one of"):
         Run("sac", "steady")
     with pytest.raises(ValueError, match="algo must be one of"):
-        Run("td3", "sb3")
+        Run("a2c", "sb3")
     with pytest.raises(ValueError, match="steps must be >= 1"):
         Run("sac", "sb3", steps=0)
     with pytest.raises(ValueError, match="multiple of n_steps"):
@@ -293,14 +293,16 @@ def test_bad_pour_records_are_refused_with_the_reason(tmp_path: Path) -> None:
 
 def test_the_search_space_and_its_rules() -> None:
     for algo in ("ppo", "sac"):
-        assert len(CONFIGS[algo]) >= 6
-        assert {c["gamma"] for c in CONFIGS[algo].values()} >= {0.9, 0.99, 1.0}
+        sets = {c: CONFIGS[algo][c] for c in SEARCH_SETS[algo]}
+        assert len(sets) == 6
+        assert {c["gamma"] for c in sets.values()} >= {0.9, 0.99, 1.0}
         for config in CONFIGS[algo]:
             Run(algo, config)  # every PPO n_steps divides the chunk
-    assert {c["learning_rate"] for c in CONFIGS["ppo"].values()} >= {1e-4, 3e-4, 1e-3}
-    assert len({c["clip_range"] for c in CONFIGS["ppo"].values()}) >= 3
-    assert len({c["n_steps"] for c in CONFIGS["ppo"].values()}) >= 3
-    assert len({c.get("target_entropy", "auto") for c in CONFIGS["sac"].values()}) >= 3
+    ppo = [CONFIGS["ppo"][c] for c in SEARCH_SETS["ppo"]]
+    assert {c["learning_rate"] for c in ppo} >= {1e-4, 3e-4, 1e-3}
+    assert len({c["clip_range"] for c in ppo}) >= 3
+    assert len({c["n_steps"] for c in ppo}) >= 3
+    assert len({CONFIGS["sac"][c].get("target_entropy", "auto") for c in SEARCH_SETS["sac"]}) >= 3
     from benchmarks.rl_search import long_job, seeds_jobs
 
     for job in [*seeds_jobs({"ppo": "fast", "sac": "sb3"}), long_job("sac", "sb3")]:

@@ -32,7 +32,7 @@ from typing import Any, Final, Literal
 from benchmarks import RL_V3
 from benchmarks.sealed import PROTOCOL_AGENT
 from causal_agent.policies import DEFAULT_AGENT, Context, make_policy, parse_policy_name
-from causal_agent.rl import CONFIGS, SNAPSHOTS, policy_name, snapshot_path
+from causal_agent.rl import CONFIGS, SEARCH_SETS, SNAPSHOTS, policy_name, snapshot_path
 from causal_agent.rl.training import BANK, Run, bank_pours, train
 from pouring_env.analysis import analyse, estimate_text
 from pouring_env.evaluation import episodes_from_records, outcomes, run_episodes
@@ -157,7 +157,7 @@ def run_jobs(jobs: Iterable[Job], parallel: int = 2) -> list[dict[str, Any]]:
 def search_jobs(out_dir: Path = RL_V3) -> list[Job]:
     """Every set's search run, PPO's and SAC's taken in turn (both algorithms advance together)."""
     ppo, sac = (
-        [Job(Run(a, c, 0, SEARCH_STEPS, out_dir=out_dir), (SEARCH_STEPS,)) for c in CONFIGS[a]]
+        [Job(Run(a, c, 0, SEARCH_STEPS, out_dir=out_dir), (SEARCH_STEPS,)) for c in SEARCH_SETS[a]]
         for a in ("ppo", "sac")
     )
     return [job for pair in zip(ppo, sac, strict=True) for job in pair]

@@ -181,7 +181,12 @@ CONFIGS: Final[dict[str, dict[str, dict[str, Any]]]] = {
     "tqc": _relabelled({**_SAC, "learning_rate": 1e-3, "top_quantiles_to_drop_per_net": 2}),
 }
 """Named hyperparameter sets for ``PouringSpill-v1`` (``causal_agent.rl.training.Run``'s
-``config``), six per algorithm, each with its source in a comment."""
+``config``), each with its source in a comment: six per algorithm for the search
+(``SEARCH_SETS``), and the relabelled sets of SAC, TD3 and TQC (``_relabelled``)."""
+
+SEARCH_SETS: Final = {a: tuple(c for c in CONFIGS[a] if "offline" not in CONFIGS[a][c]) for a in ("ppo", "sac")}
+"""The sets of the pre-registered RL search on v1 (six per algorithm; the relabelled sets came
+later and are not among them)."""
 
 SNAPSHOTS: Final = (1000, 2000, 3000, 10_000, 30_000, 50_000)
 """Retry steps at which a v1 run keeps a copy of its model (the learning curve's points)."""
@@ -307,7 +312,10 @@ def training_pours(state: dict[str, Any]) -> int:
     stage, every pour of the dataset it relabelled (a bank's pours that resets only draw from
     are not counted: the learner never sees them)."""
     offline = state.get("offline")
-    return int(state["pours"]) + (int(state["bank"]["pours"]) if offline else 0)
+    if not offline:
+        return int(state["pours"])
+    # the relabelled dataset's pours (runs of the first offline code, on data/train, kept none)
+    return int(state["pours"]) + int(offline.get("pours", state["bank"]["pours"]))
 
 
 def zip_algorithm(path: Path) -> str:

@@ -213,6 +213,7 @@ def pretrain(model: BaseAlgorithm, run: Run) -> dict[str, Any]:
     wall, cpu = time.perf_counter() - t1, time.process_time() - c1
     return {
         "transitions": n, "gradient_steps": offline.gradient_steps, "dataset": offline.dataset,
+        "pours": bank_pours(offline.dataset),
         "fill_wall_s": filled, "train_wall_s": wall, "train_cpu_s": cpu,
         "cpu_ms_per_update": 1000 * cpu / offline.gradient_steps,
     }  # fmt: skip
