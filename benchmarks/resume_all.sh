@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# Resume every long job of the open studies after a stop, one command from main's root:
+#
+#   bash benchmarks/resume_all.sh
+#
+# Each job runs from a worktree pinned at the commit it started from (so edits on main cannot
+# break it), with its own venv; each is resumable from its files, and a sync loop per worktree
+# commits what it finished into main every 30 minutes (benchmarks/sync_worktree.sh). A worktree
+# that is missing is made again at its commit, and its results are first copied back from main
+# (the job continues from the committed state, rebuilding RL runs from their pour records).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+main="$(pwd)"
+mkdir -p runs
+#     worktree          commit   command                                         synced paths
+jobs=(
+  "../compute|f502fd5|bash benchmarks/continue.sh|benchmarks/results/rl-v3 benchmarks/results/sealed benchmarks/results/adaptation"
+  "../compute2|57e16d3|python -m benchmarks.blackbox --stage sealed --workers 1|benchmarks/results/blackbox"
+  "../compute3|7ddc1b4|bash benchmarks/continue_relabel.sh 1|benchmarks/results/rl-v4"
+)
+for job in "${jobs[@]}"; do
+  IFS='|' read -r tree commit command paths <<<"$job"
+  if [ ! -d "$tree" ]; then
+    git worktree prune
+    git worktree add --detach "$tree" "$commit"
+    for p in $paths; do  # the committed results, so the job continues rather than restarts
+      [ -e "$p" ] && rm -rf "$tree/$p" && cp -r "$p" "$tree/$p"
+    done
+  fi
+  if [ ! -x "$tree/.venv/bin/python" ]; then
+    python3 -m venv "$tree/.venv"
+    "$tree/.venv/bin/pip" install -q --upgrade pip
+    "$tree/.venv/bin/pip" install -q torch==2.13.0
+    (cd "$tree" && .venv/bin/pip install -q -e ".[agent,rl]")
+  fi
+  name="$(basename "$tree")"
+  (cd "$tree" && mkdir -p runs && PATH="$PWD/.venv/bin:$PATH" MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa \
+    nohup bash -c "$command" > "runs/$name.log" 2>&1 &)
+  # shellcheck disable=SC2086  # the paths are words
+  (nohup bash benchmarks/sync_worktree.sh "$tree" $paths > "runs/sync-$name.log" 2>&1 &)
+  echo "$name: started ($command), syncing $paths into $main"
+done
