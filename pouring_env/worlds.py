@@ -7,7 +7,9 @@ shipped world's; datasets record the world's name in their manifest, and ``Pouri
 takes ``world=`` and reports it in ``info["world"]``.
 
 The magnitudes are fixed here before any adaptation run; which worlds shift the agent enough to
-be kept is a study's question (the repository's world-shift benchmark).
+be kept is a study's question (the repository's world-shift benchmark). The worlds of
+``HELD_OUT`` were fixed later, before any pour was simulated in them, to test adaptation on
+shifts it was not designed on: no design choice may use them.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from typing import Any, Final, Literal
 
 from pouring_env.sim.config import SimConfig
 
-Mechanism = Literal["none", "pose", "tilt speed", "material", "marble size"]
+Mechanism = Literal["none", "pose", "tilt speed", "material", "marble size", "restitution", "pose + material"]
 
 
 @dataclass(frozen=True)
@@ -81,9 +83,37 @@ WORLDS: Final[dict[str, World]] = {
             "the source instead of 155)",
             {"marble_radius_m": 0.009},
         ),
+        # HELD_OUT: fixed before any pour in them (2026-12-22), used by no design choice
+        World(
+            "lip-back-2cm",
+            "pose",
+            "a larger calibration error of the pouring pose: the source's lip 2 cm further back "
+            "(lip-back's mechanism at twice its magnitude)",
+            {"lip_dx_m": -0.02},
+        ),
+        World(
+            "sticky-lip-back",
+            "pose + material",
+            "two changes at once: lip-back's pose error and sticky's marbles",
+            {"lip_dx_m": -0.01, "friction": 0.8, "rolling_damping": 2e-5},
+        ),
+        World(
+            "bouncy",
+            "restitution",
+            "harder contacts (glass on a ceramic cup): contact damping ratio 0.3 instead of 1, so "
+            "marbles bounce",
+            {"solref": (0.008, 0.3)},
+        ),
     )
 }
 """The worlds by name; ``shipped`` is the default everywhere."""
+
+HELD_OUT: Final = ("lip-back-2cm", "sticky-lip-back", "bouncy")
+"""Worlds fixed for the adaptation study's final only: another magnitude of a mechanism a design
+world moved, a combination of two, and a mechanism no design world changed. Studies that choose
+or design leave them out (``DESIGN_WORLDS``)."""
+DESIGN_WORLDS: Final = tuple(w for w in WORLDS if w not in HELD_OUT)
+"""The worlds a design choice may look at."""
 
 
 def get_world(name: str | World) -> World:

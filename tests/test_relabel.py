@@ -17,7 +17,7 @@ pytest.importorskip("stable_baselines3")
 from causal_agent.policies import Context, make_policy, parse_policy_name
 from causal_agent.rl import CONFIGS, load_policy
 from causal_agent.rl.relabel import Offline, relabelled
-from causal_agent.rl.training import Run, train
+from causal_agent.rl.training import Run, restore_snapshot, train
 from pouring_env.dataset import load_dataset
 from pouring_env.envs import ScenarioBank
 from pouring_env.params import PARAM_NAMES, RV_MAX, from_unit
@@ -120,6 +120,30 @@ def test_an_offline_run_learns_before_its_first_pour_and_a_clone_redoes_it(tmp_p
     )
     with pytest.raises(ValueError, match="steps must be >= 1"):
         Run("sac", "pendulum", 0, 0)
+
+
+def test_a_snapshot_a_clone_lacks_is_made_again_from_the_records(tmp_path: Path) -> None:
+    """A stop loses ignored model files: the offline policy (0 pours) and a later snapshot come
+    back bit for bit from the run's seed and records, their state files untouched (so their
+    recorded episodes still pair with them)."""
+    import torch
+    from stable_baselines3 import TD3
+
+    run = Run("td3", "relabel", 0, 4, chunk=2, out_dir=tmp_path, snapshots=(2,), hyperparameters=TINY)
+    train(run, progress=False)
+    weights = {m: TD3.load(run.dir / f"model-{m}p.zip").policy.state_dict() for m in (0, 2)}
+    meta = {m: (run.dir / f"model-{m}p.json").read_text() for m in (0, 2)}
+    for m in (0, 2):
+        (run.dir / f"model-{m}p.zip").unlink()
+    for f in [*run.dir.glob("model-c*.zip"), *run.dir.glob("replay-c*.pkl")]:
+        f.unlink()
+    for m in (0, 2):
+        path = restore_snapshot(run, m, progress=False)
+        again = TD3.load(path).policy.state_dict()
+        assert all(torch.equal(weights[m][k], again[k]) for k in again), m
+        assert (run.dir / f"model-{m}p.json").read_text() == meta[m]
+    with pytest.raises(FileNotFoundError, match="no snapshot at 3 pours"):
+        restore_snapshot(run, 3)
 
 
 def test_relabelled_sets_and_their_names() -> None:

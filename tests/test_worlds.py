@@ -18,7 +18,7 @@ from pouring_env.params import PourParams
 from pouring_env.sim.config import SimConfig
 from pouring_env.sim.geometry import marble_count
 from pouring_env.sim.pour import simulate_pour
-from pouring_env.worlds import SHIPPED, WORLDS, World, get_world, world_of
+from pouring_env.worlds import DESIGN_WORLDS, HELD_OUT, SHIPPED, WORLDS, World, get_world, world_of
 
 SPILLY = PourParams(rc=0.8, fu=0.9, rd=0.7)
 
@@ -33,9 +33,12 @@ def test_worlds_hash_apart_and_change_one_part_each() -> None:
     assert len(WORLDS) >= 5  # the shipped one and at least four variants
     hashes = {name: w.config().config_hash() for name, w in WORLDS.items()}
     assert len(set(hashes.values())) == len(WORLDS)
-    mechanisms = [w.mechanism for w in WORLDS.values() if w.name != SHIPPED]
+    mechanisms = [WORLDS[w].mechanism for w in DESIGN_WORLDS if w != SHIPPED]
     assert {"pose", "tilt speed", "material", "marble size"} <= set(mechanisms)
-    assert len(mechanisms) == len(set(mechanisms))  # one world per mechanism
+    assert len(mechanisms) == len(set(mechanisms))  # one design world per mechanism
+    held = {WORLDS[w].mechanism for w in HELD_OUT}
+    assert len(HELD_OUT) >= 3 and held - set(mechanisms) and held & set(mechanisms)  # new and known
+    assert set(HELD_OUT).isdisjoint(DESIGN_WORLDS) and set(HELD_OUT) | set(DESIGN_WORLDS) == set(WORLDS)
     for w in WORLDS.values():
         assert world_of(w.config()) == w.name
     assert WORLDS["big-marbles"].config().n_full == 90  # 155 x (7.5 / 9)^3, by volume

@@ -26,7 +26,7 @@ from typing import Any, Final, Literal
 from benchmarks import RL_V4
 from benchmarks.rl_search import Job, choose_config, evaluate_snapshot, named_sealed_rows, run_jobs
 from causal_agent.rl import UTDS, policy_name
-from causal_agent.rl.training import Run
+from causal_agent.rl.training import Run, restore_snapshot
 from pouring_env.analysis import estimate_text
 from pouring_env.provenance import command_line, machine, write_json
 
@@ -159,6 +159,9 @@ def seeds_stage(args: RelabelStudy) -> dict[str, Any]:
 def sealed_stage(args: RelabelStudy) -> dict[str, Any]:
     algo, config = chosen_set(args.out)
     _read(args.out, "seeds")  # the runs must have reached their last mark
+    for m in SEALED_MARKS:  # snapshots this machine lacks, rebuilt from the records
+        for s in SEEDS:
+            restore_snapshot(Run(algo, config, s, SEEDS_STEPS, out_dir=args.out), m)
     names = [f"{policy_name(algo, s, config)}@{m}" for m in SEALED_MARKS for s in SEEDS]
     result = named_sealed_rows(names, args.out, args.out / "sealed-records.jsonl", args.workers)
     return {"stage": "sealed", "algo": algo, "config": config, **result}

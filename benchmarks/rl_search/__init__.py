@@ -33,7 +33,7 @@ from benchmarks import RL_V3
 from benchmarks.sealed import PROTOCOL_AGENT
 from causal_agent.policies import DEFAULT_AGENT, Context, make_policy, parse_policy_name
 from causal_agent.rl import CONFIGS, SEARCH_SETS, SNAPSHOTS, policy_name, snapshot_path
-from causal_agent.rl.training import BANK, Run, bank_pours, train
+from causal_agent.rl.training import BANK, Run, bank_pours, restore_snapshot, train
 from pouring_env.analysis import analyse, estimate_text
 from pouring_env.evaluation import episodes_from_records, outcomes, run_episodes
 from pouring_env.records import AttemptRecord, RecordStore, read_attempts
@@ -91,7 +91,9 @@ def evaluate_snapshot(
     run: Run, mark: int, workers: int = 1, progress: bool = False, suite: Suite = SUITE
 ) -> float:
     """The mean return on ``suite`` (val-design) of ``run``'s snapshot at ``mark``, its episodes
-    recorded in the run's records file (nothing runs twice)."""
+    recorded in the run's records file (nothing runs twice); a snapshot this machine lacks is
+    rebuilt from the run's records first (``restore_snapshot``)."""
+    restore_snapshot(run, mark, progress=progress)
     policy = make_policy(snapshot_policy_name(run, mark), Context(rl_dir=run.out_dir))
     episodes = run_episodes(
         {policy.name: policy},

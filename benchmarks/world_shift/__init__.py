@@ -51,7 +51,7 @@ from pouring_env.paths import data_root
 from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.suites import spill_scenarios
 from pouring_env.task import DEFAULT_MAX_RETRIES
-from pouring_env.worlds import SHIPPED, WORLDS, get_world
+from pouring_env.worlds import DESIGN_WORLDS, SHIPPED, WORLDS, get_world
 
 VAL_SEED: Final = 3
 """data/val's seed: a world's val pours are data/val's trials, simulated in that world."""
@@ -178,7 +178,7 @@ def agent_gap(root: Path, world: str, workers: int = 2, spills: int = AGENT_SPIL
 class WorldShift:
     """``run_world_shift``'s settings (the script's flags)."""
 
-    worlds: tuple[str, ...] = tuple(w for w in WORLDS if w != SHIPPED)
+    worlds: tuple[str, ...] = tuple(w for w in DESIGN_WORLDS if w != SHIPPED)  # never the held-out ones
     stage: Literal["val", "all"] = "all"
     workers: int = 2
     root: Path = data_root() / "worlds"

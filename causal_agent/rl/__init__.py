@@ -184,7 +184,9 @@ CONFIGS: Final[dict[str, dict[str, dict[str, Any]]]] = {
 ``config``), each with its source in a comment: six per algorithm for the search
 (``SEARCH_SETS``), and the relabelled sets of SAC, TD3 and TQC (``_relabelled``)."""
 
-SEARCH_SETS: Final = {a: tuple(c for c in CONFIGS[a] if "offline" not in CONFIGS[a][c]) for a in ("ppo", "sac")}
+SEARCH_SETS: Final = {
+    a: tuple(c for c in CONFIGS[a] if "offline" not in CONFIGS[a][c]) for a in ("ppo", "sac")
+}
 """The sets of the pre-registered RL search on v1 (six per algorithm; the relabelled sets came
 later and are not among them)."""
 

@@ -411,7 +411,7 @@ class Rebuilt(NamedTuple):
     max_drift: float
 
 
-def rebuild(run: Run, venv: PourRecorder, progress: bool = True) -> Rebuilt:
+def rebuild(run: Run, venv: PourRecorder, progress: bool = True, chunks: int | None = None) -> Rebuilt:
     """The agent of ``run`` as its last finished chunk left it, redone from the run's records
     (``causal_agent.rl.replay``) without pouring.
 
@@ -428,8 +428,10 @@ def rebuild(run: Run, venv: PourRecorder, progress: bool = True) -> Rebuilt:
         ValueError: a record file is corrupt or does not match ``progress.jsonl``.
         ReplayDiverged: the learner acted otherwise than the run did (other records or code).
         RebuildMismatch: the rebuilt agent is not the snapshot kept at that step.
+
+    ``chunks``: stop after that many chunks (the agent of an earlier snapshot) instead of all.
     """
-    sizes = chunk_steps(run.dir)
+    sizes = chunk_steps(run.dir)[:chunks]
     ends = [int(e) for e in np.cumsum(sizes)]
     snaps = _snapshots_at_chunks(run.dir, ends)
     refills = issubclass(ALGOS[run.algo], OffPolicyAlgorithm)  # its buffer comes from the records
@@ -495,6 +497,39 @@ def _recorded_envs(run: Run) -> PourRecorder:
     """The run's envs (one process each when more than one), their pours recorded."""
     fns = [_env_factory(run.scenarios, run.max_retries, run.observation) for _ in range(run.n_envs)]
     return PourRecorder(SubprocVecEnv(fns) if run.n_envs > 1 else DummyVecEnv(fns))
+
+
+def restore_snapshot(run: Run, mark: int, progress: bool = True) -> Path:
+    """``run``'s snapshot at ``mark`` pours, made again where this machine lacks its model file
+    but keeps its state (``model-<mark>p.json``, committed; the model file is not, for runs whose
+    snapshots are ignored): the agent rebuilt from the run's records to that snapshot's chunk
+    (``rebuild``; for an offline run at 0, its offline stage redone, a function of its seed).
+    The state file is kept as it was, so the policy loads as the one the run made (its training
+    time included) and its recorded episodes still pair with it. Returns the snapshot's path.
+
+    Raises:
+        FileNotFoundError: the run never kept a snapshot at ``mark``.
+        ReplayDiverged, RebuildMismatch: the records do not rebuild this run (``rebuild``).
+    """
+    snap = snapshot_path(run.dir, mark)
+    meta = snap.with_suffix(".json")
+    if snap.exists():
+        return snap
+    if not meta.exists():
+        raise FileNotFoundError(f"{run.dir} kept no snapshot at {mark} pours (no {meta.name})")
+    kept = json.loads(meta.read_text())
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    venv = _recorded_envs(run)
+    try:
+        model = rebuild(run, venv, progress, chunks=int(kept.get("chunks", 0))).model
+        if int(model.num_timesteps) != int(kept["steps"]):
+            raise RebuildMismatch(f"{run.dir}: rebuilt {model.num_timesteps} steps for {snap.name}")
+        atomic_write(snap, model.save)
+    finally:
+        venv.close()
+        torch.set_num_threads(threads)
+    return snap
 
 
 def restore(run: Run, progress: bool = True) -> dict[str, Any]:
