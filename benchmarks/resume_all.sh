@@ -16,7 +16,7 @@ mkdir -p runs
 jobs=(
   "../compute|f502fd5|bash benchmarks/continue.sh|benchmarks/results/rl-v3 benchmarks/results/sealed benchmarks/results/adaptation"
   "../compute2|57e16d3|python -m benchmarks.blackbox --stage sealed --workers 1|benchmarks/results/blackbox"
-  "../compute3|7ddc1b4|bash benchmarks/continue_relabel.sh 1|benchmarks/results/rl-v4"
+  "../compute3|026f79a|bash benchmarks/continue_relabel.sh 1|benchmarks/results/rl-v4"
 )
 for job in "${jobs[@]}"; do
   IFS='|' read -r tree commit command paths <<<"$job"
