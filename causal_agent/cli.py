@@ -105,7 +105,7 @@ def generate(
         backend: Where the pours run: local processes, or a Ray cluster (RAY_ADDRESS).
         shard_size: Trials per shard.
         world: The physics (pouring_env.worlds.WORLDS: shipped, lip-back, fast-tilt, sticky,
-            big-marbles, and the held-out lip-back-2cm, sticky-lip-back, bouncy), recorded in the
+            big-marbles, and the held-out lip-back-2cm, sticky-lip-back, lip-high, bouncy), recorded in the
             manifest.
     """
     from pouring_env.dataset import DatasetError

@@ -53,8 +53,10 @@ from pouring_env.task import DEFAULT_MAX_RETRIES, RetryPolicy
 SEQUENCE_TAG: Final = 71
 """Seed tag of a sequence's scenario draw (``pouring_env.seeding``)."""
 SEQUENCE_SEED: Final = 0
-"""The harness seed of every episode of every sequence (``run_episodes``' first seed), so that a
-scenario's retries see the same marbles in every sequence and for every policy."""
+"""The default harness seed of every episode of every sequence (``run_episodes``' first seed), so
+that a scenario's retries see the same marbles in every sequence and for every policy; a study
+whose retries must not share marbles with an earlier one's passes its own (``run_sequences``'
+``seed``)."""
 
 
 @dataclass(frozen=True)
@@ -136,11 +138,13 @@ def run_sequence(
     scenarios: Sequence[Scenario],
     config: SimConfig,
     max_retries: int = DEFAULT_MAX_RETRIES,
+    seed: int = SEQUENCE_SEED,
 ) -> list[Episode]:
-    """One policy instance through the scenarios in order, its hook called after every pour."""
+    """One policy instance through the scenarios in order, its hook called after every pour;
+    ``seed``: the harness seed of every episode (the retries' marbles)."""
     episodes = []
     for k, sc in enumerate(scenarios):
-        ep = start_episode(policy.name, SEQUENCE_SEED, sc, max_retries)
+        ep = start_episode(policy.name, seed, sc, max_retries)
         observe(policy, PourObservation(sc.params, True, sc.rv, sc.spilled_fraction, True, k, 0))
 
         def seen(ep: Episode, rec: AttemptRecord, k: int = k) -> None:
@@ -153,7 +157,7 @@ def run_sequence(
 
         run_attempts(
             {policy.name: policy},
-            {(policy.name, SEQUENCE_SEED, sc.trial): ep},
+            {(policy.name, seed, sc.trial): ep},
             max_retries,
             None,
             1,
@@ -170,9 +174,11 @@ def sequence_path(out_dir: Path, policy: str, index: int) -> Path:
     return out_dir / policy / f"sequence-{index:03d}.json"
 
 
-def _write_sequence(path: Path, episodes: Sequence[Episode], history: list[Any] | None = None) -> None:
+def _write_sequence(
+    path: Path, episodes: Sequence[Episode], history: list[Any] | None = None, seed: int = SEQUENCE_SEED
+) -> None:
     payload: dict[str, Any] = {
-        "seed": SEQUENCE_SEED,
+        "seed": seed,
         "episodes": [
             {"trial": ep.trial, "return": ep.episode_return, "attempts": [a.to_json() for a in ep.attempts]}
             for ep in episodes
@@ -206,12 +212,14 @@ def _one_thread() -> None:
     os.environ["MKL_NUM_THREADS"] = "1"
 
 
-def _one(args: tuple[PolicyFactory, str, Sequence[Scenario], int, SimConfig, int, Path]) -> str:
-    factory, name, scenarios, index, config, max_retries, out_dir = args
+def _one(args: tuple[PolicyFactory, str, Sequence[Scenario], int, SimConfig, int, Path, int]) -> str:
+    factory, name, scenarios, index, config, max_retries, out_dir, seed = args
     policy = factory()
-    episodes = run_sequence(policy, scenarios, config, max_retries)
+    episodes = run_sequence(policy, scenarios, config, max_retries, seed)
     history = getattr(policy, "history", None)
-    _write_sequence(sequence_path(out_dir, name, index), episodes, None if history is None else list(history))
+    _write_sequence(
+        sequence_path(out_dir, name, index), episodes, None if history is None else list(history), seed
+    )
     return name
 
 
@@ -225,6 +233,7 @@ def _frozen_sequences(
     workers: int,
     progress: bool,
     records: Path | None,
+    seed: int = SEQUENCE_SEED,
 ) -> None:
     """A frozen policy's sequences from one episode per distinct scenario (module docstring)."""
     unique = {sc.trial: sc for scenarios in sequences.values() for sc in scenarios}
@@ -232,15 +241,18 @@ def _frozen_sequences(
         {name: policy},
         list(unique.values()),
         max_retries=max_retries,
-        seeds=1,  # run_episodes' seed 0: SEQUENCE_SEED
+        seeds=1,  # one episode, harness seed ``seed``
         records=records or out_dir / name / "episodes.jsonl",
         workers=workers,
         config=config,
         progress=progress,
+        first_seed=seed,
     )
     by_trial = {ep.trial: ep for ep in episodes}
     for index, scenarios in sequences.items():
-        _write_sequence(sequence_path(out_dir, name, index), [by_trial[sc.trial] for sc in scenarios])
+        _write_sequence(
+            sequence_path(out_dir, name, index), [by_trial[sc.trial] for sc in scenarios], seed=seed
+        )
 
 
 def run_sequences(
@@ -255,6 +267,7 @@ def run_sequences(
     workers: int = 1,
     progress: bool = True,
     records: Path | None = None,
+    seed: int = SEQUENCE_SEED,
 ) -> dict[str, list[list[float]]]:
     """Every policy through every sequence (skipping those already written); returns each
     policy's returns, one list per sequence, episodes in order.
@@ -272,9 +285,21 @@ def run_sequences(
         records: The frozen policies' episodes (the harness's resumable records). Any run of the
             same policies in the same world with the harness's seed 0 and the same retries may
             share the file, its episodes being the same (default: ``out_dir/<policy>/episodes.jsonl``).
+        seed: The harness seed of every episode (the retries' marbles, ``retry_seed``).
 
     A policy is frozen when the one its factory makes has no ``observe`` hook.
+
+    Raises:
+        ValueError: a finished sequence in ``out_dir`` was run with another harness seed.
     """
+    for name in factories:
+        for i in indices:
+            path = sequence_path(out_dir, name, i)
+            if path.exists() and json.loads(path.read_text()).get("seed", SEQUENCE_SEED) != seed:
+                raise ValueError(
+                    f"{path} was run with another harness seed than {seed}: "
+                    "run this seed into another out_dir"
+                )
     todo = {
         name: {
             i: draw_sequence(pool, i, n_episodes, tag)
@@ -289,10 +314,10 @@ def run_sequences(
         policy = factory()
         if not callable(getattr(policy, "observe", None)):
             _frozen_sequences(
-                policy, name, todo.pop(name), config, max_retries, out_dir, workers, progress, records
+                policy, name, todo.pop(name), config, max_retries, out_dir, workers, progress, records, seed
             )
     jobs = [
-        (factories[name], name, scenarios, i, config, max_retries, out_dir)
+        (factories[name], name, scenarios, i, config, max_retries, out_dir, seed)
         for name, sequences in todo.items()
         for i, scenarios in sequences.items()
     ]

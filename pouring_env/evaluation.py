@@ -175,13 +175,18 @@ def new_episodes(
     max_retries: int,
     seeds: int | Mapping[str, int],
     reward: Reward = TASK_REWARD,
+    first_seed: int = 0,
 ) -> dict[tuple[str, int, int], Episode]:
     """Every (policy, seed, trial) episode, not started: a stochastic policy gets ``seeds``
-    episodes per scenario (a mapping: per policy name), the others one."""
+    episodes per scenario (a mapping: per policy name), the others one; the harness seeds are
+    ``first_seed``, ``first_seed + 1``, ... (a study that must not share retry marbles with an
+    earlier one starts elsewhere)."""
+    if first_seed < 0:
+        raise ValueError(f"first_seed must be >= 0, got {first_seed}")
     episodes: dict[tuple[str, int, int], Episode] = {}
     for name, policy in policies.items():
         k = seeds.get(name, 1) if isinstance(seeds, Mapping) else seeds
-        for seed in range(k if is_stochastic(policy) else 1):
+        for seed in range(first_seed, first_seed + (k if is_stochastic(policy) else 1)):
             for sc in scenarios:
                 episodes[(name, seed, sc.trial)] = start_episode(name, seed, sc, max_retries, reward)
     return episodes
@@ -241,6 +246,7 @@ def run_episodes(
     backend: Backend = "process",
     config: SimConfig | None = None,
     progress: bool = True,
+    first_seed: int = 0,
 ) -> list[Episode]:
     """Run every policy's episodes; pours of one attempt run in parallel across episodes.
 
@@ -255,10 +261,12 @@ def run_episodes(
         workers, backend: As for dataset generation (``pouring_env.dataset.map_trials``).
         config: Simulator settings (default: the shipped ones).
         progress: Show one progress bar (episodes finished; the retry and the pours so far).
+        first_seed: The first harness seed (``new_episodes``); the retries' marbles are
+            ``retry_seed(trial, seed, attempt)``.
     """
     scenarios = list(scenarios)
     config = config or SimConfig()
-    episodes = new_episodes(policies, scenarios, max_retries, seeds)
+    episodes = new_episodes(policies, scenarios, max_retries, seeds, first_seed=first_seed)
     store = RecordStore(records) if records is not None else None
     if store is not None:
         stored = list(read_attempts(store))

@@ -98,6 +98,14 @@ WORLDS: Final[dict[str, World]] = {
             {"lip_dx_m": -0.01, "friction": 0.8, "rolling_damping": 2e-5},
         ),
         World(
+            "lip-high",
+            "pose",
+            "the source held 3 cm higher above the target's rim (4.5 cm instead of 1.5): the marbles "
+            "fall further and bounce out; the pour out of the source is unchanged, so only S's "
+            "mechanism can move (RV is what leaves the source)",
+            {"lip_dz_m": 0.045},
+        ),
+        World(
             "bouncy",
             "restitution",
             "harder contacts (glass on a ceramic cup): contact damping ratio 0.3 instead of 1, so "
@@ -108,10 +116,11 @@ WORLDS: Final[dict[str, World]] = {
 }
 """The worlds by name; ``shipped`` is the default everywhere."""
 
-HELD_OUT: Final = ("lip-back-2cm", "sticky-lip-back", "bouncy")
+HELD_OUT: Final = ("lip-back-2cm", "sticky-lip-back", "lip-high", "bouncy")
 """Worlds fixed for the adaptation study's final only: another magnitude of a mechanism a design
-world moved, a combination of two, and a mechanism no design world changed. Studies that choose
-or design leave them out (``DESIGN_WORLDS``)."""
+world moved, a combination of two, one where only S's mechanism can move (by construction, to
+test sparse against dense correction where they should differ), and a mechanism no design world
+changed. Studies that choose or design leave them out (``DESIGN_WORLDS``)."""
 DESIGN_WORLDS: Final = tuple(w for w in WORLDS if w not in HELD_OUT)
 """The worlds a design choice may look at."""
 

@@ -82,6 +82,29 @@ def test_sequences_share_scenarios_and_resume(tmp_path: Path) -> None:
     assert read_history(sequence_path(tmp_path, "repeat", 1)) is None  # a frozen policy keeps none
 
 
+def test_a_sequence_runs_with_its_own_harness_seed_and_refuses_another(tmp_path: Path) -> None:
+    """Another study's sequences get other retry marbles (``seed``); a finished sequence is never
+    taken for one of another seed."""
+    from pouring_env.evaluation import retry_seed
+
+    factories = {"counting": Counting, "repeat": RepeatUnchanged}
+    run_sequences(factories, POOL, [0], FAST, tmp_path / "a", n_episodes=2, max_retries=1, progress=False)
+    run_sequences(
+        factories, POOL, [0], FAST, tmp_path / "b", n_episodes=2, max_retries=1, progress=False, seed=7
+    )
+    for name in factories:
+        a, b = (json.loads(sequence_path(tmp_path / d, name, 0).read_text()) for d in ("a", "b"))
+        assert (a["seed"], b["seed"]) == (0, 7)
+        for ea, eb in zip(a["episodes"], b["episodes"], strict=True):
+            assert ea["trial"] == eb["trial"]  # the same scenarios, other marbles
+            assert [r["seed"] for r in ea["attempts"]] == [0] and [r["seed"] for r in eb["attempts"]] == [7]
+            assert retry_seed(ea["trial"], 0, 1) != retry_seed(eb["trial"], 7, 1)
+    with pytest.raises(ValueError, match="another harness seed than 7"):
+        run_sequences(
+            factories, POOL, [0], FAST, tmp_path / "a", n_episodes=2, max_retries=1, progress=False, seed=7
+        )
+
+
 class Widen:
     """A toy frozen policy: widens the rim by 0.1 on every retry."""
 
@@ -240,6 +263,53 @@ def test_the_target_needs_every_world_close_to_the_upper_bound_and_above_the_fro
     assert "undecided until b finishes" in target_markdown(partial, "frozen", "upper")
     with pytest.raises(ValueError, match="upper bound"):
         adaptation_target({"a": close}, "oracle")
+
+
+def test_the_v2_targets_read_each_world_by_its_kind() -> None:
+    """Designed worlds: regret at most 0.02; held-out: 0.05; no-harm: the paired interval against
+    the frozen agent no lower than -0.01 (a loss within noise passes, a clear one fails)."""
+    from benchmarks.adaptation.summary import adaptation_summary, v2_target, v2_target_markdown
+
+    rng = np.random.default_rng(2)
+    noise = rng.normal(0, 0.05, (20, 30))
+    jitter = rng.normal(0, 0.002, (20, 30))
+
+    def world(adaptive: float, frozen: float = 0.3, own: np.ndarray = jitter) -> dict[str, Any]:
+        returns = {"frozen": frozen + noise, "upper": 0.7 + noise, "adaptive": adaptive + noise + own}
+        return adaptation_summary(returns, "frozen", "upper", resamples=1000)
+
+    summaries = {
+        "lip-back": world(0.69),  # regret 0.01: met
+        "sticky": world(0.67),  # 0.03: not met at 0.02
+        "bouncy": world(0.67),  # 0.03: met at 0.05
+        "shipped": world(0.695, frozen=0.7),  # a loss of 0.005, tight interval: met
+        "fast-tilt": world(0.65, frozen=0.7),  # a loss of 0.05: not met
+    }
+    t = v2_target(summaries, "adaptive", worlds=[*summaries, "lip-high"])
+    met = {w: r["met"] for w, r in t["worlds"].items()}
+    assert met == {"lip-back": True, "sticky": False, "bouncy": True, "shipped": True, "fast-tilt": False}
+    assert t["pending"] == ["lip-high"] and t["met"] is None
+    assert not v2_target(summaries, "adaptive")["met"]
+    text = v2_target_markdown(t, "frozen", "upper")
+    assert (
+        "| sticky | designed | regret <= 0.02 | **not met** |" in text and "| lip-high | | | pending" in text
+    )
+    with pytest.raises(ValueError, match="no v2 target"):
+        v2_target({"mars": summaries["sticky"]}, "adaptive")
+
+
+def test_the_v2_stages_keep_design_and_final_apart() -> None:
+    from benchmarks.adaptation import STAGES, Adaptation, run_adaptation
+    from pouring_env.worlds import HELD_OUT
+
+    design, final = STAGES["design-v2"], STAGES["final-v2"]
+    assert design.seed == 0 and final.seed != 0 and final.own_records and not design.own_records
+    assert final.split == "final" and design.split == "val"
+    assert len({spec.tag for spec in STAGES.values()}) == len(STAGES)  # every stage its own draws
+    with pytest.raises(ValueError, match="design worlds only"):
+        run_adaptation(Adaptation(stage="design-v2", worlds=(HELD_OUT[0],)))
+    with pytest.raises(ValueError, match="stage must be one of"):
+        run_adaptation(Adaptation(stage="test"))  # type: ignore[arg-type]
 
 
 def test_an_rl_agent_fine_tunes_online_on_its_sequence() -> None:

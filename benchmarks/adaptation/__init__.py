@@ -9,7 +9,11 @@ fine-tuned online (the final stage adds them by the pre-registered rule), and th
 greedy-v2 fitted on 2,000 of the world's own pours.
 
 Resumable: a finished sequence is a file; the same command continues. ``--stage design`` runs
-the design sequences (tag 0), ``--stage final`` the final ones (tag 1), on the same pools.
+the design sequences (tag 0), ``--stage final`` the final ones (tag 1), on the same pools (issue
+28). Adaptation v2 (``PROTOCOL.md``, amendment of 2026-12-22): ``--stage design-v2`` draws new
+design sequences (tag 2) from the same design pools, in the design worlds only; ``--stage
+final-v2`` runs once on fresh pools (``world_shift.FINAL_SEED``) in every world, the held-out
+ones included, with its own retry seed (``FINAL_SEQUENCE_SEED``) and its own records.
 
 Run: ``python -m benchmarks.adaptation --stage final --workers 2`` (``Adaptation``'s fields as
 flags; after issue 27's search; the design stage: ``--stage design --sequences 5 --policies ...``,
@@ -22,7 +26,7 @@ import json
 from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Final, Literal
 
 from benchmarks import RESULTS, RL_V3, WORLD_STORE
 from benchmarks.adaptation.summary import (
@@ -36,35 +40,76 @@ from benchmarks.adaptation.summary import (
     return_decomposition,
     sequence_calibration,
     target_markdown,
+    v2_target,
+    v2_target_markdown,
 )
 from benchmarks.adaptation_design import ADAPTIVE_DESIGNS
-from benchmarks.world_shift import TRAIN_POURS, world_dir
+from benchmarks.world_shift import TRAIN_POURS, simulate_world, world_dir
 from causal_agent.policies import DEFAULT_AGENT, Context, make_policy
 from pouring_env.adaptation import EARLY, read_history, run_sequences, sequence_path, sequence_pours
 from pouring_env.paths import data_root
 from pouring_env.provenance import command_line, machine, write_json, write_result
 from pouring_env.suites import spill_scenarios
-from pouring_env.worlds import WORLDS, get_world
+from pouring_env.worlds import DESIGN_WORLDS, SHIPPED, WORLDS, get_world
 
 UPPER = f"{DEFAULT_AGENT}~{TRAIN_POURS}"
 ADAPTIVE = "adaptive-v2"
 """the policy the pre-registered target is about"""
+FINAL_SEQUENCE_SEED: Final = 1
+"""The harness seed of every final-v2 episode: its retries' marbles are none of the design's (0)."""
+
+Stage = Literal["design", "final", "design-v2", "final-v2"]
+
+
+@dataclass(frozen=True)
+class StageSpec:
+    """Where a stage's sequences come from: the draw's ``tag``, the harness ``seed``, the worlds'
+    ``split`` they are drawn from, and whether its frozen episodes have ``own_records`` (else
+    the world's shared records, ``WORLD_STORE/<w>/records.jsonl``)."""
+
+    tag: int
+    seed: int
+    split: str
+    own_records: bool
+
+
+STAGES: Final = {
+    "design": StageSpec(0, 0, "val", False),
+    "final": StageSpec(1, 0, "val", False),
+    "design-v2": StageSpec(2, 0, "val", False),
+    "final-v2": StageSpec(3, FINAL_SEQUENCE_SEED, "final", True),
+}
+V2_POLICIES: Final = (
+    DEFAULT_AGENT,
+    ADAPTIVE,
+    "adaptive-v2-dense",
+    "bfs-rc+fu+rd",
+    "corner-rc+fu+rd",
+    "give-up",
+    UPPER,
+)
+"""The v2 stages' policies fixed by the amendment (the design-v2 agent and the RL rows are added
+by name, ``--policies`` / ``--rl``, once the later amendment has fixed them)."""
 
 
 @dataclass
 class Adaptation:
     """The benchmark's settings (the script's flags)."""
 
-    stage: Literal["design", "final"] = "design"
+    stage: Stage = "design"
     worlds: tuple[str, ...] = ()
-    """default: the worlds kept by benchmarks/results/worlds/shift.json"""
+    """default: the worlds kept by benchmarks/results/worlds/shift.json (design, final); the
+    design worlds (design-v2); every world, the held-out ones included (final-v2)"""
     policies: tuple[str, ...] = (DEFAULT_AGENT, ADAPTIVE, "adaptive-v2-dense", "bfs-rc+fu+rd", UPPER)
+    """default: these (design, final); ``V2_POLICIES`` (design-v2, final-v2)"""
     rl: tuple[str, ...] = ()
     """RL policy names to add, loaded from --rl-dir (e.g. rl-sac-sb3-s0@2000
     rl-sac-sb3-s0-online@2000); the final stage without them adds the pre-registered two
     (``benchmarks.rl_search.adaptation_rl_rows``), and refuses to start before issue 27's
     search has finished"""
     rl_dir: Path = RL_V3
+    target_policy: str = ADAPTIVE
+    """the policy the targets are read on (v2: the design-v2 agent, once named)"""
     sequences: int = 20
     episodes: int = 30
     workers: int = 2
@@ -136,9 +181,18 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
             "(the intervals are over sequences), "
             f"got {args.episodes} and {args.sequences}"
         )
-    worlds = args.worlds or kept_worlds(args.shift)
+    if args.stage not in STAGES:
+        raise ValueError(f"stage must be one of {list(STAGES)}, got {args.stage!r}")
+    spec = STAGES[args.stage]
+    v2 = args.stage.endswith("-v2")
+    default_worlds = {"design-v2": DESIGN_WORLDS, "final-v2": tuple(WORLDS)}
+    worlds = args.worlds or default_worlds.get(args.stage) or kept_worlds(args.shift)
+    if args.stage == "design-v2" and not set(worlds) <= set(DESIGN_WORLDS):
+        raise ValueError(f"design-v2 runs in the design worlds only {DESIGN_WORLDS}, got {worlds}")
+    if v2 and args.policies == Adaptation.policies:
+        args = replace(args, policies=V2_POLICIES)
     reference = json.loads(args.shift.read_text())["worlds"] if args.shift.exists() else {}
-    tag = 0 if args.stage == "design" else 1
+    tag = spec.tag
     if args.stage == "final" and not args.rl:
         args = replace(args, rl=final_rl_rows(args))
         print(f"RL rows (pre-registered): {', '.join(args.rl)}")
@@ -147,17 +201,22 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
     summaries: dict[str, Any] = {}
     for w in worlds:
         world = get_world(w)
+        if v2:  # the pools and the upper bound's pours (resumable; nothing simulated twice)
+            simulate_world(args.root, w, spec.split, args.workers)
+            if UPPER in args.policies:
+                simulate_world(args.root, w, "train", args.workers)
         context = Context(
             rl_dir=args.rl_dir,
             models_dir=WORLD_STORE / w / "models",
-            train_data=world_dir(args.root, w, "train"),
+            # the upper bound's pours: the world's train-like ones (the shipped world's: data/train)
+            train_data=data_root() / "train" if w == SHIPPED else world_dir(args.root, w, "train"),
             designs=ADAPTIVE_DESIGNS,  # the design stage's tries, adaptive-v2-d<k>
         )
         names = [*args.policies, *args.rl]
         for n in names:  # fit and cache the upper bound's model once, before the workers need it
             make_policy(n, context)
         factories = {n: partial(make_policy, n, context) for n in names}
-        pool = spill_scenarios(world_dir(args.root, w, "val"))
+        pool = spill_scenarios(world_dir(args.root, w, spec.split))
         out = args.out / args.stage / w
         indices = list(range(args.sequences))
         returns = run_sequences(
@@ -169,7 +228,9 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
             n_episodes=args.episodes,
             tag=tag,
             workers=args.workers,
-            records=WORLD_STORE / w / "records.jsonl",  # shared with world_shift's frozen episodes
+            # frozen episodes: shared with world_shift's, or the stage's own (other pools, seeds)
+            records=out / "frozen.jsonl" if spec.own_records else WORLD_STORE / w / "records.jsonl",
+            seed=spec.seed,
         )
         others = [n for n in names if n not in (ADAPTIVE, DEFAULT_AGENT, UPPER)] if ADAPTIVE in names else []
         summary = adaptation_summary(
@@ -187,8 +248,13 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
         }
         summary["reference"] = reference.get(w, {}).get("mechanisms", {}).get("moved")
         summaries[w] = summary
-        has_target = {ADAPTIVE, UPPER} <= set(names)
-        target = adaptation_target(summaries, ADAPTIVE, worlds=worlds) if has_target else None
+        has_target = {args.target_policy, UPPER} <= set(names)
+        if not has_target:
+            target = None
+        elif v2:
+            target = v2_target(summaries, args.target_policy, worlds=worlds)
+        else:
+            target = adaptation_target(summaries, ADAPTIVE, worlds=worlds)
         payload = {
             "command": command_line(),
             "machine": machine(),
@@ -212,6 +278,7 @@ def markdown(payload: dict[str, Any], stage: str) -> str:
         for w, s in summaries.items()
     }
     target = payload.get("target")
+    v2 = stage.endswith("-v2")
     pairs = any(s.get("pairs") for s in summaries.values())
     parts = any(s.get("decomposition") for s in summaries.values())
     return "\n".join(
@@ -221,7 +288,11 @@ def markdown(payload: dict[str, Any], stage: str) -> str:
             f"Command: `{payload['command']}`; {first['sequences']} sequences of {first['episodes']} spill "
             "episodes per world and policy, 95% bootstrap intervals over sequences.",
             "",
-            *([target_markdown(target, DEFAULT_AGENT, UPPER)] if target else []),
+            *(
+                [(v2_target_markdown if v2 else target_markdown)(target, DEFAULT_AGENT, UPPER)]
+                if target
+                else []
+            ),
             adaptation_markdown(summaries),
             *(
                 [

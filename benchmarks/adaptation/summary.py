@@ -155,6 +155,74 @@ def adaptation_target(
     }
 
 
+V2_TARGETS: Final = {
+    "designed": ("lip-back", "sticky"),
+    "held-out": ("lip-back-2cm", "sticky-lip-back", "lip-high", "bouncy"),
+    "no-harm": ("shipped", "big-marbles", "fast-tilt"),
+}
+"""Adaptation v2's worlds by target (``PROTOCOL.md``, amendment of 2026-12-22)."""
+V2_REGRET: Final = {"designed": 0.02, "held-out": 0.05}
+V2_HARM: Final = 0.01
+"""No-harm worlds: the paired 95% interval of (policy minus frozen) may not reach below -0.01."""
+
+
+def v2_target(
+    summaries: Mapping[str, Mapping[str, Any]], policy: str, worlds: Sequence[str] | None = None
+) -> dict[str, Any]:
+    """Adaptation v2's pre-registered targets for ``policy``, per world, episodes 11-30: regret
+    against the upper bound at most 0.02 (point estimate) in the designed worlds and 0.05 in the
+    held-out ones; in the no-harm worlds, the paired interval of (policy minus frozen) at or above
+    -0.01 at its lower end. A world without a summary is pending; ``met`` is None while any is.
+
+    Raises:
+        ValueError: a world has no target, no upper bound, or no row of ``policy``.
+    """
+    kinds = {w: k for k, ws in V2_TARGETS.items() for w in ws}
+    wanted = list(worlds or summaries)
+    rows: dict[str, Any] = {}
+    for world in wanted:
+        if world not in kinds:
+            raise ValueError(f"world {world!r} has no v2 target (worlds: {sorted(kinds)})")
+        s = summaries.get(world)
+        if s is None:
+            continue
+        if s.get("upper") is None or policy not in s["policies"]:
+            raise ValueError(f"world {world!r} needs an upper bound and {policy!r} among its policies")
+        late = [k for k in s["policies"][policy] if k.startswith("episodes")][-1]
+        row = s["policies"][policy][late]
+        regret, minus, kind = row["regret"], row["minus_frozen"], kinds[world]
+        met = minus["ci"][0] >= -V2_HARM if kind == "no-harm" else regret["mean"] <= V2_REGRET[kind]
+        rows[world] = {
+            "kind": kind, "phase": late, "regret": regret["mean"], "regret_ci": regret["ci"],
+            "minus_frozen": minus["mean"], "minus_frozen_ci": minus["ci"], "met": bool(met),
+            "rule": f"minus frozen: lower end >= -{V2_HARM}" if kind == "no-harm"
+            else f"regret <= {V2_REGRET[kind]}",
+        }  # fmt: skip
+    pending = [w for w in wanted if w not in rows]
+    met = None if pending else all(r["met"] for r in rows.values())
+    return {"policy": policy, "pending": pending, "met": met, "worlds": rows}
+
+
+def v2_target_markdown(target: Mapping[str, Any], frozen: str, upper: str) -> str:
+    """``v2_target`` as a row per world, met or not first."""
+    yes = {True: "**met**", False: "**not met**"}
+    lines = [
+        f"Targets of {target['policy']} (episodes 11-30; regret against {upper}, difference from {frozen}, "
+        "paired 95% intervals over sequences):",
+        "",
+        "| world | kind | target | met | regret (95% CI) | minus frozen (95% CI) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for world, w in target["worlds"].items():
+        lines.append(
+            f"| {world} | {w['kind']} | {w['rule']} | {yes[w['met']]} | "
+            f"{estimate_text(w['regret'], w['regret_ci'])} | "
+            f"{estimate_text(w['minus_frozen'], w['minus_frozen_ci'])} |"
+        )
+    lines += [f"| {w} | | | pending | | |" for w in target["pending"]]
+    return "\n".join(lines) + "\n"
+
+
 def target_markdown(target: Mapping[str, Any], frozen: str, upper: str) -> str:
     """``adaptation_target``'s verdict as a sentence and a row per world."""
 

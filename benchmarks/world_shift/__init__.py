@@ -57,8 +57,12 @@ VAL_SEED: Final = 3
 """data/val's seed: a world's val pours are data/val's trials, simulated in that world."""
 TRAIN_SEED: Final = 1
 """data/train's seed."""
+FINAL_SEED: Final = 4
+"""The final pools' dataset draw (the adaptation study's ``final-v2``: fresh pours in every world,
+disjoint from the design's; train is 1, test 2, val 3)."""
 VAL_POURS: Final = 1000
 TRAIN_POURS: Final = 2000
+FINAL_POURS: Final = 1000
 AGENT_SPILLS: Final = 100
 KEEP_GAP: Final = 0.05
 
@@ -68,10 +72,18 @@ def world_dir(root: Path, world: str, split: str) -> Path:
 
 
 def simulate_world(root: Path, world: str, split: str, workers: int = 2) -> pd.DataFrame:
-    """The world's ``val`` or ``train`` pours, generated (or resumed) into ``root``; the shipped
-    world's are the shipped datasets' first trials (nothing simulated)."""
-    n, seed = (VAL_POURS, VAL_SEED) if split == "val" else (TRAIN_POURS, TRAIN_SEED)
-    if world == SHIPPED:
+    """The world's ``val``, ``train`` or ``final`` pours, generated (or resumed) into ``root``; the
+    shipped world's ``val`` and ``train`` are the shipped datasets' first trials (nothing
+    simulated), its ``final`` pours are simulated like every world's."""
+    sizes = {
+        "val": (VAL_POURS, VAL_SEED),
+        "train": (TRAIN_POURS, TRAIN_SEED),
+        "final": (FINAL_POURS, FINAL_SEED),
+    }
+    if split not in sizes:
+        raise ValueError(f"split must be one of {sorted(sizes)}, got {split!r}")
+    n, seed = sizes[split]
+    if world == SHIPPED and split != "final":
         df = load_dataset(split).sort_values("trial")
         return df[df["trial"] < n].reset_index(drop=True)
     out = world_dir(root, world, split)
