@@ -9,9 +9,15 @@ import numpy as np
 import pytest
 
 from benchmarks.adaptation.summary import moved_shares
-from causal_agent.agents.adaptive import AdaptiveAgent, pour_rows
+from causal_agent.agents.adaptive import AdaptiveAgent, mechanism_tests, pour_rows
 from causal_agent.agents.expected_return import load_shipped_ensemble
-from causal_agent.core.shift import shift_test, shifted_model, two_sample_shift_test
+from causal_agent.core.shift import (
+    ensemble_shift_test,
+    score_statistics,
+    shift_test,
+    shifted_model,
+    two_sample_shift_test,
+)
 from pouring_env.adaptation import PourObservation
 from pouring_env.dataset import load_dataset
 from pouring_env.params import PourParams
@@ -57,6 +63,47 @@ def test_the_two_sample_test_ignores_the_models_own_misfit(val_rows: dict[str, n
     assert shift_test(model, "RV", off).p_value < 1e-4
     assert two_sample_shift_test(model, "RV", off, again).p_value > 0.5
     assert two_sample_shift_test(model, "RV", off, val_rows).p_value < 1e-4  # a real difference
+
+
+def test_the_score_statistic_is_the_likelihood_ratio_to_first_order(val_rows: dict[str, np.ndarray]) -> None:
+    import torch
+
+    model = load_shipped_ensemble().members[0]
+
+    def both(node: str, rows: dict[str, np.ndarray]) -> tuple[float, float]:
+        y = torch.as_tensor(rows[node], dtype=torch.float32)
+        x = torch.as_tensor(np.stack([rows[p] for p in model.parents[node]], 1), dtype=torch.float32)
+        score = float(score_statistics(model.mechanisms[node], y[None], x, l2=0.1)[0])
+        return score, shift_test(model, node, rows, l2=0.1).statistic
+
+    for node in ("RV", "S"):  # near the null, where the two agree
+        score, lr = both(node, val_rows)
+        assert abs(score - lr) <= 0.25 * max(lr, 1.0), (node, score, lr)
+    score, lr = both("S", {**val_rows, "S": (val_rows["RD"] < 1.1).astype(float)})
+    assert score > 50 and lr > 50  # far from it both reject, the first-order form by more
+
+
+def test_the_ensemble_test_alarms_on_a_shift_but_not_on_the_members_shared_misfit(
+    val_rows: dict[str, np.ndarray],
+) -> None:
+    """On the shipped world's own 1,000 val pours the likelihood-ratio test rejects RV (a misfit
+    of the members); the ensemble test, which refers it to the members' spread, does not, and
+    still finds a real move in a few dozen pours."""
+    ensemble = load_shipped_ensemble()
+    df = load_dataset("val").sort_values("trial").head(1000)
+    rows = pour_rows(df["rc"], df["fu"], df["rd"], df["rv"], df["spilled"])
+    lr = mechanism_tests(ensemble, rows, l2=0.1)
+    ens = mechanism_tests(ensemble, rows, l2=0.1, test="ensemble")
+    assert lr["RV"] < 0.01 and ens["RV"] > 0.1 and ens["S"] > 0.1
+    spills_more = {**val_rows, "S": np.maximum(val_rows["S"], (val_rows["RD"] < 1.1).astype(float))}
+    moved = mechanism_tests(ensemble, spills_more, l2=0.1, test="ensemble")
+    assert moved["S"] < 0.01 and moved["RV"] > 0.1
+    again = ensemble_shift_test(ensemble.members, "S", spills_more, l2=0.1)
+    assert again == ensemble_shift_test(ensemble.members, "S", spills_more, l2=0.1)  # reproducible
+    with pytest.raises(ValueError, match="test must be"):
+        mechanism_tests(ensemble, rows, test="chi2")  # type: ignore[arg-type]
+    agent = AdaptiveAgent(ensemble, test="ensemble")
+    assert agent.test == "ensemble" and "test" not in AdaptiveAgent(ensemble).__dict__
 
 
 def test_moved_shares_count_each_sequences_last_verdict() -> None:

@@ -38,12 +38,19 @@ import numpy as np
 from causal_agent.agents.expected_return import ExpectedReturnAgent, SpillTable
 from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.core.model import CausalModel
-from causal_agent.core.shift import fine_tuned_model, shift_test, shifted_model, two_sample_shift_test
+from causal_agent.core.shift import (
+    ensemble_shift_test,
+    fine_tuned_model,
+    shift_test,
+    shifted_model,
+    two_sample_shift_test,
+)
 from pouring_env.adaptation import PourObservation
 from pouring_env.params import RV_MAX
 from pouring_env.task import FailedTrial, PolicyInfo, Proposal
 
 Mode = Literal["sparse", "dense"]
+TestKind = Literal["lr", "ensemble"]
 Schedule = Literal["episode", "retry"]
 Correction = Literal["offset", "finetune"]
 NODES = ("RV", "S")
@@ -79,10 +86,17 @@ def mechanism_tests(
     rows: Mapping[str, np.ndarray],
     l2: float = 1.0,
     reference: Mapping[str, np.ndarray] | None = None,
+    test: TestKind = "lr",
 ) -> dict[str, float]:
     """Each of ``NODES``' shift test on ``rows``, the median p-value over the ensemble's members:
-    ``shift_test`` (the agent's test), or with ``reference`` rows ``two_sample_shift_test``
-    against them (the reference the agent's verdicts are checked against)."""
+    ``shift_test`` (``test="lr"``, each member's likelihood ratio against chi-squared), or
+    ``ensemble_shift_test`` (``test="ensemble"``: each member's statistic against its spread
+    over the other members), or with ``reference`` rows ``two_sample_shift_test`` against them
+    (the reference the agent's verdicts are checked against)."""
+    if test not in ("lr", "ensemble"):
+        raise ValueError(f"test must be 'lr' or 'ensemble', got {test!r}")
+    if test == "ensemble" and reference is None:
+        return {node: ensemble_shift_test(ensemble.members, node, rows, l2).p_value for node in NODES}
 
     def p(m: CausalModel, node: str) -> float:
         if reference is None:
@@ -140,6 +154,9 @@ class AdaptiveAgent:
             corrected ensemble costs about 10 s on one core, too much for every episode.
         points, n_mc: The spill table's grid and Monte Carlo draws (RV is nearly deterministic
             given RC and FU, so 100 draws carry little noise).
+        test: ``lr`` (each member's likelihood ratio against chi-squared, the median p) or
+            ``ensemble`` (against the ensemble's own spread, ``core.shift.ensemble_shift_test``:
+            the misfit the members share with each other does not alarm).
         name: Policy name.
         **agent: Settings of the planner (``ExpectedReturnAgent``; default greedy-v2's).
     """
@@ -147,6 +164,8 @@ class AdaptiveAgent:
     version = "1"
     """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
     raise it when a change alters what the policy proposes."""
+    test: TestKind = "lr"
+    """The shift test (``__init__``'s ``test``)."""
 
     def __init__(
         self,
@@ -162,6 +181,7 @@ class AdaptiveAgent:
         points: int = 25,
         n_mc: int = 100,
         name: str | None = None,
+        test: TestKind = "lr",
         **agent: Any,
     ) -> None:
         if mode not in ("sparse", "dense"):
@@ -177,6 +197,13 @@ class AdaptiveAgent:
             raise ValueError(f"l2 and l2sp must be >= 0, got {l2} and {l2sp}")
         if growth < 1.0:
             raise ValueError(f"growth must be >= 1, got {growth}")
+        if test not in ("lr", "ensemble"):
+            raise ValueError(f"test must be 'lr' or 'ensemble', got {test!r}")
+        if test != type(self).test:
+            # set only where it differs from the class's default, so the state fingerprint of an
+            # agent with the likelihood-ratio test (``pouring_env.fingerprint``: its __dict__) is
+            # what it was before the option existed and its records still pair with it
+            self.test = test
         self.alpha, self.min_rows, self.l2, self.growth = alpha, min_rows, l2, growth
         self.schedule: Schedule = schedule
         self.correction: Correction = correction
@@ -210,7 +237,7 @@ class AdaptiveAgent:
         if n < self.min_rows or n == self._fitted_rows or n < self.growth * self._fitted_rows:
             return
         rows = {k: np.asarray(v) for k, v in self.rows.items()}
-        tests = mechanism_tests(self.base, rows, self.l2)
+        tests = mechanism_tests(self.base, rows, self.l2, test=self.test)
         moved = tuple(NODES) if self.mode == "dense" else tuple(n for n in NODES if tests[n] < self.alpha)
         self.history.append({"episode": episode, "retries": n, "p_values": tests, "moved": list(moved)})
         self._fitted_rows = n

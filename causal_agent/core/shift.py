@@ -15,7 +15,7 @@ what invariance under sparse mechanism shift asks for and none of them does.
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -125,6 +125,92 @@ def two_sample_shift_test(
     df = 1 + len(model.parents[node])
     stat = max(0.0, gains[0] + gains[1] - gains[2])
     return ShiftTest(node, stat, df, float(chi2.sf(stat, df)), len(next(iter(rows.values()))))
+
+
+@torch.no_grad()
+def score_statistics(
+    mechanism: Mechanism, ys: torch.Tensor, parents: torch.Tensor, l2: float = 1.0
+) -> torch.Tensor:
+    """The penalized score statistic of ``ShiftedMechanism``'s offset at zero, for each row of
+    ``ys`` (draws, n) at the same ``parents`` (n, k): g' (I + 2 l2)^-1 g, with g the offset's
+    score and I its Fisher information (for a Gaussian location and a Bernoulli logit the observed
+    and expected information agree and do not depend on y). The first-order form of
+    ``shift_test``'s likelihood ratio, in closed form: no fit, so thousands of draws cost
+    milliseconds."""
+    if mechanism.family == "mixture":
+        raise ValueError(f"{mechanism.variable.name}: a mixture mechanism has no single location to shift")
+    x = mechanism._inputs(parents)
+    ones = torch.ones((len(x), 1), dtype=x.dtype)
+    design = torch.cat([ones, x], 1) if mechanism.parents else ones
+    out = mechanism(parents)
+    if mechanism.family == "bernoulli":
+        p = torch.sigmoid(out[:, 0])
+        resid, weight = ys - p, p * (1 - p)
+    else:
+        mu, sd = out[:, 0], out[:, 1].clamp(-7, 3).exp()
+        z = (ys - mechanism.y_mid) / mechanism.y_half
+        resid, weight = (z - mu) / sd**2, 1 / sd**2
+    g = resid @ design
+    info = design.T @ (weight[:, None] * design) + 2 * l2 * torch.eye(design.shape[1])
+    return (g @ torch.linalg.inv(info) * g).sum(-1)
+
+
+@torch.no_grad()
+def _draw(
+    mechanism: Mechanism, parents: torch.Tensor, draws: int, generator: torch.Generator
+) -> torch.Tensor:
+    """``draws`` independent samples (draws, n) of the node at each row of ``parents`` (unlike
+    ``Mechanism.sample``, whose noise is shared across a batch), clipped to its range."""
+    out = mechanism(parents)
+    n = len(out)
+    if mechanism.family == "bernoulli":
+        return (torch.rand((draws, n), generator=generator) < torch.sigmoid(out[:, 0])).float()
+    mu, sd = out[:, 0], out[:, 1].clamp(-7, 3).exp()
+    y = mechanism.y_mid + mechanism.y_half * (mu + sd * torch.randn((draws, n), generator=generator))
+    return y.clamp(mechanism.variable.low, mechanism.variable.high)
+
+
+def ensemble_shift_test(
+    members: Sequence[CausalModel],
+    node: str,
+    rows: Mapping[str, np.ndarray],
+    l2: float = 1.0,
+    draws: int = 400,
+    seed: int = 0,
+) -> ShiftTest:
+    """Whether ``node``'s mechanism moved in ``rows``, judged against the ensemble's own spread:
+    each member's score statistic (``score_statistics``) is referred to its distribution when the
+    rows' values are drawn, at the same parents, from the other members (the mechanisms the data
+    that fitted the ensemble leave plausible; a one-member ensemble: from itself), ``draws``
+    draws; the member's p-value is (1 + #null >= observed) / (1 + draws), and the test's is the
+    median over members. Where ``shift_test`` refers one member's statistic to chi-squared, so
+    that on many rows any misfit of that member rejects (the shipped world's own 1,000 pours
+    reject RV), this asks whether the rows are further from the ensemble than its members are
+    from each other. Reproducible: the draws come from ``seed`` and the number of rows."""
+    if draws < 1:
+        raise ValueError(f"draws must be >= 1, got {draws}")
+    if not members:
+        raise ValueError("members must hold at least one model")
+    y, x = _columns(members[0], node, rows)
+    yt, xt = torch.as_tensor(y), torch.as_tensor(x)
+    generator = torch.Generator().manual_seed(int(seed) * 1_000_003 + len(y))
+    ps, stats = [], []
+    for i, model in enumerate(members):
+        mech = model.mechanisms[node]
+        observed = float(score_statistics(mech, yt[None], xt, l2)[0])
+        others = [j for j in range(len(members)) if j != i] or [i]
+        picks = torch.randint(len(others), (draws,), generator=generator)
+        null = torch.cat(
+            [
+                score_statistics(mech, _draw(members[j].mechanisms[node], xt, int(k), generator), xt, l2)
+                for j, k in zip(others, torch.bincount(picks, minlength=len(others)).tolist(), strict=True)
+                if k
+            ]
+        )
+        ps.append((1 + int((null >= observed).sum())) / (1 + draws))
+        stats.append(observed)
+    df = 1 + len(members[0].parents[node])
+    return ShiftTest(node, float(np.median(stats)), df, float(np.median(ps)), len(y))
 
 
 def fine_tune(
