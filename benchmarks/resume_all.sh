@@ -17,6 +17,7 @@ jobs=(
   "../compute|f502fd5|bash benchmarks/continue.sh|benchmarks/results/rl-v3 benchmarks/results/sealed benchmarks/results/adaptation"
   "../compute2|57e16d3|python -m benchmarks.blackbox --stage sealed --workers 1|benchmarks/results/blackbox"
   "../compute3|026f79a|bash benchmarks/continue_relabel.sh 1|benchmarks/results/rl-v4"
+  "../compute4|35255b3|python -m benchmarks.shift_calibration|benchmarks/results/adaptation/shift-calibration.jsonl benchmarks/results/adaptation/shift-calibration.json benchmarks/results/adaptation/shift-calibration.md benchmarks/results/adaptation/shift-calibration.png"
 )
 for job in "${jobs[@]}"; do
   IFS='|' read -r tree commit command paths <<<"$job"
