@@ -130,6 +130,48 @@ def test_expected_return_picks_the_least_change_worth_it(ensemble: ModelEnsemble
     assert agent.propose(last, np.random.default_rng(0)).params == {"rc": 1.0, "fu": 0.6, "rd": 1.5}
 
 
+def test_stopping_is_an_action_where_every_retry_is_worth_less_than_nothing(ensemble: ModelEnsemble) -> None:
+    axes = {v: np.linspace(*PARAM_RANGES[v], 5) for v in PARAM_NAMES}
+    hopeless = SpillTable(axes, np.ones((1, 5, 5, 5)))  # every retry spills
+    trial = FailedTrial(rc=1.0, fu=0.6, rd=0.55, rv=0.6, spilled=True, retries_left=5)
+    always = ExpectedReturnAgent(ensemble, table=hopeless, actual_causation=False, learn=False)
+    stopper = ExpectedReturnAgent(ensemble, table=hopeless, actual_causation=False, learn=False, stop=True)
+    for agent in (always, stopper):
+        agent.ensemble = TableEnsemble(ensemble, hopeless)  # type: ignore[assignment]
+    assert always.propose(trial).params is not None  # the default keeps paying for spills
+    declined = stopper.propose(trial)
+    assert declined.params is None and declined.reason.startswith("stop")
+    assert "stop" not in always.__dict__ and stopper.__dict__["stop"] is True  # the default's fingerprint
+    # where a retry is worth its cost, both retry, to the same parameters
+    safe = np.ones((1, 5, 5, 5))
+    safe[0, :, :, 2:] = 0.0
+    for agent in (always, stopper):
+        agent.table = SpillTable(axes, safe)
+    assert stopper.propose(trial).params == always.propose(trial).params == {"rc": 1.0, "fu": 0.6, "rd": 1.0}
+    # a retry that spills with P 0.95 and earns 0.9 if clean is worth less than nothing: the
+    # values without stopping go negative, with stopping they are floored at 0
+    v = stationary_values(np.array([0.95]), np.array([0.9]), 3, stop=True)
+    assert (v >= 0).all() and (stationary_values(np.array([0.95]), np.array([0.9]), 3)[1:] < 0).all()
+
+
+def test_thompson_sampling_tries_the_members_that_disagree(ensemble: ModelEnsemble) -> None:
+    table = _two_member_table()  # member 0: RD >= 0.75 is safe; member 1: RD must reach 1.25
+    trial = FailedTrial(rc=1.0, fu=0.6, rd=0.55, rv=0.6, spilled=True, retries_left=5)
+    mean = ExpectedReturnAgent(ensemble, table=table, actual_causation=False, learn=False)
+    ts = ExpectedReturnAgent(ensemble, table=table, actual_causation=False, learn=False, thompson=True)
+    for agent in (mean, ts):
+        agent.ensemble = TableEnsemble(ensemble, table)  # type: ignore[assignment]
+    drawn = [ts.propose(trial, np.random.default_rng(s)) for s in range(20)]
+    assert {p.params["rd"] for p in drawn if p.params} == {0.75, 1.25}  # each member's own fix
+    for p in drawn:  # the prediction is the belief's, whichever member planned
+        assert p.predicted_spill == pytest.approx(0.5 if p.params and p.params["rd"] == 0.75 else 0.0)
+        assert p.params and p.params["rd"] == (0.75, 1.25)[p.details["drawn_member"]]
+    again = [ts.propose(trial, np.random.default_rng(s)).params for s in range(20)]
+    assert again == [p.params for p in drawn]  # reproducible from the rng
+    assert len({str(mean.propose(trial, np.random.default_rng(s)).params) for s in range(5)}) == 1
+    assert "thompson" not in mean.__dict__
+
+
 def test_a_failed_retry_moves_the_next_proposal(ensemble: ModelEnsemble) -> None:
     table = _two_member_table()
     fake = TableEnsemble(ensemble, table)

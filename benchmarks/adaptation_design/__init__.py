@@ -54,9 +54,16 @@ ADAPTIVE_DESIGNS: Final[dict[str, dict[str, float | str]]] = {
     "d2": {"l2": 0.1, "schedule": "retry"},
     "d3": {"l2": 0.1, "schedule": "episode", "correction": "finetune", "l2sp": 3.0},
     "d4": {"l2": 0.1, "schedule": "retry", "correction": "finetune", "l2sp": 3.0},
+    # adaptation v2's tries (design pools only, stage design-v2): d3 with one change each
+    "d5": {"l2": 0.1, "schedule": "episode", "correction": "finetune", "l2sp": 3.0, "test": "ensemble"},
+    "d6": {"l2": 0.1, "schedule": "episode", "correction": "finetune", "l2sp": 3.0, "stop": True},
+    "d7": {"l2": 0.1, "schedule": "episode", "correction": "finetune", "l2sp": 3.0, "thompson": True},
 }
-"""The adaptive agents' design tries on issue 28's design sequences (``AdaptiveAgent``
-settings; d0 is the pre-registered agent), kept so that the design results re-run by name."""
+"""The adaptive agents' design tries (``AdaptiveAgent`` settings), kept so that the design
+results re-run by name: d0-d4 on issue 28's design sequences (d0 the pre-registered agent, d3
+frozen as ``adaptive-v2``); d5-d7 for adaptation v2, each d3 with one change: the shift test
+against the ensemble's own spread (``test``), stopping as an action (``stop``), Thompson
+sampling over the corrected ensemble's members (``thompson``)."""
 FROZEN_DESIGN: Final = "d3"
 """The try frozen for the final stage (benchmarks/PROTOCOL.md): ``adaptive-v2`` without a
 suffix, ``AdaptiveAgent``'s defaults."""

@@ -133,13 +133,16 @@ class SpillTable:
         return np.clip(out.transpose(0, 3, 2, 1), 0.0, 1.0)
 
 
-def stationary_values(p: np.ndarray, reward_if_ok: np.ndarray, k: int) -> np.ndarray:
+def stationary_values(p: np.ndarray, reward_if_ok: np.ndarray, k: int, stop: bool = False) -> np.ndarray:
     """Values V_1..V_k of the best stationary retry when the spill probabilities ``p`` (..., N)
     do not change: V_i = max_x [reward_if_ok(x) - p(x) + p(x) V_{i-1}], V_0 = 0, where
-    ``reward_if_ok = 1 - c D - p_cost`` (so a failed pour earns reward_if_ok - 1). Shape (k + 1, ...)."""
+    ``reward_if_ok = 1 - c D - p_cost`` (so a failed pour earns reward_if_ok - 1); with ``stop``,
+    declining (which ends the episode and earns 0 from then on) is one more choice:
+    V_i = max(0, ...). Shape (k + 1, ...)."""
     values = [np.zeros(p.shape[:-1])]
     for _ in range(k):
-        values.append((reward_if_ok - p * (1.0 - values[-1][..., None])).max(-1))
+        v = (reward_if_ok - p * (1.0 - values[-1][..., None])).max(-1)
+        values.append(np.maximum(v, 0.0) if stop else v)
     return np.stack(values)
 
 
@@ -160,8 +163,21 @@ class ExpectedReturnAgent:
         pessimism: Spill probability used is mean + pessimism * member standard deviation.
         table: A precomputed ``SpillTable`` of this ensemble (default: computed here).
         name: Policy name.
+        stop: Stopping is an action: the planner compares each retry with declining (the
+            episode ends, earning 0 from then on, as ``give-up`` does) now and at every later
+            retry, and declines (``Proposal.none``) where no retry's expected return is above 0.
+            False (the default, greedy-v2's): it always retries.
+        thompson: Thompson sampling over the members: each retry draws one member from the
+            belief (the weights, ``rng``) and plans as if it were the world (no look-ahead
+            update: one member is certain), so the members that disagree get tried and the pours
+            tell them apart. False (the default): the belief's mean, with the look-ahead.
     """
 
+    thompson: bool = False
+    """Whether retries are planned on one member drawn from the belief (``__init__``'s ``thompson``)."""
+
+    stop: bool = False
+    """Whether declining is an action (``__init__``'s ``stop``)."""
     version = "1"
     """The behaviour's version, which the records' fingerprint holds (``pouring_env.fingerprint``):
     raise it when a change alters what the policy proposes."""
@@ -180,6 +196,8 @@ class ExpectedReturnAgent:
         pessimism: float = 0.0,
         table: SpillTable | None = None,
         name: str | None = None,
+        stop: bool = False,
+        thompson: bool = False,
     ) -> None:
         if not isinstance(reward, Reward):
             raise TypeError(f"reward must be a pouring_env.task.Reward, got {type(reward).__name__}")
@@ -195,6 +213,13 @@ class ExpectedReturnAgent:
         self.shortlist = shortlist
         self.continuation_top = continuation_top
         self.pessimism = pessimism
+        if stop:
+            # set only where it differs from the class's default, so the state fingerprint of an
+            # agent that always retries (``pouring_env.fingerprint``: its __dict__) is what it
+            # was before the option existed and its records still pair with it
+            self.stop = True
+        if thompson:
+            self.thompson = True  # likewise
         self.table = table if table is not None else SpillTable.cached(ensemble, points)
         # the actual-causation analysis, for the restriction only
         self.explainer = CausalRetryAgent(ensemble.members[0]) if actual_causation else None
@@ -268,10 +293,14 @@ class ExpectedReturnAgent:
         k = trial.retries_left if trial.retries_left is not None else self.max_retries
         k = max(1, k)
         w = self.weights(trial)
+        belief = w
+        if self.thompson:  # one member, drawn from the belief, planned on as if it were certain
+            drawn = int((rng if rng is not None else np.random.default_rng(0)).choice(len(w), p=w))
+            w = np.eye(len(w))[drawn]
         p = self._risk(w, probs)
-        v_static = stationary_values(p, ok_reward, k - 1)[-1]
+        v_static = stationary_values(p, ok_reward, k - 1, self.stop)[-1]
         q = ok_reward - p * (1.0 - v_static)
-        if self.learn and k > 1:
+        if self.learn and k > 1 and not self.thompson:
             top = np.argsort(-q)[: self.shortlist]
             # belief after a spill at each shortlisted candidate: w'_m proportional to w_m P_m(x)
             post = w[None, :] * probs[:, top].T
@@ -281,13 +310,18 @@ class ExpectedReturnAgent:
             # speed-up: tests/test_agent_v2.py checks it against the full search).
             keep = self._continuation_candidates(q, probs, ok_reward, k - 1)
             p_next = self._risk_rows(post, probs[:, keep])  # (K, len(keep))
-            v_next = stationary_values(p_next, ok_reward[None, keep], k - 1)[-1]  # (K,)
+            v_next = stationary_values(p_next, ok_reward[None, keep], k - 1, self.stop)[-1]  # (K,)
             q_top = ok_reward[top] - p[top] * (1.0 - v_next)
             best = int(top[np.argmax(q_top)])
             q_best = float(q_top.max())
         else:
             best = int(np.argmax(q))
             q_best = float(q[best])
+        if self.stop and q_best <= 0.0:
+            return Proposal.none(
+                f"stop: no retry is worth its cost (best expected return {q_best:+.3f}, "
+                f"P(S) {float(probs[:, best] @ belief):.3f}, D {float(change[best]):.2f}; declining earns 0)"
+            )
         new = {v: float(cand[v][best]) for v in PARAM_NAMES}
         moved = {v: x for v, x in new.items() if x != getattr(trial, v)}
         index = np.unravel_index(best, shape)
@@ -296,17 +330,18 @@ class ExpectedReturnAgent:
         )
         reason = (
             f"{'+'.join(moved) or 'repeat'}: expected return {q_best:+.3f}, "
-            f"P(S) {float(probs[:, best] @ w):.3f}, D {float(change[best]):.2f} ({restricted})"
+            f"P(S) {float(probs[:, best] @ belief):.3f}, D {float(change[best]):.2f} ({restricted})"
         )
         details = {
             "expected_return": q_best,
-            "weights": w,
+            "weights": belief,
+            **({"drawn_member": int(np.argmax(w))} if self.thompson else {}),
             "actual_causes": causes,
             "candidates": int(probs.shape[1]),
             "index": tuple(int(i) for i in index),
             "member_spill": probs[:, best],
         }
-        prop = Proposal.change(trial, reason=reason, predicted_spill=float(probs[:, best] @ w), **moved)
+        prop = Proposal.change(trial, reason=reason, predicted_spill=float(probs[:, best] @ belief), **moved)
         return Proposal(prop.params, prop.changed, prop.reason, prop.predicted_spill, details)
 
     def _continuation_candidates(
@@ -319,7 +354,7 @@ class ExpectedReturnAgent:
         top = self.continuation_top
         if top is None or (len(probs) + 1) * top >= n:
             return np.arange(n)
-        v_members = stationary_values(probs, ok_reward[None, :], k)[-2]  # (M,): k - 1 pours after
+        v_members = stationary_values(probs, ok_reward[None, :], k, self.stop)[-2]  # (M,): k - 1 pours after
         own = ok_reward[None, :] - probs * (1.0 - v_members[:, None])
         picks = [np.argpartition(-q, top)[:top], *np.argpartition(-own, top, axis=1)[:, :top]]
         return np.unique(np.concatenate(picks))
