@@ -25,9 +25,11 @@ while true; do
   # show), so a file removed on main is not brought back
   (cd "$src" && git status --porcelain -uall -- "${paths[@]}" | sed 's/^...//') > "$list"
   [ -s "$list" ] && tar -C "$src" --ignore-failed-read -cf - -T "$list" 2>/dev/null | tar -xf -
-  git add -- "${paths[@]}"
-  if ! git diff --cached --quiet -- "${paths[@]}"; then
-    git commit -q -m "Long runs (worktree $(cd "$src" && git rev-parse --short HEAD)): ${paths[*]} as they finish" -- "${paths[@]}" \
+  present=()  # a file the job has not written yet is no pathspec git add or commit accepts
+  for p in "${paths[@]}"; do [ -e "$p" ] && present+=("$p"); done
+  [ ${#present[@]} -gt 0 ] && git add -- "${present[@]}"
+  if [ ${#present[@]} -gt 0 ] && ! git diff --cached --quiet -- "${present[@]}"; then
+    git commit -q -m "Long runs (worktree $(cd "$src" && git rev-parse --short HEAD)): ${paths[*]} as they finish" -- "${present[@]}" \
       && echo "$(date -u +%H:%M) committed" || echo "$(date -u +%H:%M) commit failed (retry next round)"
   fi
   sleep "$interval"
