@@ -34,6 +34,11 @@ for job in "${jobs[@]}"; do
     "$tree/.venv/bin/pip" install -q torch==2.13.0
     (cd "$tree" && .venv/bin/pip install -q -e ".[agent,rl]")
   fi
+  if [ "$tree" = "../compute2" ]; then
+    # the black-box models behind the sealed rows, as committed: a refit on another CPU rounds
+    # otherwise, and its records would refuse the new weights (benchmarks.blackbox --stage refit)
+    mkdir -p "$tree/runs/models" && cp benchmarks/results/models/blackbox_mlp_{100,6000}rows.pt "$tree/runs/models/"
+  fi
   name="$(basename "$tree")"
   (cd "$tree" && mkdir -p runs && PATH="$PWD/.venv/bin:$PATH" MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa \
     nohup bash -c "$command" > "runs/$name.log" 2>&1 &)

@@ -11,6 +11,11 @@ Stages (each resumable; the episodes go to ``<out>/records.jsonl``):
 * ``sealed``: the chosen family at the smallest and largest budget on ``sealed-v2``, with the
   sealed benchmark's runner and statistics (``benchmarks.sealed``), its records in
   ``<out>/sealed/`` seeded with the committed sealed episodes of causal-v2 and greedy-v2.
+* ``refit``: how far a model refitted on this machine (or loaded from ``--models``) is from the
+  one that made the val-design records: its first retry on every val-design spill against the
+  recorded one (no pour). The fit is the same code and data, but a different CPU rounds
+  otherwise, so the weights (and the records' fingerprint) differ; this says by how much the
+  decisions do.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from pouring_env.params import PARAM_NAMES
 from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.suites import SUITES
 
-Stage = Literal["choose", "budgets", "calibration", "sealed"]
+Stage = Literal["choose", "budgets", "calibration", "sealed", "refit"]
 SUITE: Final = SUITES["val-design"]
 BUDGETS: Final = (100, 300, 1000, 3000, 6000)
 FULL: Final = 6000
@@ -208,6 +213,39 @@ def sealed_stage(args: BlackBox) -> dict[str, Any]:
     }  # fmt: skip
 
 
+def refit_stage(args: BlackBox) -> dict[str, Any]:
+    """Each sealed budget's model as ``args.models`` has it (refitted there if absent): its first
+    retry on the val-design spills against the one its val-design records hold."""
+    from pouring_env.evaluation import start_episode
+    from pouring_env.fingerprint import fingerprint
+    from pouring_env.seeding import stream
+
+    family = chosen_family(args.out)
+    recorded = json.loads((args.out / "records.policies.json").read_text())
+    scenarios = {sc.trial: sc for sc in SUITE.scenarios()}
+    first: dict[str, dict[int, dict[str, Any]]] = {}
+    for line in (args.out / "records.jsonl").read_text().splitlines():
+        r = json.loads(line)
+        if r["attempt"] == 1:
+            first.setdefault(r["policy"], {})[r["trial"]] = r
+    rows = []
+    for n in SEALED_BUDGETS:
+        policy = make_policy(name(family, n), Context(models_dir=args.models))
+        same, gaps = 0, []
+        for trial, r in sorted(first[policy.name].items()):
+            ep = start_episode(policy.name, r["seed"], scenarios[trial], SUITE.max_retries)
+            prop = policy.propose(ep.rules.failed_trial(), stream(r["seed"], trial, 1))
+            assert prop.params is not None and prop.predicted_spill is not None
+            same += all(prop.params[v] == r[v] for v in PARAM_NAMES)
+            gaps.append(abs(prop.predicted_spill - r["predicted_spill"]))
+        rows.append({
+            "policy": policy.name, "spills": len(gaps), "same_first_retry": same,
+            "predicted_spill_gap": {"median": float(np.median(gaps)), "max": float(np.max(gaps))},
+            "fingerprint": {"recorded": recorded[policy.name]["state"], "here": fingerprint(policy)["state"]},
+        })  # fmt: skip
+    return {"stage": "refit", "models": str(args.models), "rows": rows}
+
+
 def _shipped() -> Any:
     from causal_agent.agents.expected_return import load_shipped_ensemble
 
@@ -242,6 +280,14 @@ def markdown(result: dict[str, Any]) -> str:
             lines.append(f"| {ref} | 6,000 | {estimate_text(row['mean_return'], row['return_ci'])} |"
                          + " |" * len(refs))  # fmt: skip
         return "\n".join(lines) + "\n"
+    if result["stage"] == "refit":
+        lines = ["| policy | val-design spills | same first retry | predicted P(S) gap, median / max | "
+                 "fingerprint recorded / here |", "|---|---|---|---|---|"]  # fmt: skip
+        for r in result["rows"]:
+            g, f = r["predicted_spill_gap"], r["fingerprint"]
+            lines.append(f"| {r['policy']} | {r['spills']} | {r['same_first_retry']} | {g['median']:.4f} / "
+                         f"{g['max']:.4f} | {f['recorded']} / {f['here']} |")  # fmt: skip
+        return "\n".join(lines) + "\n"
     if result["stage"] == "budgets":
         lines = [
             "| training pours | greedy-v2 (causal model) | black-box planner | causal minus black-box |",
@@ -272,6 +318,7 @@ STAGES: Final = {
     "budgets": budgets,
     "calibration": calibration_stage,
     "sealed": sealed_stage,
+    "refit": refit_stage,
 }
 
 
