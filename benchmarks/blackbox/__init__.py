@@ -66,6 +66,14 @@ class BlackBox:
     out: Path = OUT
     workers: int = 1
     models: Path = MODELS
+    choice: Path | None = None
+    """the folder whose ``choose.json`` names the family (None: ``out``); e.g. ``--out
+    benchmarks/results/blackbox/refit --choice benchmarks/results/blackbox`` re-runs the budgets
+    with the committed models beside the original rows"""
+
+    @property
+    def family(self) -> str:
+        return chosen_family(self.choice or self.out)
 
 
 def _run(names: list[str], args: BlackBox) -> dict[str, Any]:
@@ -118,7 +126,7 @@ def chosen_family(out: Path = OUT) -> str:
 
 def budgets(args: BlackBox) -> dict[str, Any]:
     """The chosen family at every budget, each paired with greedy-v2 at that budget."""
-    family = chosen_family(args.out)
+    family = args.family
     names = [name(family, n) for n in BUDGETS]
     ran = _run(names, args)
     greedy = [greedy_name(n) for n in BUDGETS]
@@ -154,7 +162,7 @@ def calibration_stage(args: BlackBox) -> dict[str, Any]:
     from causal_agent.agents.blackbox import calibration
     from causal_agent.agents.expected_return import SpillTable
 
-    family = chosen_family(args.out)
+    family = args.family
     val = load_dataset("val").sort_values("trial")
     context = Context(models_dir=args.models)
     rows = []
@@ -187,7 +195,7 @@ def sealed_stage(args: BlackBox) -> dict[str, Any]:
     protocol's decision rule against causal-v2 and greedy-v2."""
     from benchmarks.sealed import AGENT, DEFAULT_AGENT, Sealed, run_sealed
 
-    family = chosen_family(args.out)
+    family = args.family
     out = args.out / "sealed"
     seed_records(SEALED_RECORDS, out / "records.jsonl", (AGENT, DEFAULT_AGENT))
     names = [name(family, n) for n in SEALED_BUDGETS]
@@ -220,7 +228,7 @@ def refit_stage(args: BlackBox) -> dict[str, Any]:
     from pouring_env.fingerprint import fingerprint
     from pouring_env.seeding import stream
 
-    family = chosen_family(args.out)
+    family = args.family
     recorded = json.loads((args.out / "records.policies.json").read_text())
     scenarios = {sc.trial: sc for sc in SUITE.scenarios()}
     first: dict[str, dict[int, dict[str, Any]]] = {}
