@@ -19,9 +19,28 @@ from typing import Any
 
 import mujoco
 
+NUMERICS_ENV: tuple[str, ...] = ("MKL_CBWR", "ATEN_CPU_CAPABILITY")
+"""The settings that pin torch's CPU arithmetic to one code path (MKL's conditional numerical
+reproducibility, ATen's vectorized kernels); unset, a fit or an RL update rounds otherwise on a
+CPU with other instructions (AVX-512 against AVX2), so its weights differ bit for bit. The long
+jobs set ``MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2`` (``benchmarks/resume_all.sh``): the same
+bits on every AVX2 machine, at the same speed on this one."""
+
+
+def cpu_model() -> str | None:
+    """The CPU's model name (``/proc/cpuinfo``; None where there is none)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        return None
+    return None
+
 
 def machine() -> dict[str, Any]:
-    """Python, platform, processor, usable cores, and the MuJoCo and torch versions."""
+    """Python, platform, processor, usable cores, the MuJoCo and torch versions, the CPU model
+    and the numerics settings (``NUMERICS_ENV``)."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return {
         "python": sys.version.split()[0],
@@ -31,6 +50,8 @@ def machine() -> dict[str, Any]:
         # outcomes are bitwise reproducible only within one MuJoCo version and architecture
         "mujoco": mujoco.__version__,
         "torch": _version("torch"),  # read from the metadata: the task layer never imports torch
+        "cpu": cpu_model(),
+        "numerics": {k: os.environ.get(k) for k in NUMERICS_ENV},
     }
 
 

@@ -23,7 +23,9 @@ from pouring_env.adaptation import (
     sequence_path,
 )
 from pouring_env.baselines import RepeatUnchanged
+from pouring_env.dataset import load_dataset
 from pouring_env.params import PourParams
+from pouring_env.paths import data_root
 from pouring_env.sim.pour import SimConfig
 from pouring_env.suites import Scenario
 from pouring_env.task import FailedTrial, Proposal
@@ -310,6 +312,25 @@ def test_the_v2_stages_keep_design_and_final_apart() -> None:
         run_adaptation(Adaptation(stage="design-v2", worlds=(HELD_OUT[0],)))
     with pytest.raises(ValueError, match="stage must be one of"):
         run_adaptation(Adaptation(stage="test"))  # type: ignore[arg-type]
+
+
+def test_every_design_world_has_its_design_pool() -> None:
+    """The design pool of each design world: the spills of its val-like pours, trials 0-999 (the
+    shipped world's are data/val's own, nothing simulated)."""
+    from benchmarks.adaptation import stage_pool
+    from benchmarks.world_shift import VAL_POURS
+    from pouring_env.worlds import DESIGN_WORLDS, SHIPPED
+
+    root = data_root() / "worlds"
+    for w in DESIGN_WORLDS:
+        pool = stage_pool(root, w, "val")
+        assert 100 < len(pool) < VAL_POURS and max(sc.trial for sc in pool) < VAL_POURS, w
+    shipped = {sc.trial: sc for sc in stage_pool(root, SHIPPED, "val")}
+    val = load_dataset("val")
+    first = val[(val["trial"] < VAL_POURS) & val["spilled"]]
+    assert sorted(shipped) == sorted(first["trial"].tolist())
+    with pytest.raises(ValueError, match="'val' or 'final'"):
+        stage_pool(root, SHIPPED, "train")
 
 
 def test_an_rl_agent_fine_tunes_online_on_its_sequence() -> None:
