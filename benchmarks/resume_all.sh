@@ -12,16 +12,18 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 main="$(pwd)"
 mkdir -p runs
-#     worktree          commit   command                                         synced paths
+#     worktree          commit   numerics   command                                 synced paths
+# numerics: "pinned" runs the job with MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2 (the same bits on
+# every AVX2 CPU: pouring_env.provenance.NUMERICS_ENV); "-" as the job started (before the setting).
 jobs=(
-  "../compute|f502fd5|bash benchmarks/continue.sh|benchmarks/results/rl-v3 benchmarks/results/sealed benchmarks/results/adaptation"
-  "../compute2|57e16d3|python -m benchmarks.blackbox --stage sealed --workers 1|benchmarks/results/blackbox"
-  "../compute3|026f79a|bash benchmarks/continue_relabel.sh 1|benchmarks/results/rl-v4"
-  "../compute4|35255b3|python -m benchmarks.shift_calibration|benchmarks/results/adaptation/shift-calibration.jsonl benchmarks/results/adaptation/shift-calibration.json benchmarks/results/adaptation/shift-calibration.md benchmarks/results/adaptation/shift-calibration.png"
-  "../compute5|1a6cbcd|python -m benchmarks.adaptation --stage design-v2 --sequences 10 --workers 1 --policies greedy-v2 adaptive-v2 adaptive-v2-dense bfs-rc+fu+rd corner-rc+fu+rd give-up greedy-v2~2000 adaptive-v2-d5 adaptive-v2-d6 adaptive-v2-d7|benchmarks/results/adaptation/design-v2 benchmarks/results/adaptation/design-v2.json benchmarks/results/adaptation/design-v2.md benchmarks/results/adaptation/design-v2.png benchmarks/results/worlds"
+  "../compute|f502fd5|-|bash benchmarks/continue.sh|benchmarks/results/rl-v3 benchmarks/results/sealed benchmarks/results/adaptation"
+  "../compute2|57e16d3|-|python -m benchmarks.blackbox --stage sealed --workers 1|benchmarks/results/blackbox"
+  "../compute3|026f79a|pinned|bash benchmarks/continue_relabel.sh 1|benchmarks/results/rl-v4"
+  "../compute4|35255b3|pinned|python -m benchmarks.shift_calibration|benchmarks/results/adaptation/shift-calibration.jsonl benchmarks/results/adaptation/shift-calibration.json benchmarks/results/adaptation/shift-calibration.md benchmarks/results/adaptation/shift-calibration.png"
+  "../compute5|7d80df1|pinned|python -m benchmarks.adaptation --stage design-v2 --sequences 10 --workers 1 --policies greedy-v2 adaptive-v2 adaptive-v2-dense bfs-rc+fu+rd corner-rc+fu+rd give-up greedy-v2~2000 adaptive-v2-d5 adaptive-v2-d6 adaptive-v2-d7|benchmarks/results/adaptation/design-v2 benchmarks/results/adaptation/design-v2.json benchmarks/results/adaptation/design-v2.md benchmarks/results/adaptation/design-v2.png benchmarks/results/worlds"
 )
 for job in "${jobs[@]}"; do
-  IFS='|' read -r tree commit command paths <<<"$job"
+  IFS='|' read -r tree commit numerics command paths <<<"$job"
   if [ ! -d "$tree" ]; then
     git worktree prune
     git worktree add --detach "$tree" "$commit"
@@ -41,8 +43,10 @@ for job in "${jobs[@]}"; do
     mkdir -p "$tree/runs/models" && cp benchmarks/results/models/blackbox_mlp_{100,6000}rows.pt "$tree/runs/models/"
   fi
   name="$(basename "$tree")"
-  (cd "$tree" && mkdir -p runs && PATH="$PWD/.venv/bin:$PATH" MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa \
-    nohup bash -c "$command" > "runs/$name.log" 2>&1 &)
+  pin=()
+  [ "$numerics" = pinned ] && pin=(MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2)
+  (cd "$tree" && mkdir -p runs && env "${pin[@]}" PATH="$PWD/.venv/bin:$PATH" MUJOCO_GL=osmesa \
+    PYOPENGL_PLATFORM=osmesa nohup bash -c "$command" > "runs/$name.log" 2>&1 &)
   # shellcheck disable=SC2086  # the paths are words
   (nohup bash benchmarks/sync_worktree.sh "$tree" $paths > "runs/sync-$name.log" 2>&1 &)
   echo "$name: started ($command), syncing $paths into $main"
