@@ -209,3 +209,53 @@ def test_design_diagnostics_read_retries_and_correct(tmp_path: Path, val_rows: d
     assert brier(fitted, do, spills_more["S"]) < brier(ship, do, spills_more["S"]) - 0.02
     with pytest.raises(ValueError, match="correction must be"):
         corrected(ship, ["S"], spills_more, {"correction": "refit"})
+
+
+def test_a_selection_modelled_fit_undoes_the_selection_bias() -> None:
+    """Pours kept with a probability rising in RV (as spills are kept as first pours) overstate
+    RV's shift when fitted as random samples; conditioned on their selection, the fit finds it."""
+    import torch
+
+    from causal_agent.core.shift import Selected, fine_tune
+
+    mech = load_shipped_ensemble().members[0].mechanisms["RV"]
+    df = load_dataset("val").sort_values("trial").head(200)
+    x = np.stack([df[c.lower()].to_numpy(float) for c in ("RC", "FU")], 1)
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        out = mech(torch.as_tensor(x, dtype=torch.float32))
+        mu, sd = out[:, 0], out[:, 1].clamp(-7, 3).exp()
+        fitted = (mech.y_mid + mech.y_half * mu).numpy()
+        rv = (mech.y_mid + mech.y_half * (mu + sd * torch.randn(len(mu), generator=g))).numpy() + 0.1
+    centre, scale = torch.as_tensor(fitted + 0.1), (mech.y_half * sd).float()
+    p_keep = torch.sigmoid((torch.as_tensor(rv) - centre) / scale).numpy()
+    keep = torch.rand(len(rv), generator=g).numpy() < p_keep
+    c, s = centre[torch.as_tensor(keep)].float(), scale[torch.as_tensor(keep)]
+
+    def accept(draws: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid((draws - c[:, None]) / s[:, None])
+
+    def shift(m: object) -> float:
+        with torch.no_grad():
+            o = m(torch.as_tensor(x[keep], dtype=torch.float32))  # type: ignore[operator]
+        return float(np.mean((mech.y_mid + mech.y_half * o[:, 0]).numpy() - fitted[keep]))
+
+    naive = shift(fine_tune(mech, rv[keep], x[keep], steps=40))
+    modelled = shift(fine_tune(mech, rv[:0], x[:0], steps=40, selected=Selected(rv[keep], x[keep], accept)))
+    assert naive > 0.108  # the kept pours lie above the world's mean
+    assert abs(modelled - 0.1) < 0.5 * abs(naive - 0.1)
+
+
+def test_first_pours_are_kept_only_when_modelled() -> None:
+    ensemble = load_shipped_ensemble()
+    default = AdaptiveAgent(ensemble)
+    modelled = AdaptiveAgent(ensemble, first_pours="conditional")
+    assert "first_pours" not in default.__dict__ and not hasattr(default, "first")  # its fingerprint
+    pour = PourObservation(PourParams(1.0, 0.6, 0.7), True, 0.6, 0.3, selected=True, episode=0)
+    modelled.observe(pour)
+    default.observe(pour)
+    assert modelled.first["RV"] == [0.6] and modelled.rows["RV"] == [] and default.rows["RV"] == []
+    with pytest.raises(ValueError, match="finetune"):
+        AdaptiveAgent(ensemble, first_pours="conditional", correction="offset")
+    with pytest.raises(ValueError, match="first_pours"):
+        AdaptiveAgent(ensemble, first_pours="some")  # type: ignore[arg-type]

@@ -32,7 +32,7 @@ import torch
 
 from benchmarks import RESULTS, WORLD_STORE
 from benchmarks.world_shift import TRAIN_POURS, world_dir
-from causal_agent.agents.adaptive import corrected_ensemble, pour_rows
+from causal_agent.agents.adaptive import L2, corrected_ensemble, pour_rows
 from causal_agent.agents.expected_return import ExpectedReturnAgent, SpillTable, load_shipped_ensemble
 from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.policies import Context, budget_ensemble
@@ -48,22 +48,25 @@ from pouring_env.task import DEFAULT_MAX_RETRIES
 Correction = Mapping[str, Any]
 """``{"correction": "offset", "l2": x}`` or ``{"correction": "finetune", "l2sp": x}``"""
 
+_D3: Final[dict[str, float | str]] = {"l2": 0.1, "schedule": "episode", "correction": "finetune", "l2sp": 3.0}
 ADAPTIVE_DESIGNS: Final[dict[str, dict[str, float | str]]] = {
     "d0": {"l2": 1.0, "schedule": "episode"},
     "d1": {"l2": 0.1, "schedule": "episode"},
     "d2": {"l2": 0.1, "schedule": "retry"},
-    "d3": {"l2": 0.1, "schedule": "episode", "correction": "finetune", "l2sp": 3.0},
+    "d3": _D3,
     "d4": {"l2": 0.1, "schedule": "retry", "correction": "finetune", "l2sp": 3.0},
     # adaptation v2's tries (design pools only, stage design-v2): d3 with one change each
-    "d5": {"l2": 0.1, "schedule": "episode", "correction": "finetune", "l2sp": 3.0, "test": "ensemble"},
-    "d6": {"l2": 0.1, "schedule": "episode", "correction": "finetune", "l2sp": 3.0, "stop": True},
-    "d7": {"l2": 0.1, "schedule": "episode", "correction": "finetune", "l2sp": 3.0, "thompson": True},
+    "d5": {**_D3, "test": "ensemble"},
+    "d6": {**_D3, "stop": True},
+    "d7": {**_D3, "thompson": True},
+    "d8": {**_D3, "first_pours": "conditional"},
 }
 """The adaptive agents' design tries (``AdaptiveAgent`` settings), kept so that the design
 results re-run by name: d0-d4 on issue 28's design sequences (d0 the pre-registered agent, d3
 frozen as ``adaptive-v2``); d5-d7 for adaptation v2, each d3 with one change: the shift test
 against the ensemble's own spread (``test``), stopping as an action (``stop``), Thompson
-sampling over the corrected ensemble's members (``thompson``)."""
+sampling over the corrected ensemble's members (``thompson``), the first pours modelled
+(``first_pours``: RV also learns from them, conditioned on their spill)."""
 FROZEN_DESIGN: Final = "d3"
 """The try frozen for the final stage (benchmarks/PROTOCOL.md): ``adaptive-v2`` without a
 suffix, ``AdaptiveAgent``'s defaults."""
@@ -95,9 +98,8 @@ def corrected(
 ) -> ModelEnsemble:
     """``ensemble`` with ``nodes`` corrected on ``rows`` as ``c`` says
     (``adaptive.corrected_ensemble``, the agent's own correction)."""
-    return corrected_ensemble(
-        ensemble, nodes, rows, c["correction"], **{k: float(v) for k, v in c.items() if k != "correction"}
-    )
+    l2, l2sp = float(c.get("l2", L2)), float(c.get("l2sp", 3.0))
+    return corrected_ensemble(ensemble, nodes, rows, c["correction"], l2, l2sp)
 
 
 def _val(world_dir: Path) -> tuple[dict[str, np.ndarray], np.ndarray]:

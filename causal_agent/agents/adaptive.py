@@ -41,6 +41,7 @@ from causal_agent.core.model import CausalModel
 from causal_agent.core.shift import (
     ensemble_shift_test,
     fine_tuned_model,
+    selection_fine_tuned_model,
     shift_test,
     shifted_model,
     two_sample_shift_test,
@@ -53,6 +54,7 @@ Mode = Literal["sparse", "dense"]
 TestKind = Literal["lr", "ensemble"]
 Schedule = Literal["episode", "retry"]
 Correction = Literal["offset", "finetune"]
+FirstPours = Literal["discard", "conditional"]
 NODES = ("RV", "S")
 """The mechanisms that can move (RC, FU, RD are set by the agent: their mechanisms are never used)."""
 ALPHA = 0.01
@@ -118,17 +120,25 @@ def corrected_ensemble(
     correction: Correction,
     l2: float = L2,
     l2sp: float = 3.0,
+    first: Mapping[str, np.ndarray] | None = None,
 ) -> ModelEnsemble:
     """``ensemble`` with every member's ``nodes`` corrected on ``rows`` (``AdaptiveAgent``'s
-    correction: an ``offset`` with penalty ``l2``, or ``finetune`` with pull ``l2sp``); its
-    spill table dropped, since it no longer holds."""
+    correction: an ``offset`` with penalty ``l2``, or ``finetune`` with pull ``l2sp``); with
+    ``first`` (the episodes' first pours, shown because they spilled), RV's fine-tuning also
+    learns from them, their selection modelled through S (``core.shift.selection_fine_tuned_model``).
+    Its spill table dropped, since it no longer holds."""
     _check_correction(correction)
-    members = [
-        shifted_model(m, list(nodes), rows, l2)
-        if correction == "offset"
-        else fine_tuned_model(m, list(nodes), rows, l2sp)
-        for m in ensemble.members
-    ]
+    if first is not None and correction != "finetune":
+        raise ValueError(f"first pours are modelled with correction='finetune' only, got {correction!r}")
+
+    def fix(m: CausalModel) -> CausalModel:
+        if correction == "offset":
+            return shifted_model(m, list(nodes), rows, l2)
+        if first is not None:
+            return selection_fine_tuned_model(m, list(nodes), rows, first, "S", l2sp)
+        return fine_tuned_model(m, list(nodes), rows, l2sp)
+
+    members = [fix(m) for m in ensemble.members]
     return ModelEnsemble(members, {k: v for k, v in ensemble.extra.items() if k != "spill_table"})
 
 
@@ -157,6 +167,10 @@ class AdaptiveAgent:
         test: ``lr`` (each member's likelihood ratio against chi-squared, the median p) or
             ``ensemble`` (against the ensemble's own spread, ``core.shift.ensemble_shift_test``:
             the misfit the members share with each other does not alarm).
+        first_pours: ``discard`` (the default: a first pour is selected by its spill, so it is
+            not a sample of the world) or ``conditional``: RV's correction also learns from the
+            first pours, with the likelihood conditioned on their spill (``correction`` must be
+            ``finetune``); the test still reads the retries only.
         name: Policy name.
         **agent: Settings of the planner (``ExpectedReturnAgent``; default greedy-v2's).
     """
@@ -166,6 +180,8 @@ class AdaptiveAgent:
     raise it when a change alters what the policy proposes."""
     test: TestKind = "lr"
     """The shift test (``__init__``'s ``test``)."""
+    first_pours: FirstPours = "discard"
+    """What the first pours teach (``__init__``'s ``first_pours``)."""
 
     def __init__(
         self,
@@ -182,6 +198,7 @@ class AdaptiveAgent:
         n_mc: int = 100,
         name: str | None = None,
         test: TestKind = "lr",
+        first_pours: FirstPours = "discard",
         **agent: Any,
     ) -> None:
         if mode not in ("sparse", "dense"):
@@ -204,6 +221,13 @@ class AdaptiveAgent:
             # agent with the likelihood-ratio test (``pouring_env.fingerprint``: its __dict__) is
             # what it was before the option existed and its records still pair with it
             self.test = test
+        if first_pours not in ("discard", "conditional"):
+            raise ValueError(f"first_pours must be 'discard' or 'conditional', got {first_pours!r}")
+        if first_pours == "conditional":
+            if correction != "finetune":
+                raise ValueError("first_pours='conditional' needs correction='finetune'")
+            self.first_pours = first_pours  # likewise: set only where it is not the default
+            self.first: dict[str, list[float]] = {n: [] for n in ("RC", "FU", "RD", "RV", "S")}
         self.alpha, self.min_rows, self.l2, self.growth = alpha, min_rows, l2, growth
         self.schedule: Schedule = schedule
         self.correction: Correction = correction
@@ -223,6 +247,10 @@ class AdaptiveAgent:
         """Keep a retry's pour; at an episode's first pour (and, on the ``retry`` schedule, after
         a retry), update the model from the retries."""
         if pour.selected:
+            if self.first_pours == "conditional":
+                p = pour.params
+                for node, value in pour_rows([p.rc], [p.fu], [p.rd], [pour.rv], [pour.spilled]).items():
+                    self.first[node].append(float(value[0]))
             self.update(episode=pour.episode)
             return
         p = pour.params
@@ -247,7 +275,10 @@ class AdaptiveAgent:
         if not moved:
             self.planner = ExpectedReturnAgent(self.base, name=self.name, **self.agent_kwargs)
             return
-        ensemble = corrected_ensemble(self.base, moved, rows, self.correction, self.l2, self.l2sp)
+        first = None
+        if self.first_pours == "conditional":
+            first = {k: np.asarray(v) for k, v in self.first.items()}
+        ensemble = corrected_ensemble(self.base, moved, rows, self.correction, self.l2, self.l2sp, first)
         table = SpillTable.compute(ensemble, self.points, self.n_mc)
         self.planner = ExpectedReturnAgent(ensemble, table=table, name=self.name, **self.agent_kwargs)
 

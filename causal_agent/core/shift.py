@@ -17,10 +17,11 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Final
 
 import numpy as np
 import torch
-from scipy.stats import chi2
+from scipy.stats import chi2, norm
 from torch import nn
 
 from causal_agent.core.mechanisms import Mechanism
@@ -213,15 +214,60 @@ def ensemble_shift_test(
     return ShiftTest(node, float(np.median(stats)), df, float(np.median(ps)), len(y))
 
 
+SELECTION_NODES: Final = 32
+"""Quadrature nodes of ``Selected``'s normalizer (standard normal quantiles at (k + 0.5) / K)."""
+
+
+@dataclass(frozen=True)
+class Selected:
+    """Rows of a Gaussian node seen only because a child came out as it did (a first pour shown
+    because it spilled): their likelihood is the node's density conditional on that selection,
+    p(y | x) P(sel | y, x) / Z(x), with Z(x) = E_{y ~ p(.|x)} P(sel | y, x). Only Z depends on the
+    node's mechanism beyond p(y | x), so ``fine_tune`` adds -log Z (by quadrature over the node's
+    own Gaussian, differentiable through its location and scale).
+
+    Args:
+        y: The node's values (n,).
+        parents: Its parents' values (n, k).
+        accept: P(sel | node values) for a (n, K) tensor of node values, differentiable in them
+            (e.g. the child's mechanism at the rows' other parents).
+    """
+
+    y: np.ndarray
+    parents: np.ndarray
+    accept: Callable[[torch.Tensor], torch.Tensor]
+
+
+def _log_selection(mechanism: Mechanism, selected: Selected) -> torch.Tensor:
+    """Sum over ``selected``'s rows of log p(y | x) - log Z(x) (``Selected``)."""
+    if mechanism.family != "gaussian":
+        raise ValueError(f"{mechanism.variable.name}: a selection model needs a Gaussian mechanism")
+    yt = torch.as_tensor(np.asarray(selected.y, dtype=np.float32))
+    xt = torch.as_tensor(np.asarray(selected.parents, dtype=np.float32).reshape(len(yt), -1))
+    eps = torch.as_tensor(norm.ppf((np.arange(SELECTION_NODES) + 0.5) / SELECTION_NODES), dtype=torch.float32)
+    out = mechanism(xt)
+    mu, sd = out[:, :1], out[:, 1:2].clamp(-7, 3).exp()
+    draws = mechanism.y_mid + mechanism.y_half * (mu + sd * eps[None, :])
+    draws = draws.clamp(mechanism.variable.low, mechanism.variable.high)
+    z = selected.accept(draws).mean(1).clamp_min(1e-6)
+    return (mechanism.log_prob(yt, xt) - z.log()).sum()
+
+
 def fine_tune(
-    mechanism: Mechanism, y: np.ndarray, parents: np.ndarray, l2sp: float = 3.0, steps: int = 200
+    mechanism: Mechanism,
+    y: np.ndarray,
+    parents: np.ndarray,
+    l2sp: float = 3.0,
+    steps: int = 200,
+    selected: Selected | None = None,
 ) -> Mechanism:
     """A copy of ``mechanism`` whose whole network is refitted on ``y`` given ``parents``, pulled
     towards the fitted weights by ``l2sp`` times their squared distance (L2-SP, Li et al. 2018):
-    a correction of any shape, where the offset (``fit_shift``) can only tilt the fitted one."""
+    a correction of any shape, where the offset (``fit_shift``) can only tilt the fitted one.
+    ``selected`` rows join the fit with their selection modelled (``Selected``)."""
     tuned = copy.deepcopy(mechanism)
     yt = torch.as_tensor(np.asarray(y, dtype=np.float32))
-    xt = torch.as_tensor(np.asarray(parents, dtype=np.float32).reshape(len(yt), -1))
+    xt = torch.as_tensor(np.asarray(parents, dtype=np.float32).reshape(len(yt), len(mechanism.parents)))
     params = list(tuned.net.parameters())
     start = [p.detach().clone() for p in params]
     for p in params:
@@ -232,6 +278,8 @@ def fine_tune(
         opt.zero_grad()
         penalty = sum(((p - q) ** 2).sum() for p, q in zip(params, start, strict=True))
         loss = -tuned.log_prob(yt, xt).sum() + l2sp * penalty
+        if selected is not None:
+            loss = loss - _log_selection(tuned, selected)
         loss.backward()
         return loss
 
@@ -248,6 +296,47 @@ def fine_tuned_model(
     """A copy of ``model`` whose ``nodes`` are fine-tuned on ``rows`` (``fine_tune``); the other
     mechanisms are the original objects, unchanged."""
     return _replaced(model, nodes, rows, lambda m, y, x: fine_tune(m, y, x, l2sp))
+
+
+def selection_fine_tuned_model(
+    model: CausalModel,
+    nodes: list[str],
+    rows: Mapping[str, np.ndarray],
+    first: Mapping[str, np.ndarray],
+    child: str = "S",
+    l2sp: float = 3.0,
+) -> CausalModel:
+    """``fine_tuned_model`` on ``rows`` (poured whatever their outcome), where the rows ``first``
+    (shown only because ``child`` came out 1: spills) also inform each Gaussian parent of
+    ``child`` among ``nodes``, with their selection modelled through ``child``'s mechanism
+    (``Selected``; the child itself learns nothing from them: it is 1 by selection). ``child``
+    is corrected first when it is among ``nodes``, so the selection is modelled with its
+    corrected mechanism."""
+    out = fine_tuned_model(model, [child], rows, l2sp) if child in nodes else copy.copy(model)
+    out.mechanisms = dict(out.mechanisms)
+    for node in [n for n in nodes if n != child]:
+        y, x = _columns(model, node, rows)
+        selected = None
+        usable = node in model.parents[child] and model.mechanisms[node].family == "gaussian"
+        if usable and len(first[node]):
+            fy, fx = _columns(model, node, first)
+            accept = _child_accept(out.mechanisms[child], model.parents[child], node, first)
+            selected = Selected(fy, fx, accept)
+        out.mechanisms[node] = fine_tune(model.mechanisms[node], y, x, l2sp, selected=selected)
+    return out
+
+
+def _child_accept(
+    child: Mechanism, parents: Sequence[str], node: str, rows: Mapping[str, np.ndarray]
+) -> Callable[[torch.Tensor], torch.Tensor]:
+    """P(child = 1) at ``rows``' values of its parents, with ``node``'s replaced by draws (n, K)."""
+    others = {p: torch.as_tensor(np.asarray(rows[p], dtype=np.float32)) for p in parents if p != node}
+
+    def accept(draws: torch.Tensor) -> torch.Tensor:
+        cols = [draws if p == node else others[p][:, None].expand_as(draws) for p in parents]
+        return child.prob_one(torch.stack(cols, -1))
+
+    return accept
 
 
 def _replaced(
