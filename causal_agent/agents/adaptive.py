@@ -22,7 +22,8 @@ A correction is, by default, the node's whole network fine-tuned on the retries 
 towards its shipped weights (``core.shift.fine_tune``); the alternative, an affine offset of
 its location or logit, is the cheaper family the design started from. The defaults are the
 design frozen after the adaptation study's design sequences (fine-tuning, penalty 0.1, a test
-after each episode).
+at an episode's start once the retries have grown by half: after about 3, 5, 8, 12, 18, 27 and
+41 retries).
 
 The planner is ``ExpectedReturnAgent`` (greedy-v2's settings by default) on the corrected
 ensemble, its spill table recomputed when the correction changes.
