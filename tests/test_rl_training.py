@@ -485,3 +485,19 @@ def test_the_long_run_may_start_ahead_of_the_seeds_pick_but_only_the_pick_writes
         rl_search.long_stage(tmp_path, ahead="sac")
     assert rl_search.long_stage(tmp_path)["run"] == "ppo-sb3-s0"  # type: ignore[index]
     assert ran == ["sac-pendulum-s0"] * 4 + ["ppo-sb3-s0"]
+
+
+def test_a_domain_randomized_run_has_one_env_per_world() -> None:
+    worlds = {**TINY, "worlds": ["shipped", "lip-back"]}
+    run = Run("sac", "sb3", 0, 2, chunk=2, n_envs=2, hyperparameters=worlds)
+    assert run.worlds == ("shipped", "lip-back") and "worlds" not in run.sb3_kwargs()
+    bank = rl_training._bank(run)["worlds"]
+    assert bank["shipped"]["dataset"] == "train" and bank["lip-back"]["dataset"] == "worlds/lip-back/train"
+    assert bank["shipped"]["spills"] == 2574 and bank["lip-back"]["spills"] > bank["shipped"]["spills"] // 2
+    env = rl_training.make_env("train", 5, world="lip-back")
+    _, info = env.reset(seed=0)
+    assert info["world"] == "lip-back"
+    with pytest.raises(ValueError, match="n_envs must be the number of worlds"):
+        Run("sac", "sb3", 0, 2, chunk=2, n_envs=1, hyperparameters=worlds)
+    with pytest.raises(ValueError, match="mars"):
+        Run("sac", "sb3", 0, 2, chunk=2, n_envs=1, hyperparameters={**TINY, "worlds": ["mars"]})

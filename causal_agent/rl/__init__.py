@@ -24,10 +24,11 @@ from pouring_env.task import FailedTrial, Proposal, RetryEpisode
 ALGO_NAMES: Final = ("ppo", "sac", "td3", "tqc")
 CONTRIB: Final = ("tqc",)
 """The algorithms of sb3-contrib (installed with the ``rl`` extra)."""
-RUN_KEYS: Final = ("observation", "offline", "action_noise")
+RUN_KEYS: Final = ("observation", "offline", "action_noise", "worlds")
 """Keys of a set in ``CONFIGS`` that are the run's, not the SB3 class's: the env's observation
 (``pouring_env.task.OBSERVATIONS``), the offline stage (``causal_agent.rl.relabel.Offline``'s
-fields) and the scale of a Gaussian action noise (TD3)."""
+fields), the scale of a Gaussian action noise (TD3) and the worlds of domain randomization (one
+env per world, ``PouringSpill-v2`` resetting from that world's pours; ``n_envs`` their number)."""
 PUBLISHED_DIR: Final = Path(__file__).resolve().parent / "published"
 """The snapshots behind published rows, shipped with the package (the default ``rl_dir``)."""
 TRAIN_DIR: Final = Path("runs/rl")

@@ -75,6 +75,8 @@ from pouring_env.task import DEFAULT_MAX_RETRIES, TASK_REWARD
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3, **algorithms(contrib_only=True)}
 ENV_ID = "pouring_env:PouringSpill-v1"
+WORLD_ENV_ID = "pouring_env:PouringSpill-v2"
+"""The env of a domain-randomized run's worlds (``Run.worlds``)."""
 """The module form of the id: it works in SubprocVecEnv's fresh worker processes too."""
 
 BANK = "train"
@@ -125,6 +127,16 @@ class Run:
             least = 0 if name == "steps" and self.offline is not None else 1
             if getattr(self, name) < least:
                 raise ValueError(f"{name} must be >= {least}, got {getattr(self, name)}")
+        if self.worlds is not None:
+            from pouring_env.worlds import get_world
+
+            for w in self.worlds:
+                get_world(w)  # a clear error for a name that is no world
+            if self.n_envs != len(self.worlds):
+                raise ValueError(
+                    f"n_envs must be the number of worlds ({len(self.worlds)}: one env per world), "
+                    f"got {self.n_envs}"
+                )
         n_steps = self.kwargs().get("n_steps")
         if self.algo == "ppo" and n_steps is not None and self.chunk % (n_steps * self.n_envs):
             raise ValueError(
@@ -153,6 +165,13 @@ class Run:
         return str(self.kwargs().get("observation", "last"))
 
     @property
+    def worlds(self) -> tuple[str, ...] | None:
+        """The worlds of domain randomization, one env each (the set's ``worlds``; None: v1 in
+        the shipped world)."""
+        worlds = self.kwargs().get("worlds")
+        return tuple(worlds) if worlds else None
+
+    @property
     def offline(self) -> Offline | None:
         """What the run learns before its first pour (the set's ``offline``; None: nothing)."""
         return Offline.from_dict(self.kwargs().get("offline"))
@@ -162,13 +181,20 @@ class Run:
         return run_dir(self.out_dir, self.algo, self.seed, self.config)
 
 
-def make_env(scenarios: str, max_retries: int, observation: str = "last") -> gym.Env:
-    """A v1 env with the task's reward, its episodes recorded by SB3's ``Monitor``."""
+def make_env(
+    scenarios: str, max_retries: int, observation: str = "last", world: str | None = None
+) -> gym.Env:
+    """A v1 env with the task's reward, its episodes recorded by SB3's ``Monitor``; with a
+    ``world``, ``PouringSpill-v2`` in it, resetting from that world's shipped pours."""
+    if world is not None:
+        return Monitor(gym.make(WORLD_ENV_ID, world=world, max_retries=max_retries, observation=observation))
     return Monitor(gym.make(ENV_ID, max_retries=max_retries, scenarios=scenarios, observation=observation))
 
 
-def _env_factory(scenarios: str, max_retries: int, observation: str = "last") -> Callable[[], gym.Env]:
-    return lambda: make_env(scenarios, max_retries, observation)
+def _env_factory(
+    scenarios: str, max_retries: int, observation: str = "last", world: str | None = None
+) -> Callable[[], gym.Env]:
+    return lambda: make_env(scenarios, max_retries, observation, world)
 
 
 def new_model(run: Run, env: VecEnv) -> BaseAlgorithm:
@@ -291,6 +317,27 @@ def _without_sb3_additions(hyperparameters: dict[str, Any]) -> dict[str, Any]:
     if isinstance(pk, dict) and pk.get("use_sde") == h.get("use_sde", False):
         pk.pop("use_sde")
     return h
+
+
+def _bank(run: Run) -> dict[str, Any]:
+    """The spills the run's episodes start from and the pours they cost: its bank, or with
+    ``worlds`` each world's (``PouringSpill-v2``'s ``world_bank``)."""
+    from pouring_env.envs.pouring_spill_v2 import world_bank
+
+    def one(dataset: str) -> dict[str, Any]:
+        return {
+            "dataset": dataset,
+            "spills": len(ScenarioBank.from_dataset(dataset)),
+            "pours": bank_pours(dataset),
+        }
+
+    if run.worlds is None:
+        return one(run.scenarios)
+    banks = {w: world_bank(w) for w in run.worlds}
+    missing = [w for w, b in banks.items() if b is None]
+    if missing:
+        raise ValueError(f"worlds {missing} ship no pours to reset from (pouring_env/data/worlds/<w>/train)")
+    return {"worlds": {w: one(str(b)) for w, b in banks.items()}}
 
 
 def bank_pours(scenarios: str) -> int:
@@ -495,7 +542,8 @@ def _rebuilt(run: Run, venv: PourRecorder, state: dict[str, Any], progress: bool
 
 def _recorded_envs(run: Run) -> PourRecorder:
     """The run's envs (one process each when more than one), their pours recorded."""
-    fns = [_env_factory(run.scenarios, run.max_retries, run.observation) for _ in range(run.n_envs)]
+    worlds = run.worlds or (None,) * run.n_envs
+    fns = [_env_factory(run.scenarios, run.max_retries, run.observation, w) for w in worlds]
     return PourRecorder(SubprocVecEnv(fns) if run.n_envs > 1 else DummyVecEnv(fns))
 
 
@@ -606,11 +654,11 @@ def _start_state(run: Run) -> dict[str, Any]:
     state_path = algo_dir / "state.json"
     fresh = not state_path.exists()
     state: dict[str, Any] = (
-        {"algo": run.algo, "config": run.config, "env": ENV_ID, "steps": 0, "pours": 0, "episodes": 0,
+        {"algo": run.algo, "config": run.config, "env": ENV_ID if run.worlds is None else WORLD_ENV_ID,
+         "steps": 0, "pours": 0, "episodes": 0,
          "wall_s": 0.0, "cpu_s": 0.0, "chunks": 0, "n_envs": run.n_envs, "hyperparameters": run.kwargs(),
          "reward": {"change_cost": TASK_REWARD.change_cost, "pour_cost": TASK_REWARD.pour_cost},
-         "bank": {"dataset": run.scenarios, "spills": len(ScenarioBank.from_dataset(run.scenarios)),
-                  "pours": bank_pours(run.scenarios)}}
+         "bank": _bank(run)}
         if fresh
         else json.loads(state_path.read_text())
     )  # fmt: skip
