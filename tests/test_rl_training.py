@@ -9,6 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 pytest.importorskip("stable_baselines3")
@@ -501,3 +502,23 @@ def test_a_domain_randomized_run_has_one_env_per_world() -> None:
         Run("sac", "sb3", 0, 2, chunk=2, n_envs=1, hyperparameters=worlds)
     with pytest.raises(ValueError, match="mars"):
         Run("sac", "sb3", 0, 2, chunk=2, n_envs=1, hyperparameters={**TINY, "worlds": ["mars"]})
+
+
+@pytest.mark.slow
+def test_online_fine_tuning_can_keep_the_runs_buffer(tmp_path: Path) -> None:
+    from causal_agent.rl import OnlineRL
+
+    run = _run(tmp_path, 4, snapshots=(2, 4))
+    train(run, progress=False)
+    snap = load_policy("sac", 0, tmp_path, config="sb3", snapshot=2)
+    empty = OnlineRL(load_policy("sac", 0, tmp_path, config="sb3", snapshot=2))
+    assert empty.predictor.replay_buffer.size() == 0  # type: ignore[attr-defined]
+    kept = OnlineRL(snap, gradient_steps=5, kept=run, kept_steps=2)
+    buffer = kept.predictor.replay_buffer  # type: ignore[attr-defined]
+    assert buffer.size() == 2 and kept.kept == "sac-sb3-s0@2"  # the first chunk's two transitions
+    recorded = read_chunk(run.dir, 0, 2, 1)
+    stored = kept.predictor.policy.unscale_action(buffer.actions[:2, 0])  # type: ignore[attr-defined]
+    actions = [e["action"] for e in recorded if "action" in e]
+    assert len(actions) == 2 and np.allclose(stored, np.asarray(actions, dtype=np.float32).reshape(2, -1))
+    full = OnlineRL(load_policy("sac", 0, tmp_path, config="sb3", snapshot=4), kept=run)
+    assert full.predictor.replay_buffer.size() == 4  # type: ignore[attr-defined]

@@ -379,7 +379,10 @@ class OnlineRL(RLRetryPolicy):
     sequence through the ``observe`` hook (``pouring_env.adaptation``): every retry becomes a
     transition (observation, action, the task's reward, next observation, end of episode, as
     ``PouringSpill-v1`` would give it) in a replay buffer that starts empty, followed by
-    ``gradient_steps`` SB3 updates once it holds ``learning_starts`` transitions.
+    ``gradient_steps`` SB3 updates once it holds ``learning_starts`` transitions. With ``kept``
+    (the training run, and ``kept_steps`` its snapshot's retry steps), the buffer starts as that
+    run's held it at the snapshot (``training.kept_buffer``: its offline transitions and the
+    recorded transitions of its chunks), so fine-tuning goes on from the data it learned from.
 
     Raises:
         TypeError: the model has no replay buffer (PPO: on-policy, it cannot learn from a few
@@ -397,6 +400,8 @@ class OnlineRL(RLRetryPolicy):
         learning_starts: int = 8,
         seed: int = 0,
         name: str | None = None,
+        kept: Any = None,
+        kept_steps: int | None = None,
     ) -> None:
         model = policy.predictor
         if not hasattr(model, "replay_buffer") or not hasattr(model, "train"):
@@ -417,6 +422,11 @@ class OnlineRL(RLRetryPolicy):
         model.set_logger(configure(None, []))  # type: ignore[attr-defined]  # train() logs
         model.set_random_seed(seed)  # type: ignore[attr-defined]
         self.gradient_steps, self.learning_starts = gradient_steps, learning_starts
+        if kept is not None:
+            from causal_agent.rl.training import kept_buffer
+
+            self.kept = f"{kept.dir.name}@{kept_steps}"  # what the buffer started from (fingerprint)
+            kept_buffer(model, kept, kept_steps)  # type: ignore[arg-type]
         self.episode: RetryEpisode | None = None
         self._pending: tuple[np.ndarray, np.ndarray] | None = None
         self.updates = 0

@@ -387,6 +387,34 @@ def _snapshots_at_chunks(algo_dir: Path, ends: Sequence[int]) -> dict[int, Path]
     return found
 
 
+def kept_buffer(model: BaseAlgorithm, run: Run, steps: int | None = None) -> int:
+    """Fill ``model``'s replay buffer with what ``run``'s buffer held after ``steps`` retry steps
+    (None: all it trained): its offline transitions, then the recorded transitions of every chunk
+    that ended by then (``refill_buffer``, no gradient step). For fine-tuning a snapshot online
+    with its buffer kept (``OnlineRL(kept=...)``), as a run's own rebuild does. Returns the
+    buffer's size.
+
+    Raises:
+        ValueError: an on-policy model, or a chunk without records.
+    """
+    if not isinstance(model, OffPolicyAlgorithm):
+        raise ValueError(f"a kept buffer needs an off-policy learner, not {type(model).__name__}")
+    fill_offline(model, run)
+    sizes = chunk_steps(run.dir)
+    ends = np.cumsum(sizes)
+    venv = _recorded_envs(run)
+    try:
+        for chunk, end in enumerate(ends):
+            if steps is not None and end > steps:
+                break
+            if not chunk_path(run.dir, chunk).exists():
+                raise ValueError(f"{run.dir}: chunk {chunk} has no pour records: its buffer cannot be kept")
+            refill_buffer(model, read_chunk(run.dir, chunk, sizes[chunk], run.n_envs), venv)
+    finally:
+        venv.close()
+    return int(model.replay_buffer.size())  # type: ignore[union-attr]
+
+
 def _load_snapshot(run: Run, snap: Path, venv: VecEnv, steps: int) -> BaseAlgorithm:
     """A snapshot as the run's agent (weights, optimizers, counters: a checkpoint but the buffer)."""
     model = ALGOS[run.algo].load(snap, env=venv, device="cpu")
