@@ -19,12 +19,18 @@ list="$(mktemp)"   # one per loop: two loops (two worktrees) may run at once
 trap 'rm -f "$list"' EXIT
 while true; do
   case " ${paths[*]} " in *" benchmarks/results/rl-v3 "*)
-    (cd "$src" && .venv/bin/python -m benchmarks.rl_search --stage long --report-only >/dev/null 2>&1) ;;
+    # the report from the worktree's code (it is the job's), unless main has a venv: then from
+    # main's after the copy below (a newer report of the same records), so progress.md says
+    # what main's code says about them
+    [ -x .venv/bin/python ] || (cd "$src" && .venv/bin/python -m benchmarks.rl_search --stage long --report-only >/dev/null 2>&1) ;;
   esac
   # only what the job changed since its commit (git status there: ignored checkpoints never
   # show), so a file removed on main is not brought back
   (cd "$src" && git status --porcelain -uall -- "${paths[@]}" | sed 's/^...//') > "$list"
   [ -s "$list" ] && tar -C "$src" --ignore-failed-read -cf - -T "$list" 2>/dev/null | tar -xf -
+  case " ${paths[*]} " in *" benchmarks/results/rl-v3 "*)
+    [ -x .venv/bin/python ] && .venv/bin/python -m benchmarks.rl_search --stage long --report-only >/dev/null 2>&1 ;;
+  esac
   present=()  # a file the job has not written yet is no pathspec git add or commit accepts
   for p in "${paths[@]}"; do [ -e "$p" ] && present+=("$p"); done
   [ ${#present[@]} -gt 0 ] && git add -- "${present[@]}"

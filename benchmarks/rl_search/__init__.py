@@ -577,4 +577,18 @@ def progress_table(out_dir: Path = RL_V3) -> str:
             f"| {run} | {s['steps']} | {s['pours']} | {s.get('repoured', 0)} "
             f"| {s['wall_s'] / 3600:.2f} | {cpu} | {evaluated} |"
         )
+    drifted = [
+        f"{p.parent.name} (rebuilt at chunk {r['chunks']}: {r['drifted_steps']} replayed steps parted from "
+        f"the recorded actions, at most {r['max_drift']:.3f})"
+        for p in sorted(out_dir.glob("*/state.json"))
+        for r in json.loads(p.read_text()).get("rebuilds", [])
+        if r.get("drifted_steps", 0) > 0
+    ]
+    if drifted:
+        lines += [
+            "",
+            "Not bit for bit: a run rebuilt from its records on a CPU that rounds otherwise goes on from "
+            "weights that differ by rounding, so its later snapshots do not re-simulate bit for bit "
+            "(the committed snapshots load bit for bit): " + "; ".join(drifted) + ".",
+        ]
     return "\n".join(lines) + "\n"
