@@ -22,9 +22,9 @@ import mujoco
 NUMERICS_ENV: tuple[str, ...] = ("MKL_CBWR", "ATEN_CPU_CAPABILITY")
 """The settings that pin torch's CPU arithmetic to one code path (MKL's conditional numerical
 reproducibility, ATen's vectorized kernels); unset, a fit or an RL update rounds otherwise on a
-CPU with other instructions (AVX-512 against AVX2), so its weights differ bit for bit. The long
-jobs set ``MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2`` (``benchmarks/resume_all.sh``): the same
-bits on every AVX2 machine, at the same speed on this one."""
+CPU with other instructions (AVX-512 against AVX2), so its weights differ bit for bit. Set
+``MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2`` before Python starts for the same bits on every AVX2
+machine (measured: no slower than unset on the 2-core development machine)."""
 
 
 def cpu_model() -> str | None:
