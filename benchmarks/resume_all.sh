@@ -20,7 +20,6 @@ jobs=(
   "../compute2|57e16d3|-|python -m benchmarks.blackbox --stage sealed --workers 1|benchmarks/results/blackbox"
   "../compute3|026f79a|pinned|bash benchmarks/continue_relabel.sh 1|benchmarks/results/rl-v4"
   "../compute5|01f1320|pinned|python -m benchmarks.adaptation --stage design-v2 --sequences 10 --workers 1 --policies greedy-v2 adaptive-v2 adaptive-v2-dense bfs-rc+fu+rd corner-rc+fu+rd give-up greedy-v2~2000 adaptive-v2-d5 adaptive-v2-d6 adaptive-v2-d7 adaptive-v2-d8|benchmarks/results/adaptation/design-v2 benchmarks/results/adaptation/design-v2.json benchmarks/results/adaptation/design-v2.md benchmarks/results/adaptation/design-v2.png benchmarks/results/worlds"
-  "../compute6|5364b24|pinned|python -m benchmarks.blackbox --stage budgets --out benchmarks/results/blackbox/refit --choice benchmarks/results/blackbox --workers 1 && python -m benchmarks.blackbox --stage calibration --out benchmarks/results/blackbox/refit --choice benchmarks/results/blackbox|benchmarks/results/blackbox/refit"
 )
 for job in "${jobs[@]}"; do
   IFS='|' read -r tree commit numerics command paths <<<"$job"
