@@ -36,7 +36,9 @@ SUITE: Final = SUITES["val-design"]
 BUDGETS: Final = (100, 300, 1000, 3000, 6000)
 FULL: Final = 6000
 AGENT_RECORDS: Final = RESULTS / "agent_v2" / "design" / "records.jsonl"
-BLACKBOX_RECORDS: Final = RESULTS / "blackbox" / "records.jsonl"
+BLACKBOX_RECORDS: Final = RESULTS / "blackbox" / "refit" / "records.jsonl"
+"""The black-box rows made by the committed MLPs (``benchmarks/results/models``), so that they
+re-run bit for bit; the first rows' MLPs were lost (``benchmarks.blackbox --stage refit``)."""
 OUT: Final = RESULTS / "what_it_buys"
 REFERENCE: Final = "greedy-v2"
 RL_V3_SETS: Final = ("ppo-sb3", "sac-pendulum")
