@@ -5,8 +5,11 @@ Their results live in ``benchmarks/results``; the protocol they were run under i
 ``benchmarks/PROTOCOL.md``.
 """
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Final
+from typing import Any, Final
+
+from pouring_env.provenance import command_line, machine, write_json
 
 ROOT: Final = Path(__file__).resolve().parents[1]
 """The repository's root."""
@@ -34,3 +37,14 @@ def v0_train_command(
         f"--seed {seed} --budget {budget} --out-dir {out_dir}"
     )
     return f"git checkout 38d0bdf && {command}" if checkout else command
+
+
+def write_stage(
+    out: Path, stage: str, result: dict[str, Any], markdown: Callable[[dict[str, Any]], str]
+) -> dict[str, Any]:
+    """A study stage's ``result`` with the command and machine that made it, written to
+    ``<out>/<stage>.json`` and its table (``markdown``) to ``.md``; returns what was written."""
+    payload = {"command": command_line(), "machine": machine(), **result}
+    write_json(out / f"{stage}.json", payload)
+    (out / f"{stage}.md").write_text(markdown(result))
+    return payload

@@ -53,7 +53,11 @@ def spill_scenarios(dataset: str | Path, n_trials: int | None = None, skip: int 
     """
     if (n_trials is not None and n_trials < 1) or skip < 0:
         raise ValueError(f"n_trials must be >= 1 (or None) and skip >= 0, got {n_trials} and {skip}")
-    df = load_dataset(dataset)
+    return spills_of(load_dataset(dataset), n_trials, skip)
+
+
+def spills_of(df: pd.DataFrame, n_trials: int | None = None, skip: int = 0) -> list[Scenario]:
+    """``spill_scenarios`` of pours already loaded (a dataset's rows, or some of them)."""
     spills = df[df["spilled"]].sort_values("trial").iloc[skip : None if n_trials is None else skip + n_trials]
     return [
         Scenario(int(r.trial), PourParams(r.rc, r.fu, r.rd), float(r.rv), float(r.spilled_fraction))

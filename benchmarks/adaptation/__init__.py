@@ -44,12 +44,12 @@ from benchmarks.adaptation.summary import (
     v2_target_markdown,
 )
 from benchmarks.adaptation_design import ADAPTIVE_DESIGNS
-from benchmarks.world_shift import TRAIN_POURS, VAL_POURS, simulate_world, world_dir
+from benchmarks.world_shift import TRAIN_POURS, simulate_world, world_dir, world_pours
 from causal_agent.policies import DEFAULT_AGENT, Context, make_policy
 from pouring_env.adaptation import EARLY, read_history, run_sequences, sequence_path, sequence_pours
 from pouring_env.paths import data_root
 from pouring_env.provenance import command_line, machine, write_json, write_result
-from pouring_env.suites import Scenario, spill_scenarios
+from pouring_env.suites import Scenario, spills_of
 from pouring_env.worlds import DESIGN_WORLDS, SHIPPED, WORLDS, get_world
 
 UPPER = f"{DEFAULT_AGENT}~{TRAIN_POURS}"
@@ -120,14 +120,12 @@ class Adaptation:
 
 
 def stage_pool(root: Path, world: str, split: str) -> list[Scenario]:
-    """The spill scenarios a stage's sequences are drawn from: the world's ``split`` pours; the
-    shipped world's val-like pours are data/val's first ``VAL_POURS`` trials themselves (nothing
-    simulated, ``world_shift.simulate_world``), its final pours its own simulated ones."""
-    if world == SHIPPED and split != "final":
-        if split != "val":
-            raise ValueError(f"the shipped world's pools are 'val' or 'final', got {split!r}")
-        return [sc for sc in spill_scenarios(data_root() / "val") if sc.trial < VAL_POURS]
-    return spill_scenarios(world_dir(root, world, split))
+    """The spill scenarios a stage's sequences are drawn from: the spills of the world's ``val``
+    or ``final`` pours (``world_shift.world_pours``: the shipped world's val-like pours are
+    data/val's first ``VAL_POURS`` trials themselves)."""
+    if split not in ("val", "final"):
+        raise ValueError(f"a stage's pools are its worlds' 'val' or 'final' pours, got {split!r}")
+    return spills_of(world_pours(root, world, split))
 
 
 def kept_worlds(shift: Path) -> tuple[str, ...]:

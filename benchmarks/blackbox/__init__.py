@@ -27,13 +27,12 @@ from typing import Any, Final, Literal
 
 import numpy as np
 
-from benchmarks import RESULTS
+from benchmarks import RESULTS, write_stage
 from causal_agent.policies import Context, blackbox_model, budget_ensemble, make_policy
 from pouring_env.analysis import analyse, estimate_text
 from pouring_env.dataset import load_dataset
 from pouring_env.evaluation import episodes_from_records, outcomes, run_episodes
 from pouring_env.params import PARAM_NAMES
-from pouring_env.provenance import command_line, machine, write_json
 from pouring_env.suites import SUITES
 
 Stage = Literal["choose", "budgets", "calibration", "sealed", "refit"]
@@ -226,14 +225,14 @@ def refit_stage(args: BlackBox) -> dict[str, Any]:
     retry on the val-design spills against the one its val-design records hold."""
     from pouring_env.evaluation import start_episode
     from pouring_env.fingerprint import fingerprint
+    from pouring_env.records import RecordStore
     from pouring_env.seeding import stream
 
     family = args.family
     recorded = json.loads((args.out / "records.policies.json").read_text())
     scenarios = {sc.trial: sc for sc in SUITE.scenarios()}
     first: dict[str, dict[int, dict[str, Any]]] = {}
-    for line in (args.out / "records.jsonl").read_text().splitlines():
-        r = json.loads(line)
+    for r in RecordStore(args.out / "records.jsonl").read():
         if r["attempt"] == 1:
             first.setdefault(r["policy"], {})[r["trial"]] = r
     rows = []
@@ -332,8 +331,4 @@ STAGES: Final = {
 
 def run_stage(args: BlackBox) -> dict[str, Any]:
     """Run one stage, write ``<out>/<stage>.json`` and ``.md``."""
-    result = STAGES[args.stage](args)
-    payload = {"command": command_line(), "machine": machine(), **result}
-    write_json(args.out / f"{args.stage}.json", payload)
-    (args.out / f"{args.stage}.md").write_text(markdown(result))
-    return payload
+    return write_stage(args.out, args.stage, STAGES[args.stage](args), markdown)

@@ -23,12 +23,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final, Literal
 
-from benchmarks import RL_V4
+from benchmarks import RL_V4, write_stage
 from benchmarks.rl_search import Job, choose_config, evaluate_snapshot, named_sealed_rows, run_jobs
 from causal_agent.rl import UTDS, policy_name
 from causal_agent.rl.training import Run, restore_snapshot
 from pouring_env.analysis import estimate_text
-from pouring_env.provenance import command_line, machine, write_json
 
 Stage = Literal["offline", "utd", "seeds", "sealed"]
 OFFLINE_ORDER: Final = (
@@ -204,8 +203,4 @@ def markdown(result: dict[str, Any]) -> str:
 
 def run_stage(args: RelabelStudy) -> dict[str, Any]:
     """Run one stage, write ``<out>/<stage>.json`` and ``.md``."""
-    result = STAGES[args.stage](args)
-    payload = {"command": command_line(), "machine": machine(), **result}
-    write_json(args.out / f"{args.stage}.json", payload)
-    (args.out / f"{args.stage}.md").write_text(markdown(result))
-    return payload
+    return write_stage(args.out, args.stage, STAGES[args.stage](args), markdown)

@@ -25,7 +25,6 @@ from the records alone (``summarize``).
 
 from __future__ import annotations
 
-import json
 import math
 import zlib
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -37,19 +36,20 @@ import numpy as np
 import torch
 
 from benchmarks import RESULTS
+from benchmarks.world_shift import VAL_POURS, world_pours
 from causal_agent.agents.adaptive import ALPHA, L2, NODES, TestKind, mechanism_tests, pour_rows
 from causal_agent.agents.expected_return import load_shipped_ensemble
 from causal_agent.core.ensemble import ModelEnsemble
 from pouring_env.analysis import wilson_interval
-from pouring_env.dataset import load_dataset
 from pouring_env.fingerprint import fingerprint
 from pouring_env.paths import data_root
 from pouring_env.provenance import command_line, machine, write_json
+from pouring_env.records import RecordStore
 from pouring_env.worlds import SHIPPED
 
 TESTS: Final[tuple[TestKind, ...]] = ("lr", "ensemble")
 POWER_WORLDS: Final = ("lip-back", "sticky", "big-marbles", "fast-tilt")
-POOL: Final = 1000
+POOL: Final = VAL_POURS
 ADOPT_BELOW: Final = 0.02
 """The decision rule: a calibration is adopted if its pooled false-alarm rate's Wilson lower
 end is below this."""
@@ -108,13 +108,9 @@ class ShiftCalibration:
 
 
 def pool(world: str) -> dict[str, np.ndarray]:
-    """A design world's 1,000 unselected val-like pours as the model's rows, in trial order."""
-    if world == SHIPPED:
-        df = load_dataset("val")
-    else:
-        df = load_dataset(data_root() / "worlds" / world / "val")
-    df = df.sort_values("trial")
-    df = df[df["trial"] < POOL].reset_index(drop=True)
+    """A design world's 1,000 unselected val-like pours as the model's rows, in trial order
+    (``world_shift.world_pours``)."""
+    df = world_pours(data_root() / "worlds", world, "val")
     if len(df) != POOL:
         raise ValueError(f"{world}: expected {POOL} val-like pours, found {len(df)}")
     return pour_rows(df["rc"], df["fu"], df["rd"], df["rv"], df["spilled"])
@@ -140,26 +136,10 @@ def _header(args: ShiftCalibration, ensemble: ModelEnsemble) -> dict[str, Any]:
 
 
 def read_records(path: Path) -> tuple[dict[str, Any] | None, list[dict[str, Any]]]:
-    """The header and the records of ``path`` (none if it does not exist). A last line cut by a
-    kill (no newline, not JSON) is dropped and the file rewritten without it (the run redoes
-    that subsample); a bad line anywhere else is corruption."""
-    if not path.exists():
-        return None, []
-    text = path.read_text()
-    lines = text.split("\n")
-    cut = lines.pop()  # "" when the file ends with a newline
-    out: list[dict[str, Any]] = []
-    for i, line in enumerate(lines):
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError as e:
-            raise ValueError(f"{path}: line {i + 1} is not JSON ({e}); the records are corrupt") from e
-    if cut:
-        try:
-            out.append(json.loads(cut))
-        except json.JSONDecodeError:
-            pass
-        path.write_text("".join(json.dumps(r) + "\n" for r in out))
+    """The header and the records of ``path`` (none if it does not exist), read as a
+    ``RecordStore``: a last line cut by a kill is left out (the run redoes that subsample), a bad
+    line anywhere else is corruption (``RecordsCorrupt``)."""
+    out = RecordStore(path).read()
     header = out[0] if out and out[0].get("header") else None
     return header, [r for r in out if not r.get("header")]
 
@@ -185,9 +165,9 @@ def run_shift_calibration(
             f"{args.records} was made with other settings or another shipped ensemble "
             f"({old_header} against {header}); give another --out to start fresh"
         )
-    args.out.mkdir(parents=True, exist_ok=True)
-    if old_header is None:
-        args.records.write_text(json.dumps(header) + "\n")
+    store = RecordStore(args.records)
+    if old_header is None:  # nothing, or records without the header that says what made them
+        args.records.unlink(missing_ok=True)
         done = []
     have = {(r["world"], r["size"], r["index"]) for r in done}
     jobs = [j for j in _jobs(args) if j not in have]
@@ -198,16 +178,16 @@ def run_shift_calibration(
         def progress(it: Iterator[Any], total: int) -> Iterator[Any]:
             return iter(tqdm(it, total=total, desc="shift tests", unit="subsample"))
 
-    with args.records.open("a") as f:
+    with store:
+        if old_header is None:
+            store.append(header)
         for world, size, index in progress(iter(jobs), len(jobs)):
             rows = pools.setdefault(world, pool(world))
             idx = subsample(world, size, index, args.seed)
             sub = {k: v[idx] for k, v in rows.items()}
             p = {t: mechanism_tests(ensemble, sub, args.l2, test=t) for t in TESTS}
             trials = idx.tolist() if size < POOL else None
-            rec = {"world": world, "size": size, "index": index, "trials": trials, "p": p}
-            f.write(json.dumps(rec) + "\n")
-            f.flush()
+            store.append({"world": world, "size": size, "index": index, "trials": trials, "p": p})
     result = summarize(read_records(args.records)[1], args.alpha, args.sizes)
     result.update(command=command_line(), machine=machine(), settings={**asdict(args), "out": str(args.out)})
     write_json(args.out / "shift-calibration.json", result)

@@ -71,24 +71,35 @@ def world_dir(root: Path, world: str, split: str) -> Path:
     return root / world / split
 
 
-def simulate_world(root: Path, world: str, split: str, workers: int = 2) -> pd.DataFrame:
-    """The world's ``val``, ``train`` or ``final`` pours, generated (or resumed) into ``root``; the
-    shipped world's ``val`` and ``train`` are the shipped datasets' first trials (nothing
-    simulated), its ``final`` pours are simulated like every world's."""
-    sizes = {
-        "val": (VAL_POURS, VAL_SEED),
-        "train": (TRAIN_POURS, TRAIN_SEED),
-        "final": (FINAL_POURS, FINAL_SEED),
-    }
-    if split not in sizes:
-        raise ValueError(f"split must be one of {sorted(sizes)}, got {split!r}")
-    n, seed = sizes[split]
+SIZES: Final = {
+    "val": (VAL_POURS, VAL_SEED),
+    "train": (TRAIN_POURS, TRAIN_SEED),
+    "final": (FINAL_POURS, FINAL_SEED),
+}
+"""Each split's pours and dataset seed."""
+
+
+def world_pours(root: Path, world: str, split: str) -> pd.DataFrame:
+    """The world's ``val``, ``train`` or ``final`` pours as they are on disk (nothing simulated):
+    the shipped world's ``val`` and ``train`` are the shipped datasets' first trials, every other
+    set is ``<root>/<world>/<split>``."""
+    if split not in SIZES:
+        raise ValueError(f"split must be one of {sorted(SIZES)}, got {split!r}")
     if world == SHIPPED and split != "final":
         df = load_dataset(split).sort_values("trial")
-        return df[df["trial"] < n].reset_index(drop=True)
-    out = world_dir(root, world, split)
-    generate(n, seed, out, workers=workers, config=get_world(world).config())
-    return load_dataset(out).sort_values("trial").reset_index(drop=True)
+        return df[df["trial"] < SIZES[split][0]].reset_index(drop=True)
+    return load_dataset(world_dir(root, world, split)).sort_values("trial").reset_index(drop=True)
+
+
+def simulate_world(root: Path, world: str, split: str, workers: int = 2) -> pd.DataFrame:
+    """``world_pours``, generated (or resumed) into ``root`` first where they are simulated (all
+    but the shipped world's ``val`` and ``train``)."""
+    if split not in SIZES:
+        raise ValueError(f"split must be one of {sorted(SIZES)}, got {split!r}")
+    if world != SHIPPED or split == "final":
+        n, seed = SIZES[split]
+        generate(n, seed, world_dir(root, world, split), workers=workers, config=get_world(world).config())
+    return world_pours(root, world, split)
 
 
 def shift(world_val: pd.DataFrame, shipped_val: pd.DataFrame, resamples: int = RESAMPLES) -> dict[str, Any]:

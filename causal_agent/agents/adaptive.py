@@ -109,6 +109,13 @@ def mechanism_tests(
     return {node: float(np.median([p(m, node) for m in ensemble.members])) for node in NODES}
 
 
+def _keep(rows: dict[str, list[float]], pour: PourObservation) -> None:
+    """Append ``pour`` to ``rows`` as the model's row (``pour_rows``)."""
+    p = pour.params
+    for node, value in pour_rows([p.rc], [p.fu], [p.rd], [pour.rv], [pour.spilled]).items():
+        rows[node].append(float(value[0]))
+
+
 def _check_correction(correction: str) -> None:
     if correction not in ("offset", "finetune"):
         raise ValueError(f"correction must be 'offset' or 'finetune', got {correction!r}")
@@ -249,14 +256,10 @@ class AdaptiveAgent:
         a retry), update the model from the retries."""
         if pour.selected:
             if self.first_pours == "conditional":
-                p = pour.params
-                for node, value in pour_rows([p.rc], [p.fu], [p.rd], [pour.rv], [pour.spilled]).items():
-                    self.first[node].append(float(value[0]))
+                _keep(self.first, pour)
             self.update(episode=pour.episode)
             return
-        p = pour.params
-        for node, value in pour_rows([p.rc], [p.fu], [p.rd], [pour.rv], [pour.spilled]).items():
-            self.rows[node].append(float(value[0]))
+        _keep(self.rows, pour)
         if self.schedule == "retry":
             self.update(episode=pour.episode)
 

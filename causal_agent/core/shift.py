@@ -312,18 +312,19 @@ def selection_fine_tuned_model(
     (``Selected``; the child itself learns nothing from them: it is 1 by selection). ``child``
     is corrected first when it is among ``nodes``, so the selection is modelled with its
     corrected mechanism."""
-    out = fine_tuned_model(model, [child], rows, l2sp) if child in nodes else copy.copy(model)
-    out.mechanisms = dict(out.mechanisms)
-    for node in [n for n in nodes if n != child]:
-        y, x = _columns(model, node, rows)
+    out = _replaced(model, [n for n in nodes if n == child], rows, lambda m, y, x: fine_tune(m, y, x, l2sp))
+
+    def fit(mech: Mechanism, y: np.ndarray, x: np.ndarray) -> Mechanism:
+        node = mech.variable.name
         selected = None
-        usable = node in model.parents[child] and model.mechanisms[node].family == "gaussian"
-        if usable and len(first[node]):
+        if node in model.parents[child] and mech.family == "gaussian" and len(first[node]):
             fy, fx = _columns(model, node, first)
-            accept = _child_accept(out.mechanisms[child], model.parents[child], node, first)
-            selected = Selected(fy, fx, accept)
-        out.mechanisms[node] = fine_tune(model.mechanisms[node], y, x, l2sp, selected=selected)
-    return out
+            selected = Selected(
+                fy, fx, _child_accept(out.mechanisms[child], model.parents[child], node, first)
+            )
+        return fine_tune(mech, y, x, l2sp, selected=selected)
+
+    return _replaced(out, [n for n in nodes if n != child], rows, fit)
 
 
 def _child_accept(

@@ -76,17 +76,9 @@ _SAC: Final = {
 """SB3's SAC defaults as RL Zoo uses them for the MuJoCo tasks (learning_starts 10,000 of 1e6 steps
 there: 1%, so 100 here), which every SAC set starts from."""
 
-_TD3: Final = {
-    "learning_rate": 1e-3,
-    "batch_size": 256,
-    "learning_starts": 100,
-    "gamma": 0.99,
-    "train_freq": 1,
-    "gradient_steps": 1,
-    "buffer_size": 100_000,
-    "action_noise": 0.1,
-}
-"""SB3's TD3 as RL Zoo runs it on the MuJoCo tasks (``action_noise``: Gaussian, scale 0.1)."""
+_TD3: Final = {**_SAC, "learning_rate": 1e-3, "action_noise": 0.1}
+"""SB3's TD3 as RL Zoo runs it on the MuJoCo tasks: SAC's shared off-policy values, learning
+rate 1e-3 and a Gaussian action noise of scale 0.1 (``action_noise``)."""
 OFFLINE: Final = {"transitions": 100_000, "gradient_steps": 10_000, "dataset": "train"}
 """The offline stage of the relabelled sets (``causal_agent.rl.relabel.Offline``)."""
 UTDS: Final = (1, 5, 20)

@@ -399,20 +399,26 @@ def kept_buffer(model: BaseAlgorithm, run: Run, steps: int | None = None) -> int
     """
     if not isinstance(model, OffPolicyAlgorithm):
         raise ValueError(f"a kept buffer needs an off-policy learner, not {type(model).__name__}")
-    fill_offline(model, run)
-    sizes = chunk_steps(run.dir)
-    ends = np.cumsum(sizes)
+    ends = np.cumsum(chunk_steps(run.dir))
+    chunks = len(ends) if steps is None else int(np.searchsorted(ends, steps, side="right"))
+    missing = [k for k in range(chunks) if not chunk_path(run.dir, k).exists()]
+    if missing:
+        raise ValueError(f"{run.dir}: chunk {missing[0]} has no pour records: its buffer cannot be kept")
     venv = _recorded_envs(run)
     try:
-        for chunk, end in enumerate(ends):
-            if steps is not None and end > steps:
-                break
-            if not chunk_path(run.dir, chunk).exists():
-                raise ValueError(f"{run.dir}: chunk {chunk} has no pour records: its buffer cannot be kept")
-            refill_buffer(model, read_chunk(run.dir, chunk, sizes[chunk], run.n_envs), venv)
+        _refill(model, run, chunks, venv)
     finally:
         venv.close()
     return int(model.replay_buffer.size())  # type: ignore[union-attr]
+
+
+def _refill(model: OffPolicyAlgorithm, run: Run, chunks: int, venv: VecEnv) -> None:
+    """``model``'s buffer as ``run``'s held it after ``chunks`` chunks: the relabelled pours
+    first, then each chunk's recorded transitions (no gradient step)."""
+    fill_offline(model, run)
+    sizes = chunk_steps(run.dir)
+    for chunk in range(chunks):
+        refill_buffer(model, read_chunk(run.dir, chunk, sizes[chunk], run.n_envs), venv)
 
 
 def _load_snapshot(run: Run, snap: Path, venv: VecEnv, steps: int) -> BaseAlgorithm:
@@ -518,9 +524,7 @@ def rebuild(run: Run, venv: PourRecorder, progress: bool = True, chunks: int | N
     if first:
         model = _load_snapshot(run, snaps[first], venv, ends[first - 1])
         if isinstance(model, OffPolicyAlgorithm):
-            fill_offline(model, run)  # the relabelled pours first, as the run's buffer has them
-            for chunk in range(first):
-                refill_buffer(model, read_chunk(run.dir, chunk, sizes[chunk], run.n_envs), venv)
+            _refill(model, run, first, venv)
     else:
         model = new_model(run, venv)
     repoured, drifted, max_drift, drifted_since = 0, 0, 0.0, False
