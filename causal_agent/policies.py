@@ -24,9 +24,11 @@ The grammar, ``kind[-variables][@thresholds][~rows]``:
   fitted on the first n training pours (default all);
 * ``greedy-<vars>``, ``bfs-<vars>`` (search on the shipped model), ``random-<vars>``,
   ``corner-<vars>`` (``<vars>``: ``rc+fu+rd`` or a subset), ``repeat``, ``give-up``;
-* ``rl-<algo>[-<config>][-s<seed>][-stochastic][-online][@pours]``: a training run
+* ``rl-<algo>[-<config>][-s<seed>][-stochastic][-online|-kept][@pours]``: a training run
   (``causal_agent.rl``: the published ones ship; ``Context.rl_dir`` for others); ``-online``: it
-  goes on learning from its sequence's pours (``OnlineRL``, SAC only).
+  goes on learning from its sequence's pours (``OnlineRL``, off-policy only: an empty buffer, one
+  update per pour); ``-kept``: the same with the run's replay buffer kept and its own updates
+  per pour (``causal_agent.rl.kept_online``).
 """
 
 from __future__ import annotations
@@ -96,6 +98,7 @@ class RLSpec:
     stochastic: bool = False
     snapshot: int | None = None
     online: bool = False
+    kept: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -208,7 +211,8 @@ def parse_policy_name(name: str) -> PolicySpec:
     if spec.startswith("rl-"):
         parts = spec.split("-")[1:]
         online = parts[-1] == "online"
-        parts = parts[:-1] if online else parts
+        kept = parts[-1] == "kept"
+        parts = parts[:-1] if online or kept else parts
         stochastic = parts[-1] == "stochastic"
         parts = parts[:-1] if stochastic else parts
         seeds = [int(x[1:]) for x in parts[1:] if x[:1] == "s" and x[1:].isdigit()]
@@ -220,6 +224,7 @@ def parse_policy_name(name: str) -> PolicySpec:
             stochastic,
             int(at) if at else None,
             online,
+            kept,
         )
         return PolicySpec(name, "rl", PARAM_NAMES, rl=rl)
     if spec in ("causal-auto", "causal-joint", "greedy-joint"):
@@ -403,6 +408,12 @@ def _rl(spec: PolicySpec, context: Context) -> RetryPolicy:
 
     assert spec.rl is not None
     r = spec.rl
+    if r.kept:
+        from causal_agent.rl import kept_online
+
+        return kept_online(
+            r.algo, r.seed, context.rl_dir or PUBLISHED_DIR, r.config, r.snapshot, not r.stochastic
+        )
     policy = load_policy(
         r.algo,
         r.seed,

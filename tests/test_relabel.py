@@ -164,3 +164,21 @@ def test_relabelled_sets_and_their_names() -> None:
     assert parse_policy_name("rl-sac-pendulum-s0@2000").rl.config == "pendulum"  # type: ignore[union-attr]
     with pytest.raises(FileNotFoundError, match="train it: pouring-spill train-rl --algo td3"):
         make_policy("rl-td3-relabel-s0@0", Context(rl_dir=Path("/nonexistent")))
+
+
+def test_a_buffer_of_several_envs_stores_each_relabelled_transition_once() -> None:
+    from gymnasium import spaces
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    from causal_agent.rl.relabel import Transitions, fill
+
+    k = np.arange(6, dtype=np.float32)[:, None]
+    data = Transitions(k, k + 10, np.zeros((6, 1), np.float32), k[:, 0], np.zeros(6, np.float32))
+    box = spaces.Box(-100, 100, (1,), np.float32)
+    buffer = ReplayBuffer(30, box, box, n_envs=3)
+    fill(buffer, data)
+    assert buffer.pos == 2  # two adds of three, not six adds broadcast to every env
+    assert sorted(buffer.observations[:2].ravel()) == list(range(6))  # each transition once
+    np.testing.assert_array_equal(buffer.rewards[:2].ravel(), buffer.observations[:2].ravel())
+    with pytest.raises(ValueError, match="do not divide among the buffer's 4 envs"):
+        fill(ReplayBuffer(40, box, box, n_envs=4), data)

@@ -15,12 +15,15 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from benchmarks.rl_search import choose_config, evaluate_snapshot, plateaued, search_jobs
-from causal_agent.rl import CONFIGS, SEARCH_SETS, load_policy
+from causal_agent.policies import Context, make_policy
+from causal_agent.rl import CONFIGS, SEARCH_SETS, load_policy, updates_per_pour
 from causal_agent.rl import training as rl_training
 from causal_agent.rl.replay import ReplayDiverged, chunk_path, read_chunk, write_chunk
 from causal_agent.rl.training import Run, train
+from pouring_env.fingerprint import fingerprint
 from pouring_env.suites import Suite
 from pouring_env.task import policy_info
+from pouring_env.worlds import DESIGN_WORLDS
 
 TINY = {"learning_starts": 1, "batch_size": 2, "policy_kwargs": {"net_arch": [8]}}
 """A SAC that updates from its second step on, on tiny networks: the loop, not learning."""
@@ -498,8 +501,9 @@ def test_a_domain_randomized_run_has_one_env_per_world() -> None:
     env = rl_training.make_env("train", 5, world="lip-back")
     _, info = env.reset(seed=0)
     assert info["world"] == "lip-back"
+    assert Run("sac", "sb3", 0, 2, chunk=2, hyperparameters=worlds) == run  # one env per world by default
     with pytest.raises(ValueError, match="n_envs must be the number of worlds"):
-        Run("sac", "sb3", 0, 2, chunk=2, n_envs=1, hyperparameters=worlds)
+        Run("sac", "sb3", 0, 2, chunk=2, n_envs=3, hyperparameters=worlds)
     with pytest.raises(ValueError, match="mars"):
         Run("sac", "sb3", 0, 2, chunk=2, n_envs=1, hyperparameters={**TINY, "worlds": ["mars"]})
 
@@ -522,3 +526,61 @@ def test_online_fine_tuning_can_keep_the_runs_buffer(tmp_path: Path) -> None:
     assert len(actions) == 2 and np.allclose(stored, np.asarray(actions, dtype=np.float32).reshape(2, -1))
     full = OnlineRL(load_policy("sac", 0, tmp_path, config="sb3", snapshot=4), kept=run)
     assert full.predictor.replay_buffer.size() == 4  # type: ignore[attr-defined]
+    by_name = make_policy("rl-sac-sb3-s0-kept@2", Context(rl_dir=tmp_path))  # the registry's form
+    assert isinstance(by_name, OnlineRL) and by_name.kept == "sac-sb3-s0@2" and by_name.gradient_steps == 1
+    assert by_name.name.endswith("-kept") and by_name.predictor.replay_buffer.size() == 2  # type: ignore[attr-defined]
+    assert fingerprint(by_name) != fingerprint(
+        make_policy("rl-sac-sb3-s0-online@2", Context(rl_dir=tmp_path))
+    )
+
+
+@pytest.mark.slow
+def test_a_domain_randomized_runs_buffer_is_kept_as_one_envs(tmp_path: Path) -> None:
+    from causal_agent.rl import OnlineRL
+    from pouring_env.adaptation import PourObservation
+    from pouring_env.params import PourParams
+    from pouring_env.task import FailedTrial
+
+    worlds = {**TINY, "worlds": ["shipped", "lip-back"]}
+    run = Run("sac", "sb3", 0, 4, chunk=2, out_dir=tmp_path, snapshots=(2, 4), hyperparameters=worlds)
+    train(run, progress=False)
+    trained = load_policy("sac", 0, tmp_path, config="sb3", snapshot=4)
+    assert trained.predictor.replay_buffer is None or trained.predictor.n_envs == 2  # type: ignore[attr-defined]
+    online = OnlineRL(trained, learning_starts=1, kept=run, kept_steps=4)
+    buffer = online.predictor.replay_buffer  # type: ignore[attr-defined]
+    assert buffer.n_envs == 1 and buffer.size() == 4  # two steps of two envs, each transition once
+    recorded = [e["action"] for k in range(2) for e in read_chunk(run.dir, k, 2, 2) if "action" in e]
+    stored = online.predictor.policy.unscale_action(buffer.actions[:4, 0])  # type: ignore[attr-defined]
+    np.testing.assert_allclose(
+        np.sort(stored.ravel()), np.sort(np.asarray(recorded, np.float32).ravel()), atol=1e-6
+    )
+    params = PourParams(0.7, 0.6, 0.8)
+    online.observe(PourObservation(params, True, 0.9, 0.2, True, 0, 0))  # an episode's first pour
+    online.propose(
+        FailedTrial(rc=0.7, fu=0.6, rd=0.8, rv=0.9, spilled_fraction=0.2), np.random.default_rng(0)
+    )
+    online.observe(PourObservation(PourParams(1.2, 0.5, 1.0), False, 0.5, 0.0, False, 0, 1))
+    assert buffer.size() == 5 and online.updates == 1  # the retry stored once, then one update
+
+
+def test_the_domain_randomized_set_makes_its_updates_per_pour() -> None:
+    run = Run("sac", "relabel-history-dr")
+    assert run.worlds == DESIGN_WORLDS and run.n_envs == len(DESIGN_WORLDS)  # one env per world
+    assert run.sb3_kwargs()["gradient_steps"] == 5 * len(DESIGN_WORLDS)  # per step of all the envs
+    assert updates_per_pour(run.kwargs()) == 5 and updates_per_pour(CONFIGS["sac"]["relabel-utd20"]) == 20
+    assert updates_per_pour(CONFIGS["sac"]["sb3"]) == 1 and updates_per_pour({"gradient_steps": -1}) == 1
+    assert run.offline == Run("sac", "relabel-history").offline and run.observation == "history"
+
+
+def test_the_adaptation_finals_rl_rows_wait_for_their_run(tmp_path: Path) -> None:
+    from benchmarks.adaptation import final_v2_rl_rows
+    from benchmarks.rl_dr import FINAL_ROWS, run
+    from causal_agent.policies import parse_policy_name
+
+    with pytest.raises(FileNotFoundError, match="python -m benchmarks.rl_dr"):
+        final_v2_rl_rows(tmp_path)
+    (tmp_path / "train.json").write_text("{}")
+    assert final_v2_rl_rows(tmp_path) == FINAL_ROWS
+    frozen, kept = (parse_policy_name(n).rl for n in FINAL_ROWS)
+    assert frozen is not None and kept is not None and kept.kept and not frozen.kept and not kept.online
+    assert (kept.config, kept.snapshot) == (run().config, run().steps) and run().n_envs == len(DESIGN_WORLDS)

@@ -44,6 +44,7 @@ from benchmarks.adaptation.summary import (
     v2_target_markdown,
 )
 from benchmarks.adaptation_design import ADAPTIVE_DESIGNS
+from benchmarks.rl_dr import FINAL_ROWS, RL_DR
 from benchmarks.world_shift import TRAIN_POURS, simulate_world, world_dir, world_pours
 from causal_agent.policies import DEFAULT_AGENT, Context, make_policy
 from pouring_env.adaptation import EARLY, read_history, run_sequences, sequence_path, sequence_pours
@@ -106,7 +107,9 @@ class Adaptation:
     """RL policy names to add, loaded from --rl-dir (e.g. rl-sac-sb3-s0@2000
     rl-sac-sb3-s0-online@2000); the final stage without them adds the pre-registered two
     (``benchmarks.rl_search.adaptation_rl_rows``), and refuses to start before issue 27's
-    search has finished"""
+    search has finished; final-v2 without them adds the domain-randomized run's two
+    (``benchmarks.rl_dr.FINAL_ROWS``, from its folder), and refuses to start before it has
+    trained"""
     rl_dir: Path = RL_V3
     target_policy: str = ADAPTIVE
     """the policy the targets are read on (v2: the design-v2 agent, once named)"""
@@ -175,6 +178,19 @@ def final_rl_rows(args: Adaptation) -> tuple[str, ...]:
     return rows
 
 
+def final_v2_rl_rows(out: Path = RL_DR) -> tuple[str, ...]:
+    """The final-v2 stage's RL rows (``benchmarks.rl_dr.FINAL_ROWS``), once their run has trained.
+
+    Raises:
+        FileNotFoundError: the domain-randomized run has not finished (no ``train.json``).
+    """
+    if not (out / "train.json").exists():
+        raise FileNotFoundError(
+            f"the final's RL baseline has not trained yet ({out / 'train.json'}): python -m benchmarks.rl_dr"
+        )
+    return FINAL_ROWS
+
+
 def run_adaptation(args: Adaptation) -> dict[str, Any]:
     """Every policy through every sequence of every world (resumable), then the summaries, the
     pre-registered target, the tables and the plot (``<out>/<stage>.json`` / ``.md`` / ``.png``);
@@ -182,7 +198,8 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
 
     Raises:
         ValueError: too few episodes or sequences for the phases and intervals.
-        FileNotFoundError: the final stage before issue 27's search has finished.
+        FileNotFoundError: the final stage before issue 27's search has finished, or final-v2
+            before its RL baseline has trained (``benchmarks.rl_dr``).
     """
     if args.episodes <= EARLY or args.sequences < 2:
         raise ValueError(
@@ -204,6 +221,9 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
     tag = spec.tag
     if args.stage == "final" and not args.rl:
         args = replace(args, rl=final_rl_rows(args))
+        print(f"RL rows (pre-registered): {', '.join(args.rl)}")
+    if args.stage == "final-v2" and not args.rl:
+        args = replace(args, rl=final_v2_rl_rows(), rl_dir=RL_DR)
         print(f"RL rows (pre-registered): {', '.join(args.rl)}")
     result = args.out / f"{args.stage}.json"
     before = json.loads(result.read_text()) if result.exists() else None  # kept if nothing changes

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any, Final, Literal
 
 from benchmarks import RL_V4, write_stage
-from benchmarks.rl_search import Job, choose_config, evaluate_snapshot, named_sealed_rows, run_jobs
+from benchmarks.rl_search import Job, choose_config, cost, evaluate_snapshot, named_sealed_rows, run_jobs
 from causal_agent.rl import UTDS, policy_name
 from causal_agent.rl.training import Run, restore_snapshot
 from pouring_env.analysis import estimate_text
@@ -82,19 +82,6 @@ def _jobs_returns(jobs: list[Job], args: RelabelStudy) -> dict[str, list[float]]
     return {r["run"]: r["returns"] for r in results}
 
 
-def _cost(run: Run) -> dict[str, Any]:
-    """What a run has cost so far (its ``state.json``)."""
-    state = json.loads((run.dir / "state.json").read_text())
-    off = state.get("offline", {})
-    return {
-        "online_pours": state["pours"],
-        "wall_s": state["wall_s"],
-        "cpu_s": state.get("cpu_s"),
-        "offline_cpu_ms_per_update": off.get("cpu_ms_per_update"),
-        "offline_train_wall_s": off.get("train_wall_s"),
-    }
-
-
 def offline_stage(args: RelabelStudy) -> dict[str, Any]:
     runs = {key(a, c): Run(a, c, 0, 0, out_dir=args.out) for a, c in OFFLINE_ORDER}
     _jobs_returns([Job(r, (0,)) for r in runs.values()], args)
@@ -106,7 +93,7 @@ def offline_stage(args: RelabelStudy) -> dict[str, Any]:
         "must beat the best earlier one by more than 0.01",
         "order": list(runs),
         "returns": returns,
-        "costs": {k: _cost(r) for k, r in runs.items()},
+        "costs": {k: cost(r) for k, r in runs.items()},
         "chosen": chosen,
     }
 
@@ -130,7 +117,7 @@ def utd_stage(args: RelabelStudy) -> dict[str, Any]:
         "ratio must beat the best lower one by more than 0.01",
         "order": list(runs),
         "returns": returns,
-        "costs": {c: _cost(r) for c, r in runs.items()},
+        "costs": {c: cost(r) for c, r in runs.items()},
         "chosen": choose_config(returns, list(runs)),
     }
 
@@ -151,7 +138,7 @@ def seeds_stage(args: RelabelStudy) -> dict[str, Any]:
         "config": config,
         "marks": list(MARKS),
         "returns": {str(s): returns[r.dir.name] for s, r in runs.items()},
-        "costs": {str(s): _cost(r) for s, r in runs.items()},
+        "costs": {str(s): cost(r) for s, r in runs.items()},
     }
 
 

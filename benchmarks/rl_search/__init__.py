@@ -123,6 +123,19 @@ def run_job(job: Job, workers: int = 1) -> dict[str, Any]:
     return {"run": job.run.dir.name, "marks": list(job.marks[: len(returns)]), "returns": returns}
 
 
+def cost(run: Run) -> dict[str, Any]:
+    """What a run has cost so far (its ``state.json``)."""
+    state = json.loads((run.dir / "state.json").read_text())
+    off = state.get("offline", {})
+    return {
+        "online_pours": state["pours"],
+        "wall_s": state["wall_s"],
+        "cpu_s": state.get("cpu_s"),
+        "offline_cpu_ms_per_update": off.get("cpu_ms_per_update"),
+        "offline_train_wall_s": off.get("train_wall_s"),
+    }
+
+
 def run_jobs(jobs: Iterable[Job], parallel: int = 2) -> list[dict[str, Any]]:
     """Run jobs side by side, one process each (one core: one env, one torch thread).
 

@@ -20,6 +20,7 @@ import numpy as np
 from pouring_env.adapters import RLRetryPolicy
 from pouring_env.params import to_unit
 from pouring_env.task import FailedTrial, Proposal, RetryEpisode
+from pouring_env.worlds import DESIGN_WORLDS
 
 ALGO_NAMES: Final = ("ppo", "sac", "td3", "tqc")
 CONTRIB: Final = ("tqc",)
@@ -99,6 +100,21 @@ def _relabelled(base: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return sets
 
 
+def _randomized(relabelled: dict[str, Any], utd: int) -> dict[str, Any]:
+    """A relabelled set trained online across the design worlds (domain randomization: one
+    ``PouringSpill-v2`` env per world of ``DESIGN_WORLDS``, stepped together) at ``utd`` updates
+    per pour: SB3 makes ``gradient_steps`` updates per step of all the envs, so the set's
+    ``gradient_steps`` is ``utd`` times the worlds (``updates_per_pour``)."""
+    return {**relabelled, "worlds": list(DESIGN_WORLDS), "gradient_steps": utd * len(DESIGN_WORLDS)}
+
+
+def updates_per_pour(kwargs: dict[str, Any]) -> int:
+    """The gradient updates a set makes per pour (its ``gradient_steps`` per step of its envs,
+    one per world for a domain-randomized set; SB3's -1, as many as the pours, is 1)."""
+    steps = int(kwargs.get("gradient_steps", 1))
+    return 1 if steps == -1 else max(1, steps // len(kwargs.get("worlds") or (None,)))
+
+
 CONFIGS: Final[dict[str, dict[str, dict[str, Any]]]] = {
     # Fixed before any run was trained. Complete keyword arguments of the SB3 class (the training
     # code adds seed and device only), each set written as what it changes from the shared values.
@@ -166,7 +182,10 @@ CONFIGS: Final[dict[str, dict[str, dict[str, Any]]]] = {
         "explore": {**_SAC, "gamma": 0.9, "target_entropy": -1.0},
         # more updates per pour (4), the pours being the cost; a lower entropy target (-6)
         "utd4": {**_SAC, "gradient_steps": 4, "target_entropy": -6.0},
-        **_relabelled({**_SAC, "learning_rate": 1e-3}),
+        **(_sac_relabelled := _relabelled({**_SAC, "learning_rate": 1e-3})),
+        # the relabelled history set trained across the design worlds, 5 updates per pour (the
+        # adaptation study's RL baseline: frozen, then fine-tuned with its buffer kept)
+        "relabel-history-dr": _randomized(_sac_relabelled["relabel-history"], 5),
     },
     # TD3 with RL Zoo's MuJoCo settings (learning rate 1e-3, Gaussian exploration noise 0.1)
     "td3": _relabelled({**_TD3}),
@@ -310,7 +329,9 @@ def training_pours(state: dict[str, Any]) -> int:
     if not offline:
         return int(state["pours"])
     # the relabelled dataset's pours (runs of the first offline code, on data/train, kept none)
-    return int(state["pours"]) + int(offline.get("pours", state["bank"]["pours"]))
+    relabelled = offline["pours"] if "pours" in offline else state["bank"]["pours"]  # not eagerly:
+    # a domain-randomized run's bank is per world, with no "pours" of its own
+    return int(state["pours"]) + int(relabelled)
 
 
 def zip_algorithm(path: Path) -> str:
@@ -465,3 +486,43 @@ class OnlineRL(RLRetryPolicy):
         if buffer.size() >= self.learning_starts:
             self.predictor.train(gradient_steps=self.gradient_steps, batch_size=self.predictor.batch_size)  # type: ignore[attr-defined]
             self.updates += self.gradient_steps
+
+
+def kept_online(
+    algo: str, seed: int, out_dir: Path, config: str, snapshot: int | None = None, deterministic: bool = True
+) -> OnlineRL:
+    """A training run's snapshot fine-tuned online with the run's replay buffer kept as it was at
+    the snapshot, and the run's own updates per pour (``updates_per_pour``): the policy name's
+    ``-kept`` form (``causal_agent.policies``), where ``-online`` starts from an empty buffer and
+    makes one update per pour.
+
+    Raises:
+        FileNotFoundError: no such run or snapshot (``load_policy``).
+        ValueError: a chunk of the run without pour records (``training.kept_buffer``).
+    """
+    from causal_agent.rl.training import Run, trained_with
+
+    policy = load_policy(algo, seed, out_dir, config, deterministic, snapshot)
+    algo_dir = run_dir(out_dir, algo, seed, config)
+    meta = (
+        algo_dir / "state.json"
+        if snapshot is None
+        else snapshot_path(algo_dir, snapshot).with_suffix(".json")
+    )
+    state = json.loads(meta.read_text())
+    # the run as it trained (its state's settings), so its buffer is refilled as it was
+    run = Run(
+        algo,
+        config,
+        seed,
+        out_dir=out_dir,
+        n_envs=int(state.get("n_envs", 1)),
+        hyperparameters=trained_with(state),
+    )
+    return OnlineRL(
+        policy,
+        gradient_steps=updates_per_pour(run.kwargs()),
+        name=f"{policy.name}-kept",
+        kept=run,
+        kept_steps=int(state["steps"]),
+    )

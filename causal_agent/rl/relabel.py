@@ -156,14 +156,23 @@ def offline_transitions(
 
 
 def fill(buffer: Any, data: Transitions) -> None:
-    """Add transitions to an SB3 replay buffer of one env, in order (the reward is the task's:
-    ``TASK_REWARD`` when the data came from ``relabelled``)."""
-    for i in range(len(data)):
+    """Add transitions to an SB3 replay buffer, in order (the reward is the task's:
+    ``TASK_REWARD`` when the data came from ``relabelled``): one per add with one env; with
+    ``n`` envs (a domain-randomized run), ``n`` consecutive transitions per add, one in each env's
+    slot, so each is stored once (an add of one row would be broadcast to every env's slot).
+
+    Raises:
+        ValueError: the transitions do not divide among the buffer's envs.
+    """
+    n = int(getattr(buffer, "n_envs", 1))
+    if len(data) % n:
+        raise ValueError(f"{len(data)} transitions do not divide among the buffer's {n} envs")
+    for i in range(0, len(data), n):
         buffer.add(
-            data.obs[i : i + 1],
-            data.next_obs[i : i + 1],
-            data.action[i : i + 1],
-            data.reward[i : i + 1],
-            data.done[i : i + 1],
-            [{}],
+            data.obs[i : i + n],
+            data.next_obs[i : i + n],
+            data.action[i : i + n],
+            data.reward[i : i + n],
+            data.done[i : i + n],
+            [{}] * n,
         )

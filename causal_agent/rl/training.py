@@ -37,6 +37,7 @@ import numpy as np
 import torch
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
@@ -96,7 +97,9 @@ class Run:
         seed: The run's seed (model, envs, every chunk).
         steps: Retry steps to train for in all (continues a run that has fewer).
         chunk: Retry steps between checkpoints (a multiple of PPO's ``n_steps``).
-        n_envs: Parallel envs (one process each when > 1); fixed for the life of a run.
+        n_envs: Parallel envs (one process each when > 1); fixed for the life of a run. A
+            domain-randomized run (its set's ``worlds``) has one per world: the default 1 is
+            taken to mean that number.
         snapshots: Keep a copy of the model at these retry steps.
         out_dir: Runs live in ``out_dir/<algo>-<config>-s<seed>``.
         scenarios: The dataset whose spills the episodes start from (its pours are the bank's cost).
@@ -132,6 +135,8 @@ class Run:
 
             for w in self.worlds:
                 get_world(w)  # a clear error for a name that is no world
+            if self.n_envs == 1:  # the default: one env per world
+                object.__setattr__(self, "n_envs", len(self.worlds))  # frozen: set once, here
             if self.n_envs != len(self.worlds):
                 raise ValueError(
                     f"n_envs must be the number of worlds ({len(self.worlds)}: one env per world), "
@@ -319,6 +324,12 @@ def _without_sb3_additions(hyperparameters: dict[str, Any]) -> dict[str, Any]:
     return h
 
 
+def trained_with(state: dict[str, Any]) -> dict[str, Any]:
+    """The settings a run trained with, from its state (or a snapshot's): as ``Run``'s
+    ``hyperparameters``, they make the run as it was, whatever its set says now."""
+    return _without_sb3_additions(state.get("hyperparameters", {}))
+
+
 def _bank(run: Run) -> dict[str, Any]:
     """The spills the run's episodes start from and the pours they cost: its bank, or with
     ``worlds`` each world's (``PouringSpill-v2``'s ``world_bank``)."""
@@ -404,12 +415,45 @@ def kept_buffer(model: BaseAlgorithm, run: Run, steps: int | None = None) -> int
     missing = [k for k in range(chunks) if not chunk_path(run.dir, k).exists()]
     if missing:
         raise ValueError(f"{run.dir}: chunk {missing[0]} has no pour records: its buffer cannot be kept")
-    venv = _recorded_envs(run)
+    # the envs only lend their spaces (nothing is poured): in-process, whatever the run's n_envs,
+    # so a sequence worker that fine-tunes starts no processes of its own
+    venv = DummyVecEnv(_env_fns(run))
     try:
         _refill(model, run, chunks, venv)
     finally:
         venv.close()
+    if model.replay_buffer.n_envs > 1:  # type: ignore[union-attr]
+        model.replay_buffer = one_env_buffer(model.replay_buffer)  # type: ignore[arg-type]
     return int(model.replay_buffer.size())  # type: ignore[union-attr]
+
+
+def one_env_buffer(buffer: ReplayBuffer) -> ReplayBuffer:
+    """A replay buffer of several envs as one env's: the same transitions in the order they were
+    stored (each step's envs in turn), with room for the same number in all. Fine-tuning online
+    adds one transition at a time; into a buffer of ``n`` envs SB3 would broadcast it to every
+    env's slot, sampling it ``n`` times as often as any stored one.
+
+    Raises:
+        ValueError: a buffer that has wrapped around (its oldest transitions overwritten).
+    """
+    if buffer.full or buffer.optimize_memory_usage:
+        raise ValueError(
+            "a replay buffer that has wrapped around, or shares its next observations, cannot be flattened"
+        )
+    n, envs = buffer.pos, buffer.n_envs
+    one = ReplayBuffer(
+        buffer.buffer_size * envs,
+        buffer.observation_space,
+        buffer.action_space,
+        device=buffer.device,
+        n_envs=1,
+        handle_timeout_termination=buffer.handle_timeout_termination,
+    )
+    for name in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts"):
+        stored = getattr(buffer, name)[:n]
+        getattr(one, name)[: n * envs] = stored.reshape(n * envs, 1, *stored.shape[2:])
+    one.pos = n * envs
+    return one
 
 
 def _refill(model: OffPolicyAlgorithm, run: Run, chunks: int, venv: VecEnv) -> None:
@@ -572,10 +616,15 @@ def _rebuilt(run: Run, venv: PourRecorder, state: dict[str, Any], progress: bool
     return done.model
 
 
+def _env_fns(run: Run) -> list[Callable[[], gym.Env]]:
+    """The makers of the run's envs, one per env (per world for a domain-randomized run)."""
+    worlds = run.worlds or (None,) * run.n_envs
+    return [_env_factory(run.scenarios, run.max_retries, run.observation, w) for w in worlds]
+
+
 def _recorded_envs(run: Run) -> PourRecorder:
     """The run's envs (one process each when more than one), their pours recorded."""
-    worlds = run.worlds or (None,) * run.n_envs
-    fns = [_env_factory(run.scenarios, run.max_retries, run.observation, w) for w in worlds]
+    fns = _env_fns(run)
     return PourRecorder(SubprocVecEnv(fns) if run.n_envs > 1 else DummyVecEnv(fns))
 
 
