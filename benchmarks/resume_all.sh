@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Resume every long job of the open studies after a stop, one command from main's root:
 #
-#   bash benchmarks/resume_all.sh
+#   bash benchmarks/resume_all.sh            # every job
+#   bash benchmarks/resume_all.sh compute7   # only the jobs of these worktrees
 #
 # Each job runs from a worktree pinned at the commit it started from (so edits on main cannot
 # break it), with its own venv; each is resumable from its files, and a sync loop per worktree
@@ -15,14 +16,17 @@ mkdir -p runs
 #     worktree          commit   numerics   command                                 synced paths
 # numerics: "pinned" runs the job with MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2 (the same bits on
 # every AVX2 CPU: pouring_env.provenance.NUMERICS_ENV); "-" as the job started (before the setting).
+# "nice -n 15": a job that only takes what the others leave of the cores (it is not yet needed).
 jobs=(
   "../compute|f502fd5|-|bash benchmarks/continue.sh|benchmarks/results/rl-v3 benchmarks/results/sealed benchmarks/results/adaptation"
   "../compute2|57e16d3|-|python -m benchmarks.blackbox --stage sealed --workers 1|benchmarks/results/blackbox"
   "../compute3|026f79a|pinned|bash benchmarks/continue_relabel.sh 1|benchmarks/results/rl-v4"
+  "../compute7|40731a1|pinned|nice -n 15 python -m benchmarks.rl_dr|benchmarks/results/rl-dr"
   "../compute5|01f1320|pinned|python -m benchmarks.adaptation --stage design-v2 --sequences 10 --workers 1 --policies greedy-v2 adaptive-v2 adaptive-v2-dense bfs-rc+fu+rd corner-rc+fu+rd give-up greedy-v2~2000 adaptive-v2-d5 adaptive-v2-d6 adaptive-v2-d7 adaptive-v2-d8|benchmarks/results/adaptation/design-v2 benchmarks/results/adaptation/design-v2.json benchmarks/results/adaptation/design-v2.md benchmarks/results/adaptation/design-v2.png benchmarks/results/worlds"
 )
 for job in "${jobs[@]}"; do
   IFS='|' read -r tree commit numerics command paths <<<"$job"
+  if [ $# -gt 0 ] && [[ " $* " != *" $(basename "$tree") "* ]]; then continue; fi
   if [ ! -d "$tree" ]; then
     git worktree prune
     git worktree add --detach "$tree" "$commit"

@@ -123,18 +123,26 @@ def learning_curves(
             curves.setdefault(f"rl-v1-{run_name}", []).append((steps + all_rows, name))
     return {
         "spill_trials": {"dataset": "data/val", "suite": SUITE.name, "n": len(evaluation.trials)},
-        "curves": {
-            label: [
-                {
-                    "pours_of_data": pours,
-                    "policy": name,
-                    "mean_return": stats[name]["mean_return"],
-                    "ci": stats[name]["return_ci"],
-                }
-                for pours, name in sorted(points)
-            ]
-            for label, points in curves.items()
-        },
+        "curves": curve_points(curves, stats),
+    }
+
+
+def curve_points(
+    curves: dict[str, list[tuple[int, str]]], stats: dict[str, Any], pours_key: str = "pours_of_data"
+) -> dict[str, list[dict[str, Any]]]:
+    """Each curve's (pours, policy) points, in order of pours, with the policy's mean return and
+    its interval from ``stats`` (``pouring_env.analysis.analyse``)."""
+    return {
+        label: [
+            {
+                pours_key: pours,
+                "policy": name,
+                "mean_return": stats[name]["mean_return"],
+                "ci": stats[name]["return_ci"],
+            }
+            for pours, name in sorted(points)
+        ]
+        for label, points in curves.items()
     }
 
 

@@ -27,6 +27,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from benchmarks import RESULTS, RL_V3, RL_V4
+from benchmarks.learning_curves import curve_points
 from benchmarks.rl_search import evaluated_snapshots
 from pouring_env.analysis import analyse, estimate_text
 from pouring_env.evaluation import episodes_from_records, outcomes
@@ -105,18 +106,7 @@ def points(
         "suite": SUITE.name,
         "spill_trials": len(trials),
         "blackbox_family": family,
-        "curves": {
-            label: [
-                {
-                    "pours": p,
-                    "policy": name,
-                    "mean_return": stats[name]["mean_return"],
-                    "ci": stats[name]["return_ci"],
-                }
-                for p, name in sorted(pts)
-            ]
-            for label, pts in curves.items()
-        },
+        "curves": curve_points(curves, stats, pours_key="pours"),
         "paired": paired,
     }
 
