@@ -424,3 +424,33 @@ def test_the_plain_adaptive_agent_is_the_frozen_design() -> None:
     for key in ADAPTIVE_DESIGNS[FROZEN_DESIGN]:
         assert getattr(plain, key) == getattr(tried, key)
     assert make_policy("adaptive-v2-dense").correction == plain.correction  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("stage", ["final", "final-v2"])
+def test_a_committed_final_recomputes_from_its_sequence_files(stage: str) -> None:
+    """Every number of a committed final (its summaries world by world, and the target read on
+    them) is what its sequence files give again, bootstrap intervals included."""
+    from benchmarks import RESULTS
+    from benchmarks.adaptation import ADAPTIVE, STAGES, stage_pool, world_summary
+    from benchmarks.adaptation.summary import adaptation_target, v2_target
+
+    path = RESULTS / "adaptation" / f"{stage}.json"
+    if not path.exists():
+        pytest.skip(f"stage {stage} has not run yet")
+    committed = json.loads(path.read_text())
+    shift = json.loads((RESULTS / "worlds" / "shift.json").read_text())["worlds"]
+    again = {}
+    for w, summary in committed["worlds"].items():
+        pool = stage_pool(data_root() / "worlds", w, STAGES[stage].split)
+        reference = shift.get(w, {}).get("mechanisms", {}).get("moved")
+        names = list(summary["policies"])
+        again[w] = world_summary(
+            RESULTS / "adaptation" / stage / w, names, range(summary["sequences"]), pool, reference
+        )
+        assert json.loads(json.dumps(again[w])) == summary, w  # as written: JSON's floats
+    worlds = tuple(committed["worlds"])
+    if stage == "final":
+        target = adaptation_target(again, ADAPTIVE, worlds=worlds)
+    else:
+        target = v2_target(again, committed["target"]["policy"], worlds=worlds)
+    assert json.loads(json.dumps(target)) == committed["target"]

@@ -577,7 +577,7 @@ def test_the_adaptation_finals_rl_rows_wait_for_their_run(tmp_path: Path) -> Non
     from benchmarks.rl_dr import FINAL_ROWS, run
     from causal_agent.policies import parse_policy_name
 
-    with pytest.raises(FileNotFoundError, match="python -m benchmarks.rl_dr"):
+    with pytest.raises(FileNotFoundError, match=r"python -m benchmarks\.rl_dr"):
         final_v2_rl_rows(tmp_path)
     (tmp_path / "train.json").write_text("{}")
     assert final_v2_rl_rows(tmp_path) == FINAL_ROWS

@@ -23,6 +23,7 @@ benchmarks/PROTOCOL.md), or ``run_adaptation(Adaptation(...))`` from any directo
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
@@ -47,7 +48,14 @@ from benchmarks.adaptation_design import ADAPTIVE_DESIGNS
 from benchmarks.rl_dr import FINAL_ROWS, RL_DR
 from benchmarks.world_shift import TRAIN_POURS, simulate_world, world_dir, world_pours
 from causal_agent.policies import DEFAULT_AGENT, Context, make_policy
-from pouring_env.adaptation import EARLY, read_history, run_sequences, sequence_path, sequence_pours
+from pouring_env.adaptation import (
+    EARLY,
+    read_history,
+    read_sequence,
+    run_sequences,
+    sequence_path,
+    sequence_pours,
+)
 from pouring_env.paths import data_root
 from pouring_env.provenance import command_line, machine, write_json, write_result
 from pouring_env.suites import Scenario, spills_of
@@ -191,6 +199,35 @@ def final_v2_rl_rows(out: Path = RL_DR) -> tuple[str, ...]:
     return FINAL_ROWS
 
 
+def world_summary(
+    out: Path, names: Sequence[str], indices: Sequence[int], pool: Sequence[Scenario], reference: Any = None
+) -> dict[str, Any]:
+    """One world's summary, from its sequence files alone (``out/<policy>/sequence-<i>.json``):
+    the phases, pairs and regret (``adaptation_summary``: the adaptive agent paired with every
+    other policy but the frozen agent and the upper bound), pours, calibration, the return's
+    terms, the mechanisms each policy found moved, and the ``reference`` verdict beside them. A
+    committed stage file is this, world by world (a test recomputes it)."""
+    returns = {
+        n: [[e["return"] for e in read_sequence(sequence_path(out, n, i))] for i in indices] for n in names
+    }
+    others = [n for n in names if n not in (ADAPTIVE, DEFAULT_AGENT, UPPER)] if ADAPTIVE in names else []
+    summary = adaptation_summary(
+        returns, DEFAULT_AGENT, UPPER if UPPER in names else None, pairs=[(ADAPTIVE, n) for n in others]
+    )
+    summary["pours"] = {n: sequence_pours(out, n, indices) for n in names}
+    summary["calibration"] = {n: sequence_calibration(out, n, indices) for n in names}
+    originals = {sc.trial: sc.params for sc in pool}
+    summary["decomposition"] = {n: return_decomposition(out, n, indices, originals) for n in names}
+    histories = {n: [read_history(sequence_path(out, n, i)) for i in indices] for n in names}
+    summary["moved"] = {
+        n: moved_shares([h or [] for h in hs])
+        for n, hs in histories.items()
+        if any(h is not None for h in hs)
+    }
+    summary["reference"] = reference
+    return summary
+
+
 def run_adaptation(args: Adaptation) -> dict[str, Any]:
     """Every policy through every sequence of every world (resumable), then the summaries, the
     pre-registered target, the tables and the plot (``<out>/<stage>.json`` / ``.md`` / ``.png``);
@@ -248,7 +285,7 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
         pool = stage_pool(args.root, w, spec.split)
         out = args.out / args.stage / w
         indices = list(range(args.sequences))
-        returns = run_sequences(
+        run_sequences(
             factories,
             pool,
             indices,
@@ -261,22 +298,9 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
             records=out / "frozen.jsonl" if spec.own_records else WORLD_STORE / w / "records.jsonl",
             seed=spec.seed,
         )
-        others = [n for n in names if n not in (ADAPTIVE, DEFAULT_AGENT, UPPER)] if ADAPTIVE in names else []
-        summary = adaptation_summary(
-            returns, DEFAULT_AGENT, UPPER if UPPER in names else None, pairs=[(ADAPTIVE, n) for n in others]
+        summaries[w] = world_summary(
+            out, names, indices, pool, reference.get(w, {}).get("mechanisms", {}).get("moved")
         )
-        summary["pours"] = {n: sequence_pours(out, n, indices) for n in names}
-        summary["calibration"] = {n: sequence_calibration(out, n, indices) for n in names}
-        originals = {sc.trial: sc.params for sc in pool}
-        summary["decomposition"] = {n: return_decomposition(out, n, indices, originals) for n in names}
-        histories = {n: [read_history(sequence_path(out, n, i)) for i in indices] for n in names}
-        summary["moved"] = {
-            n: moved_shares([h or [] for h in hs])
-            for n, hs in histories.items()
-            if any(h is not None for h in hs)
-        }
-        summary["reference"] = reference.get(w, {}).get("mechanisms", {}).get("moved")
-        summaries[w] = summary
         has_target = {args.target_policy, UPPER} <= set(names)
         if not has_target:
             target = None
