@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -83,3 +84,23 @@ def test_bad_settings_name_the_parameter() -> None:
         ShiftCalibration(alpha=1.5)
     with pytest.raises(ValueError, match="worlds"):
         ShiftCalibration(worlds=("shipped",))
+
+
+def test_alarms_in_sequences_count_tests_and_sequences(tmp_path: Path) -> None:
+    from benchmarks.shift_calibration.sequences import markdown, sequence_alarms
+
+    def write(policy: str, index: int, history: list[dict[str, Any]] | None) -> None:
+        path = tmp_path / "stage" / "shipped" / policy / f"sequence-{index:03d}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"seed": 0, "episodes": [], "history": history}))
+
+    quiet = {"p_values": {"RV": 0.5, "S": 0.3}, "moved": []}
+    write("adaptive", 0, [quiet, {"p_values": {"RV": 0.5, "S": 0.004}, "moved": ["S"]}, quiet])
+    write("adaptive", 1, [quiet, quiet])
+    write("frozen", 0, None)  # tests nothing: no row
+    result = sequence_alarms(tmp_path / "stage", alpha=0.01)
+    row = result["worlds"]["shipped"]["adaptive"]
+    assert list(result["worlds"]["shipped"]) == ["adaptive"] and (row["sequences"], row["tests"]) == (2, 5)
+    assert row["per_test"]["S"]["rejected"] == 1 and row["per_test"]["RV"]["rejected"] == 0
+    assert row["per_sequence"]["rejected"] == 1 and row["per_sequence"]["wilson"][1] < 1.0
+    assert "1/2 = 0.500" in markdown(result)

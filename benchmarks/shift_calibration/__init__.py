@@ -196,7 +196,7 @@ def run_shift_calibration(
     return result
 
 
-def _rate(hits: int, n: int) -> dict[str, Any]:
+def rate(hits: int, n: int) -> dict[str, Any]:
     lo, hi = wilson_interval(hits, n)
     return {"rejected": hits, "n": n, "rate": hits / n if n else float("nan"), "wilson": [lo, hi]}
 
@@ -217,14 +217,14 @@ def summarize(records: Sequence[Mapping[str, Any]], alpha: float, sizes: Sequenc
                 rs = [r for r in mine if r["size"] == size]
                 hits = {n: sum(r["p"][test][n] < alpha for r in rs) for n in NODES}
                 hits["any"] = sum(any(r["p"][test][n] < alpha for n in NODES) for r in rs)
-                per_size[str(size)] = {k: _rate(v, len(rs)) for k, v in hits.items()}
+                per_size[str(size)] = {k: rate(v, len(rs)) for k, v in hits.items()}
                 for k, v in hits.items():
                     pooled[k] += v
                 total += len(rs)
             full = [r for r in mine if r["size"] == POOL]
             entry[test] = {
                 "per_size": per_size,
-                "pooled": {k: _rate(v, total) for k, v in pooled.items()},
+                "pooled": {k: rate(v, total) for k, v in pooled.items()},
                 "all_pours": full[0]["p"][test] if full else None,
             }
         # paired: how often the tests disagree on a subsample (alarm or not)
@@ -248,7 +248,7 @@ def summarize(records: Sequence[Mapping[str, Any]], alpha: float, sizes: Sequenc
     return out
 
 
-def _cell(r: Mapping[str, Any]) -> str:
+def cell(r: Mapping[str, Any]) -> str:
     lo, hi = r["wilson"]
     return f"{r['rejected']}/{r['n']} = {r['rate']:.3f} ({lo:.3f}-{hi:.3f})"
 
@@ -269,9 +269,9 @@ def markdown(result: Mapping[str, Any]) -> str:
         heads = [f"{t}: {k}" for k in ("RV or S", "RV", "S") for t in TESTS]
         lines += [f"## {world}: {role}", "", "| retries | " + " | ".join(heads) + " |", "|---" * 7 + "|"]
         for size in result["sizes"]:
-            cells = [_cell(w[t]["per_size"][str(size)][k]) for k in ("any", "RV", "S") for t in TESTS]
+            cells = [cell(w[t]["per_size"][str(size)][k]) for k in ("any", "RV", "S") for t in TESTS]
             lines.append(f"| {size} | " + " | ".join(cells) + " |")
-        cells = [_cell(w[t]["pooled"][k]) for k in ("any", "RV", "S") for t in TESTS]
+        cells = [cell(w[t]["pooled"][k]) for k in ("any", "RV", "S") for t in TESTS]
         lines.append("| pooled | " + " | ".join(cells) + " |")
         full = {t: w[t]["all_pours"] for t in TESTS}
         if all(full.values()):
