@@ -454,3 +454,44 @@ def test_a_committed_final_recomputes_from_its_sequence_files(stage: str) -> Non
     else:
         target = v2_target(again, committed["target"]["policy"], worlds=worlds)
     assert json.loads(json.dumps(target)) == committed["target"]
+
+
+def test_the_design_v2_choice_follows_the_pre_registered_rule() -> None:
+    from benchmarks.adaptation_design.choice import HARM_WORLDS, PHASE, SCORE_WORLDS, choose_design, markdown
+
+    def row(score: float, low: float = 0.0) -> dict[str, Any]:
+        return {
+            PHASE: {"return": {"mean": score}, "minus_frozen": {"mean": low + 0.01, "ci": [low, low + 0.02]}}
+        }
+
+    def result(scores: dict[str, float], harmful: str = "adaptive-v2-d6") -> dict[str, Any]:
+        worlds: dict[str, Any] = {
+            w: {"policies": {n: row(s) for n, s in scores.items()}} for w in SCORE_WORLDS
+        }
+        for w in HARM_WORLDS:
+            worlds[w] = {
+                "policies": {
+                    n: row(0.7, -0.02 if (n == harmful and w == "fast-tilt") else -0.005) for n in scores
+                }
+            }
+        return {"worlds": worlds}
+
+    scores = {
+        "adaptive-v2": 0.50,
+        "adaptive-v2-d5": 0.52,
+        "adaptive-v2-d6": 0.60,
+        "adaptive-v2-d7": 0.517,
+        "adaptive-v2-d8": 0.40,
+    }
+    out = choose_design(result(scores), adopt_ensemble=True)
+    assert out["rows"]["d6"]["barred"] and "fast-tilt" in out["rows"]["d6"]["barred"][0]  # harms a mild world
+    assert (
+        out["chosen"] == "d5"
+        and out["won_alone"] == ["d5", "d7"]
+        and out["rows"]["d5"]["changes"] == ["test"]
+    )
+    assert choose_design(result(scores), adopt_ensemble=False)["chosen"] == "d7"  # d5 needs the calibration
+    assert (
+        choose_design(result({**scores, "adaptive-v2": 0.516}), adopt_ensemble=True)["chosen"] == "d3"
+    )  # a tie
+    assert "**Chosen: d5**" in markdown(out)
