@@ -107,8 +107,12 @@ def markdown(result: dict[str, Any]) -> str:
 
 @dataclass
 class Args:
+    """The design stage's result, the shift calibration's decision, and where the choice goes."""
+
     design: Path = RESULTS / "adaptation" / "design-v2.json"
+    """stage design-v2's summaries (``python -m benchmarks.adaptation --stage design-v2``)"""
     calibration: Path = RESULTS / "adaptation" / "shift-calibration.json"
+    """whether the ensemble test was adopted (``python -m benchmarks.shift_calibration``)"""
     out: Path = RESULTS / "adaptation"
 
 
