@@ -115,6 +115,9 @@ def updates_per_pour(kwargs: dict[str, Any]) -> int:
     return 1 if steps == -1 else max(1, steps // len(kwargs.get("worlds") or (None,)))
 
 
+_SAC_RELABELLED: Final = _relabelled({**_SAC, "learning_rate": 1e-3})
+"""SAC's relabelled sets (RL Zoo's Pendulum learning rate)."""
+
 CONFIGS: Final[dict[str, dict[str, dict[str, Any]]]] = {
     # Fixed before any run was trained. Complete keyword arguments of the SB3 class (the training
     # code adds seed and device only), each set written as what it changes from the shared values.
@@ -182,10 +185,10 @@ CONFIGS: Final[dict[str, dict[str, dict[str, Any]]]] = {
         "explore": {**_SAC, "gamma": 0.9, "target_entropy": -1.0},
         # more updates per pour (4), the pours being the cost; a lower entropy target (-6)
         "utd4": {**_SAC, "gradient_steps": 4, "target_entropy": -6.0},
-        **(_sac_relabelled := _relabelled({**_SAC, "learning_rate": 1e-3})),
+        **_SAC_RELABELLED,
         # the relabelled history set trained across the design worlds, 5 updates per pour (the
         # adaptation study's RL baseline: frozen, then fine-tuned with its buffer kept)
-        "relabel-history-dr": _randomized(_sac_relabelled["relabel-history"], 5),
+        "relabel-history-dr": _randomized(_SAC_RELABELLED["relabel-history"], 5),
     },
     # TD3 with RL Zoo's MuJoCo settings (learning rate 1e-3, Gaussian exploration noise 0.1)
     "td3": _relabelled({**_TD3}),
@@ -274,6 +277,14 @@ def load_policy(
         ValueError: an unknown algorithm.
         FileNotFoundError: no such run or snapshot (the message names the training command).
     """
+    return _load(algo, seed, out_dir, config, deterministic, snapshot)[0]
+
+
+def _load(
+    algo: str, seed: int, out_dir: Path, config: str, deterministic: bool, snapshot: int | None
+) -> tuple[RLRetryPolicy, dict[str, Any]]:
+    """``load_policy``'s policy and the run's state it was loaded with (the snapshot's, or the
+    latest checkpoint's)."""
     if algo not in ALGO_NAMES:
         raise ValueError(f"algo must be one of {list(ALGO_NAMES)}, got {algo!r}")
     algo_dir = run_dir(out_dir, algo, seed, config)
@@ -309,7 +320,7 @@ def load_policy(
     model = algorithms()[algo].load(path, device="cpu")
     max_retries = int(state.get("args", {}).get("max_retries", 5))
     hyper = state.get("hyperparameters", {})
-    return RLRetryPolicy(
+    policy = RLRetryPolicy(
         model,
         action_scaled=True,
         max_retries=max_retries,
@@ -319,6 +330,7 @@ def load_policy(
         deterministic=deterministic,
         observation=str(hyper.get("observation", "last")),
     )
+    return policy, state
 
 
 def training_pours(state: dict[str, Any]) -> int:
@@ -502,14 +514,7 @@ def kept_online(
     """
     from causal_agent.rl.training import Run, trained_with
 
-    policy = load_policy(algo, seed, out_dir, config, deterministic, snapshot)
-    algo_dir = run_dir(out_dir, algo, seed, config)
-    meta = (
-        algo_dir / "state.json"
-        if snapshot is None
-        else snapshot_path(algo_dir, snapshot).with_suffix(".json")
-    )
-    state = json.loads(meta.read_text())
+    policy, state = _load(algo, seed, out_dir, config, deterministic, snapshot)
     # the run as it trained (its state's settings), so its buffer is refilled as it was
     run = Run(
         algo,
