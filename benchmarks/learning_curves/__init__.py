@@ -154,31 +154,53 @@ def family(label: str) -> str:
     return label
 
 
+FAMILY_LABELS: Final = {
+    "rl-ppo": "PPO on v0",
+    "rl-sac": "SAC on v0",
+    "rl-v1-ppo": "PPO on v1",
+    "rl-v1-sac": "SAC on v1",
+}
+
+
 def plot_learning_curves(result: dict[str, Any], path: Path, bank_pours: int = 6000) -> Path:
-    """Return against pours of data, one colour per family, a marker per run (log x)."""
+    """Return against pours of data, one colour per family, a marker per run (log x).
+
+    The legend has one entry per family: a run with several snapshots is a dashed curve; a run
+    with one (a design stage's set at its one budget) is a faint point, so the seeds' curves stay
+    readable among some twenty design runs.
+    """
     fig, ax = plt.subplots(figsize=(8, 5.2))
     markers: dict[str, int] = {}
+    labelled: set[str] = set()
     for label, points in result["curves"].items():
         fam = family(label)
         k = markers[fam] = markers.get(fam, -1) + 1
         x = np.array([p["pours_of_data"] for p in points], dtype=float)
         m = np.array([p["mean_return"] for p in points])
         lo, hi = np.array([p["ci"][0] for p in points]), np.array([p["ci"][1] for p in points])
+        single = label.startswith("rl-") and len(points) == 1
+        if single:
+            legend = f"{FAMILY_LABELS.get(fam, fam)}, design sets (one budget)"
+        else:
+            legend = LABELS.get(label) or FAMILY_LABELS.get(fam, label)
         ax.errorbar(
             x,
             m,
-            yerr=[m - lo, hi - m],
+            yerr=None if single else [m - lo, hi - m],
             marker="osD^vPX*"[k % 8],
-            ls="--" if label.startswith("rl-") else "-",
+            ms=4 if single else 6,
+            alpha=0.35 if single else 1.0,
+            ls="none" if single else ("--" if label.startswith("rl-") else "-"),
             color=FAMILY_COLOURS.get(fam),
             capsize=3,
-            label=LABELS.get(label, label),
+            label=None if legend in labelled else legend,
         )
+        labelled.add(legend)
     ax.axhline(0, color="0.5", lw=0.8)
     ax.set_xscale("log")
     ax.set_xlabel(f"simulator pours of data used (RL: its training pours + the {bank_pours:,} of data/train)")
     ax.set_ylabel(f"mean episode return on {result['spill_trials']['n']} val spills (95% CI)")
-    ax.legend(fontsize=6, ncol=2)
+    ax.legend(fontsize=7, ncol=2, loc="lower left")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

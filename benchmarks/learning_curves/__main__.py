@@ -7,12 +7,14 @@ shared with ``benchmarks.agent_v2``: the same scenarios and marble arrangements,
 twice); v1's snapshots are read from their stages' records. Writes
 ``benchmarks/results/learning_curves/results.json`` and ``learning_curves.png``.
 
-Run: ``python -m benchmarks.learning_curves`` (``--quick``: 2 trials, the shipped models only).
+Run: ``python -m benchmarks.learning_curves`` (``--quick``: 2 trials, the shipped models only;
+``--plot-only``: redraw the figure from ``results.json``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,9 +38,15 @@ class Args:
     records: Path = Path("benchmarks/results/agent_v2/design/records.jsonl")
     out_dir: Path = Path("benchmarks/results/learning_curves")
     quick: bool = False
+    plot_only: bool = False
+    """redraw the figure from the committed results.json (simulates and evaluates nothing)"""
 
 
 def main(args: Args) -> dict[str, Any]:
+    if args.plot_only:
+        result = json.loads((args.out_dir / "results.json").read_text())
+        plot_learning_curves(result, args.out_dir / "learning_curves.png", len(load_dataset("data/train")))
+        return result
     if args.quick:
         args = dataclasses.replace(args, budgets=(6000,), n_trials=2, out_dir=args.out_dir / "quick")
         args = dataclasses.replace(args, records=args.out_dir / "records.jsonl")
