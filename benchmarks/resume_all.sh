@@ -13,14 +13,14 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 main="$(pwd)"
 mkdir -p runs
-# Finished and removed: compute2 (the black-box sealed rows), compute4 (shift calibration),
-# compute6 (the black-box refit); their results are committed.
+# Finished and removed: compute (RL v3: seeds, long run, sealed rows, learning curves), compute2
+# (the black-box sealed rows), compute4 (shift calibration), compute6 (the black-box refit); their
+# results are committed.
 #     worktree          commit   numerics   command                                 synced paths
 # numerics: "pinned" runs the job with MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2 (the same bits on
 # every AVX2 CPU: pouring_env.provenance.NUMERICS_ENV); "-" as the job started (before the setting).
 # "nice -n 15": a job that only takes what the others leave of the cores (it is not yet needed).
 jobs=(
-  "../compute|f502fd5|-|bash benchmarks/continue.sh|benchmarks/results/rl-v3 benchmarks/results/sealed benchmarks/results/adaptation"
   "../compute3|026f79a|pinned|bash benchmarks/continue_relabel.sh 1|benchmarks/results/rl-v4"
   "../compute7|40731a1|pinned|nice -n 15 python -m benchmarks.rl_dr|benchmarks/results/rl-dr"
   "../compute5|01f1320|pinned|python -m benchmarks.adaptation --stage design-v2 --sequences 10 --workers 1 --policies greedy-v2 adaptive-v2 adaptive-v2-dense bfs-rc+fu+rd corner-rc+fu+rd give-up greedy-v2~2000 adaptive-v2-d5 adaptive-v2-d6 adaptive-v2-d7 adaptive-v2-d8|benchmarks/results/adaptation/design-v2 benchmarks/results/adaptation/design-v2.json benchmarks/results/adaptation/design-v2.md benchmarks/results/adaptation/design-v2.png benchmarks/results/worlds"
