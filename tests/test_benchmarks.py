@@ -279,6 +279,25 @@ def test_paper_table_uses_the_papers_definitions() -> None:
     assert table["alternative_found"]["rd"]["rate"] >= table["alternative_found"]["rc"]["rate"]
 
 
+def test_learning_curves_plot_has_one_legend_entry_per_family(tmp_path: Path) -> None:
+    from benchmarks.learning_curves import plot_learning_curves
+
+    def points(*xs: int) -> list[dict[str, object]]:
+        return [{"pours_of_data": x, "policy": f"p{x}", "mean_return": 0.5, "ci": [0.4, 0.6]} for x in xs]
+
+    curves = {
+        "greedy-v2": points(100, 6000),
+        "rl-v1-sac-pendulum-s0": points(7000, 16000),
+        "rl-v1-sac-pendulum-s1": points(7000, 16000),
+        "rl-v1-sac-utd4-s0": points(8000),  # a design set at its one budget
+        "rl-v1-sac-prev-s0": points(8000),
+    }
+    result = {"curves": curves, "spill_trials": {"n": 200}}
+    labels = plot_learning_curves(result, tmp_path / "lc.png")
+    assert labels == ["agent v2 without actual causation", "SAC on v1", "SAC on v1, design sets (one budget)"]
+    assert (tmp_path / "lc.png").stat().st_size > 1000
+
+
 @pytest.mark.slow
 def test_learning_curves_quick(tmp_path: Path) -> None:
     import benchmarks.learning_curves.__main__ as learning_curves

@@ -162,8 +162,9 @@ FAMILY_LABELS: Final = {
 }
 
 
-def plot_learning_curves(result: dict[str, Any], path: Path, bank_pours: int = 6000) -> Path:
-    """Return against pours of data, one colour per family, a marker per run (log x).
+def plot_learning_curves(result: dict[str, Any], path: Path, bank_pours: int = 6000) -> list[str]:
+    """Return against pours of data, one colour per family, a marker per run (log x); returns the
+    legend's entries.
 
     The legend has one entry per family: a run with several snapshots is a dashed curve; a run
     with one (a design stage's set at its one budget) is a faint point, so the seeds' curves stay
@@ -200,9 +201,9 @@ def plot_learning_curves(result: dict[str, Any], path: Path, bank_pours: int = 6
     ax.set_xscale("log")
     ax.set_xlabel(f"simulator pours of data used (RL: its training pours + the {bank_pours:,} of data/train)")
     ax.set_ylabel(f"mean episode return on {result['spill_trials']['n']} val spills (95% CI)")
-    ax.legend(fontsize=7, ncol=2, loc="lower left")
+    box = ax.legend(fontsize=7, ncol=2, loc="lower left")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    return path
+    return [t.get_text() for t in box.get_texts()]
