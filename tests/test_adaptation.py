@@ -314,6 +314,40 @@ def test_the_v2_stages_keep_design_and_final_apart() -> None:
         run_adaptation(Adaptation(stage="test"))  # type: ignore[arg-type]
 
 
+def test_pools_only_simulates_the_pools_and_runs_no_sequence(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """final-v2's pools run ahead of the design's choice and the RL run (neither is needed)."""
+    import benchmarks.adaptation as adaptation
+    from benchmarks.adaptation import UPPER, Adaptation, run_adaptation
+
+    simulated, fitted = [], []
+    monkeypatch.setattr(
+        adaptation, "simulate_world", lambda root, w, split, workers: simulated.append((w, split))
+    )
+    monkeypatch.setattr(adaptation, "make_policy", lambda name, context: fitted.append(name))
+
+    def no_sequences(*args: object, **kwargs: object) -> None:
+        raise AssertionError("pools_only ran a sequence")
+
+    monkeypatch.setattr(adaptation, "run_sequences", no_sequences)
+    monkeypatch.setattr(adaptation, "final_v2_rl_rows", no_sequences)  # the RL run is not asked for
+    args = Adaptation(
+        stage="final-v2", worlds=("lip-high", "sticky"), pools_only=True, root=tmp_path, out=tmp_path
+    )
+    assert run_adaptation(args) == {}
+    assert simulated == [
+        ("lip-high", "final"),
+        ("lip-high", "train"),
+        ("sticky", "final"),
+        ("sticky", "train"),
+    ]
+    assert fitted == [UPPER, UPPER]
+    assert not (tmp_path / "final-v2.json").exists()
+    with pytest.raises(ValueError, match="--pools-only is for the v2 stages"):
+        run_adaptation(Adaptation(stage="final", pools_only=True))
+
+
 def test_every_design_world_has_its_design_pool() -> None:
     """The design pool of each design world: the spills of its val-like pours, trials 0-999 (the
     shipped world's are data/val's own, nothing simulated)."""

@@ -128,6 +128,10 @@ class Adaptation:
     """the worlds' datasets, models and frozen episodes"""
     shift: Path = RESULTS / "worlds" / "shift.json"
     out: Path = RESULTS / "adaptation"
+    pools_only: bool = False
+    """v2 stages: simulate every world's pool and the upper bound's train-like pours, fit the upper
+    bound's model, and stop before any sequence (nothing of a pool is read but its validity; it
+    needs neither the design's choice nor the RL run, so it can run ahead of them)"""
 
 
 def stage_pool(root: Path, world: str, split: str) -> list[Scenario]:
@@ -259,7 +263,9 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
     if args.stage == "final" and not args.rl:
         args = replace(args, rl=final_rl_rows(args))
         print(f"RL rows (pre-registered): {', '.join(args.rl)}")
-    if args.stage == "final-v2" and not args.rl:
+    if args.pools_only and not v2:
+        raise ValueError(f"--pools-only is for the v2 stages (design-v2, final-v2), got {args.stage!r}")
+    if args.stage == "final-v2" and not args.rl and not args.pools_only:
         args = replace(args, rl=final_v2_rl_rows(), rl_dir=RL_DR)
         print(f"RL rows (pre-registered): {', '.join(args.rl)}")
     result = args.out / f"{args.stage}.json"
@@ -278,6 +284,11 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
             train_data=data_root() / "train" if w == SHIPPED else world_dir(args.root, w, "train"),
             designs=ADAPTIVE_DESIGNS,  # the design stage's tries, adaptive-v2-d<k>
         )
+        if args.pools_only:
+            if UPPER in args.policies:
+                make_policy(UPPER, context)  # fits and caches the world's upper-bound model
+            print(f"{w}: pools simulated" + (f", {UPPER} fitted" if UPPER in args.policies else ""))
+            continue
         names = [*args.policies, *args.rl]
         for n in names:  # fit and cache the upper bound's model once, before the workers need it
             make_policy(n, context)
@@ -318,7 +329,8 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
         payload = write_result(result, payload, before)
         (args.out / f"{args.stage}.md").write_text(markdown(payload, args.stage))
         plot(summaries, args.out / f"{args.stage}.png")
-    print((args.out / f"{args.stage}.md").read_text())
+    if not args.pools_only:
+        print((args.out / f"{args.stage}.md").read_text())
     return summaries
 
 
