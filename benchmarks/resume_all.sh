@@ -22,7 +22,7 @@ mkdir -p runs
 # "nice -n 15": a job that only takes what the others leave of the cores (it is not yet needed).
 jobs=(
   "../compute3|026f79a|pinned|bash benchmarks/continue_relabel.sh 1|benchmarks/results/rl-v4"
-  "../compute7|40731a1|pinned|nice -n 15 python -m benchmarks.rl_dr|benchmarks/results/rl-dr"
+  "../compute7|40731a1|pinned|python -m benchmarks.rl_dr|benchmarks/results/rl-dr"
   "../compute8|d3500a1|pinned|nice -n 15 python -m benchmarks.adaptation --stage final-v2 --pools-only --workers 1|pouring_env/data/worlds benchmarks/results/worlds"
   "../compute5|01f1320|pinned|python -m benchmarks.adaptation --stage design-v2 --sequences 10 --workers 1 --policies greedy-v2 adaptive-v2 adaptive-v2-dense bfs-rc+fu+rd corner-rc+fu+rd give-up greedy-v2~2000 adaptive-v2-d5 adaptive-v2-d6 adaptive-v2-d7 adaptive-v2-d8|benchmarks/results/adaptation/design-v2 benchmarks/results/adaptation/design-v2.json benchmarks/results/adaptation/design-v2.md benchmarks/results/adaptation/design-v2.png benchmarks/results/worlds"
 )
