@@ -116,6 +116,15 @@ class Widen:
         return Proposal.change(trial, rd=trial.rd + 0.1)
 
 
+class Decline:
+    """A toy policy that never retries (as ``give-up``)."""
+
+    name = "decline"
+
+    def propose(self, trial: FailedTrial, rng: np.random.Generator) -> Proposal:
+        return Proposal.none("declines")
+
+
 def test_the_return_decomposes_into_the_rewards_terms(tmp_path: Path) -> None:
     from benchmarks.adaptation.summary import decomposition_markdown, return_decomposition
     from pouring_env.params import PARAM_RANGES
@@ -136,6 +145,16 @@ def test_the_return_decomposes_into_the_rewards_terms(tmp_path: Path) -> None:
     table = decomposition_markdown({"w": {"upper": "u", "decomposition": {"u": d, "costly": costly}}})
     row = next(line for line in table.splitlines() if "| costly |" in line).split(" | ")
     assert row[2].endswith("(+0.050)") and row[3].endswith("(+0.000)") and row[4].endswith("(+0.050)")
+    # a policy that never pours pulls no lever: None (valid JSON, equal to itself), "-" in the table
+    run_sequences(
+        {"decline": Decline}, POOL, [0], FAST, tmp_path, n_episodes=2, max_retries=2, progress=False
+    )
+    none = return_decomposition(tmp_path, "decline", [0], originals, first=0)
+    assert none["return"] == none["clean"] == none["pour_cost"] == 0.0
+    assert none["first_retry_change"] == {"rc": None, "fu": None, "rd": None}
+    assert json.loads(json.dumps(none, allow_nan=False)) == none
+    table = decomposition_markdown({"w": {"upper": None, "decomposition": {"decline": none}}})
+    assert table.rstrip().endswith("| - | - | - |")
 
 
 def test_sequences_run_side_by_side_in_spawned_workers(tmp_path: Path) -> None:

@@ -289,11 +289,14 @@ def return_decomposition(
 
     Returns:
         ``{"return", "clean", "change_cost", "pour_cost", "first_retry_change": {rc, fu, rd}}``,
-        with ``return == clean - change_cost - pour_cost``.
+        with ``return == clean - change_cost - pour_cost`` (a change None where no first retry
+        was poured).
     """
     episodes = [e for i in indices for e in read_sequence(sequence_path(out_dir, policy, i))[first:]]
     pours = [poured(e) for e in episodes]
     firsts = [(e["trial"], e["attempts"][0]) for e in episodes if not e["attempts"][0]["declined"]]
+    # None where no first retry was poured (a policy that always declines): no lever pulled, and
+    # no NaN in a result file (NaN is not JSON, and NaN != NaN fails a recomputation's equality)
     moves = {
         n: float(
             np.mean(
@@ -303,6 +306,8 @@ def return_decomposition(
                 ]
             )
         )
+        if firsts
+        else None
         for n in PARAM_NAMES
     }
     return {
@@ -361,10 +366,10 @@ def decomposition_markdown(summaries: Mapping[str, Mapping[str, Any]], first: in
         for name, d in parts.items():
             ref = None if name == s.get("upper") else upper
             m = d["first_retry_change"]
+            moves = " | ".join("-" if m[n] is None else f"{m[n]:+.3f}" for n in ("rc", "fu", "rd"))
             lines.append(
                 f"| {world} | {name} | {_term(d, ref, 'return')} | {_term(d, ref, 'clean')} | "
-                f"{_term(d, ref, 'change_cost')} | {_term(d, ref, 'pour_cost')} | "
-                f"{m['rc']:+.3f} | {m['fu']:+.3f} | {m['rd']:+.3f} |"
+                f"{_term(d, ref, 'change_cost')} | {_term(d, ref, 'pour_cost')} | {moves} |"
             )
     return "\n".join(lines) + "\n"
 
@@ -444,6 +449,6 @@ def moved_shares(histories: Sequence[Sequence[Mapping[str, Any]]], alpha: float 
     out: dict[str, Any] = {}
     for node in NODES:
         k = sum(node in m for m in last)
-        share = k / n if n else float("nan")
+        share = k / n if n else None
         out[node] = {"moved": k, "sequences": n, "share": share, "ci": list(wilson_interval(k, n))}
     return out
