@@ -43,6 +43,7 @@ from pouring_env.evaluation import (
     start_episode,
 )
 from pouring_env.params import PourParams
+from pouring_env.pour_cache import PourCache
 from pouring_env.provenance import atomic_write
 from pouring_env.records import AttemptRecord
 from pouring_env.seeding import stream
@@ -139,9 +140,11 @@ def run_sequence(
     config: SimConfig,
     max_retries: int = DEFAULT_MAX_RETRIES,
     seed: int = SEQUENCE_SEED,
+    pours: PourCache | None = None,
 ) -> list[Episode]:
     """One policy instance through the scenarios in order, its hook called after every pour;
-    ``seed``: the harness seed of every episode (the retries' marbles)."""
+    ``seed``: the harness seed of every episode (the retries' marbles); ``pours``: known pours
+    read back (``pouring_env.pour_cache``)."""
     episodes = []
     for k, sc in enumerate(scenarios):
         ep = start_episode(policy.name, seed, sc, max_retries)
@@ -165,6 +168,7 @@ def run_sequence(
             config,
             False,
             seen,
+            pours=pours,
         )
         episodes.append(ep)
     return episodes
@@ -212,10 +216,13 @@ def _one_thread() -> None:
     os.environ["MKL_NUM_THREADS"] = "1"
 
 
-def _one(args: tuple[PolicyFactory, str, Sequence[Scenario], int, SimConfig, int, Path, int]) -> str:
-    factory, name, scenarios, index, config, max_retries, out_dir, seed = args
+def _one(
+    args: tuple[PolicyFactory, str, Sequence[Scenario], int, SimConfig, int, Path, int, Path | None],
+) -> str:
+    factory, name, scenarios, index, config, max_retries, out_dir, seed, cache = args
     policy = factory()
-    episodes = run_sequence(policy, scenarios, config, max_retries, seed)
+    pours = PourCache(cache) if cache is not None else None  # read afresh: other workers add to it
+    episodes = run_sequence(policy, scenarios, config, max_retries, seed, pours)
     history = getattr(policy, "history", None)
     _write_sequence(
         sequence_path(out_dir, name, index), episodes, None if history is None else list(history), seed
@@ -234,6 +241,7 @@ def _frozen_sequences(
     progress: bool,
     records: Path | None,
     seed: int = SEQUENCE_SEED,
+    pours: PourCache | None = None,
 ) -> None:
     """A frozen policy's sequences from one episode per distinct scenario (module docstring)."""
     unique = {sc.trial: sc for scenarios in sequences.values() for sc in scenarios}
@@ -247,6 +255,7 @@ def _frozen_sequences(
         config=config,
         progress=progress,
         first_seed=seed,
+        pours=pours,
     )
     by_trial = {ep.trial: ep for ep in episodes}
     for index, scenarios in sequences.items():
@@ -268,6 +277,7 @@ def run_sequences(
     progress: bool = True,
     records: Path | None = None,
     seed: int = SEQUENCE_SEED,
+    pour_cache: Path | None = None,
 ) -> dict[str, list[list[float]]]:
     """Every policy through every sequence (skipping those already written); returns each
     policy's returns, one list per sequence, episodes in order.
@@ -286,6 +296,9 @@ def run_sequences(
             same policies in the same world with the harness's seed 0 and the same retries may
             share the file, its episodes being the same (default: ``out_dir/<policy>/episodes.jsonl``).
         seed: The harness seed of every episode (the retries' marbles, ``retry_seed``).
+        pour_cache: A ``pouring_env.pour_cache`` file shared by every policy's pours: a retry
+            another policy already poured (same parameters, same marbles) is read back, not
+            simulated again (None: every pour simulated).
 
     A policy is frozen when the one its factory makes has no ``observe`` hook.
 
@@ -308,16 +321,27 @@ def run_sequences(
         }
         for name in factories
     }
+    pours = PourCache(pour_cache) if pour_cache is not None else None
     for name, factory in factories.items():
         if not todo[name]:
             continue
         policy = factory()
         if not callable(getattr(policy, "observe", None)):
             _frozen_sequences(
-                policy, name, todo.pop(name), config, max_retries, out_dir, workers, progress, records, seed
+                policy,
+                name,
+                todo.pop(name),
+                config,
+                max_retries,
+                out_dir,
+                workers,
+                progress,
+                records,
+                seed,
+                pours,
             )
     jobs = [
-        (factories[name], name, scenarios, i, config, max_retries, out_dir, seed)
+        (factories[name], name, scenarios, i, config, max_retries, out_dir, seed, pour_cache)
         for name, sequences in todo.items()
         for i, scenarios in sequences.items()
     ]

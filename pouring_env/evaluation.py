@@ -58,6 +58,7 @@ from pouring_env.analysis import (
 from pouring_env.dataset import Backend, TrialTask, map_trials
 from pouring_env.fingerprint import check_policies
 from pouring_env.params import PourParams
+from pouring_env.pour_cache import PourCache
 from pouring_env.records import SEED_SCHEME, AttemptRecord, RecordStore, read_attempts
 from pouring_env.seeding import RETRY_TAG, derive_seed, stream
 from pouring_env.sim.pour import SimConfig
@@ -247,6 +248,7 @@ def run_episodes(
     config: SimConfig | None = None,
     progress: bool = True,
     first_seed: int = 0,
+    pours: PourCache | None = None,
 ) -> list[Episode]:
     """Run every policy's episodes; pours of one attempt run in parallel across episodes.
 
@@ -263,6 +265,8 @@ def run_episodes(
         progress: Show one progress bar (episodes finished; the retry and the pours so far).
         first_seed: The first harness seed (``new_episodes``); the retries' marbles are
             ``retry_seed(trial, seed, attempt)``.
+        pours: Pours already simulated, read back instead of simulated again
+            (``pouring_env.pour_cache``; None: simulate every pour).
     """
     scenarios = list(scenarios)
     config = config or SimConfig()
@@ -275,9 +279,13 @@ def run_episodes(
         resume(episodes, stored)
     todo = sum(not ep.done for ep in episodes.values())
     if store is None or todo == 0:
-        return run_attempts(policies, episodes, max_retries, None, workers, backend, config, progress)
+        return run_attempts(
+            policies, episodes, max_retries, None, workers, backend, config, progress, pours=pours
+        )
     with store:
-        return run_attempts(policies, episodes, max_retries, store, workers, backend, config, progress)
+        return run_attempts(
+            policies, episodes, max_retries, store, workers, backend, config, progress, pours=pours
+        )
 
 
 def run_attempts(
@@ -290,9 +298,11 @@ def run_attempts(
     config: SimConfig,
     progress: bool,
     observer: Callable[[Episode, AttemptRecord], None] | None = None,
+    pours: PourCache | None = None,
 ) -> list[Episode]:
     """Every episode's retries, attempt by attempt (the pours of one attempt in parallel);
-    ``observer`` is called after every attempt is accounted (``pouring_env.adaptation``)."""
+    ``observer`` is called after every attempt is accounted (``pouring_env.adaptation``);
+    ``pours``: known pours read back (``pouring_env.pour_cache``)."""
     done = sum(ep.done for ep in episodes.values())
     bar = tqdm(total=len(episodes), initial=done, desc="episodes", unit="episode", disable=not progress)
     poured = 0
@@ -339,7 +349,7 @@ def run_attempts(
             params = ep.rules.retry_params(prop.params)
             tasks.append(TrialTask(key, params, retry_seed(ep.trial, ep.seed, attempt), config))
             pending[key] = (ep, prop)
-        for out in map_trials(tasks, workers, backend):
+        for out in (pours.map if pours is not None else map_trials)(tasks, workers, backend):
             ep, prop = pending[out["trial"]]
             assert prop.params is not None
             before = ep.rules.failed_trial()

@@ -68,6 +68,8 @@ FINAL_SEQUENCE_SEED: Final = 1
 """The harness seed of every final-v2 episode: its retries' marbles are none of the design's (0)."""
 
 Stage = Literal["design", "final", "design-v2", "final-v2"]
+POUR_CACHE: Final = "pours.jsonl"
+"""A v2 stage's pours per world, shared by its policies (``pouring_env.pour_cache``)."""
 
 
 @dataclass(frozen=True)
@@ -308,6 +310,9 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
             # frozen episodes: shared with world_shift's, or the stage's own (other pools, seeds)
             records=out / "frozen.jsonl" if spec.own_records else WORLD_STORE / w / "records.jsonl",
             seed=spec.seed,
+            # v2: a retry another policy already poured is read back (pouring_env.pour_cache; not
+            # committed, a cache: the sequence files are the records)
+            pour_cache=out / POUR_CACHE if v2 else None,
         )
         summaries[w] = world_summary(
             out, names, indices, pool, reference.get(w, {}).get("mechanisms", {}).get("moved")
