@@ -20,11 +20,15 @@ mkdir -p runs
 # numerics: "pinned" runs the job with MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2 (the same bits on
 # every AVX2 CPU: pouring_env.provenance.NUMERICS_ENV); "-" as the job started (before the setting).
 # "nice -n 15": a job that only takes what the others leave of the cores (it is not yet needed).
+# compute5 (design-v2) started at 01f1320 and continues, from lip-back's 25th remaining sequence
+# on, at e8f5c88 (tag pinned/design-v2-cache): 01f1320 with the pour cache cherry-picked, nothing
+# else (the agents' code as it was; the cache changes no outcome, it re-simulates and compares
+# every 20th pour it reads back).
 jobs=(
   "../compute3|026f79a|pinned|bash benchmarks/continue_relabel.sh 1|benchmarks/results/rl-v4"
   "../compute7|40731a1|pinned|python -m benchmarks.rl_dr|benchmarks/results/rl-dr"
   "../compute8|d3500a1|pinned|nice -n 15 python -m benchmarks.adaptation --stage final-v2 --pools-only --workers 1|pouring_env/data/worlds benchmarks/results/worlds"
-  "../compute5|01f1320|pinned|python -m benchmarks.adaptation --stage design-v2 --sequences 10 --workers 1 --policies greedy-v2 adaptive-v2 adaptive-v2-dense bfs-rc+fu+rd corner-rc+fu+rd give-up greedy-v2~2000 adaptive-v2-d5 adaptive-v2-d6 adaptive-v2-d7 adaptive-v2-d8|benchmarks/results/adaptation/design-v2 benchmarks/results/adaptation/design-v2.json benchmarks/results/adaptation/design-v2.md benchmarks/results/adaptation/design-v2.png benchmarks/results/worlds"
+  "../compute5|e8f5c88|pinned|python -m benchmarks.adaptation --stage design-v2 --sequences 10 --workers 1 --policies greedy-v2 adaptive-v2 adaptive-v2-dense bfs-rc+fu+rd corner-rc+fu+rd give-up greedy-v2~2000 adaptive-v2-d5 adaptive-v2-d6 adaptive-v2-d7 adaptive-v2-d8|benchmarks/results/adaptation/design-v2 benchmarks/results/adaptation/design-v2.json benchmarks/results/adaptation/design-v2.md benchmarks/results/adaptation/design-v2.png benchmarks/results/worlds"
 )
 for job in "${jobs[@]}"; do
   IFS='|' read -r tree commit numerics command paths <<<"$job"
