@@ -24,8 +24,10 @@ mkdir -p runs
 # on, at e8f5c88 (tag pinned/design-v2-cache): 01f1320 with the pour cache cherry-picked, nothing
 # else (the agents' code as it was; the cache changes no outcome, it re-simulates and compares
 # every 20th pour it reads back).
+# compute3 (RL v4) runs only the stages left: offline and utd are done (their json committed;
+# re-running one would rewrite its costs from states a later stage has trained on).
 jobs=(
-  "../compute3|026f79a|pinned|bash benchmarks/continue_relabel.sh 1|benchmarks/results/rl-v4"
+  "../compute3|026f79a|pinned|python -m benchmarks.rl_relabel --stage seeds --parallel 1 && python -m benchmarks.rl_relabel --stage sealed --workers 1|benchmarks/results/rl-v4"
   "../compute7|40731a1|pinned|python -m benchmarks.rl_dr|benchmarks/results/rl-dr"
   "../compute8|d3500a1|pinned|nice -n 15 python -m benchmarks.adaptation --stage final-v2 --pools-only --workers 1|pouring_env/data/worlds benchmarks/results/worlds"
   "../compute5|e8f5c88|pinned|python -m benchmarks.adaptation --stage design-v2 --sequences 10 --workers 1 --policies greedy-v2 adaptive-v2 adaptive-v2-dense bfs-rc+fu+rd corner-rc+fu+rd give-up greedy-v2~2000 adaptive-v2-d5 adaptive-v2-d6 adaptive-v2-d7 adaptive-v2-d8|benchmarks/results/adaptation/design-v2 benchmarks/results/adaptation/design-v2.json benchmarks/results/adaptation/design-v2.md benchmarks/results/adaptation/design-v2.png benchmarks/results/worlds"

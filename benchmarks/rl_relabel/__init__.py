@@ -93,7 +93,7 @@ def offline_stage(args: RelabelStudy) -> dict[str, Any]:
         "must beat the best earlier one by more than 0.01",
         "order": list(runs),
         "returns": returns,
-        "costs": {k: cost(r) for k, r in runs.items()},
+        "costs": {k: cost(r, 0) for k, r in runs.items()},
         "chosen": chosen,
     }
 
@@ -117,7 +117,7 @@ def utd_stage(args: RelabelStudy) -> dict[str, Any]:
         "ratio must beat the best lower one by more than 0.01",
         "order": list(runs),
         "returns": returns,
-        "costs": {c: cost(r) for c, r in runs.items()},
+        "costs": {c: cost(r, UTD_STEPS) for c, r in runs.items()},
         "chosen": choose_config(returns, list(runs)),
     }
 
@@ -138,7 +138,7 @@ def seeds_stage(args: RelabelStudy) -> dict[str, Any]:
         "config": config,
         "marks": list(MARKS),
         "returns": {str(s): returns[r.dir.name] for s, r in runs.items()},
-        "costs": {str(s): cost(r) for s, r in runs.items()},
+        "costs": {str(s): cost(r, SEEDS_STEPS) for s, r in runs.items()},
     }
 
 

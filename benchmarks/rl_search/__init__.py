@@ -123,9 +123,12 @@ def run_job(job: Job, workers: int = 1) -> dict[str, Any]:
     return {"run": job.run.dir.name, "marks": list(job.marks[: len(returns)]), "returns": returns}
 
 
-def cost(run: Run) -> dict[str, Any]:
-    """What a run has cost so far (its ``state.json``)."""
-    state = json.loads((run.dir / "state.json").read_text())
+def cost(run: Run, at: int | None = None) -> dict[str, Any]:
+    """What a run had cost at its snapshot of ``at`` pours (the state saved beside it), or so far
+    (None, or no such snapshot: its ``state.json``). A stage reads its own mark: a later stage
+    may train the same run on (RL v4's 1-update set is the offline stage's run continued)."""
+    snap = snapshot_path(run.dir, at).with_suffix(".json") if at is not None else None
+    state = json.loads((snap if snap is not None and snap.exists() else run.dir / "state.json").read_text())
     off = state.get("offline", {})
     return {
         "online_pours": state["pours"],
