@@ -24,6 +24,8 @@ mkdir -p runs
 # on, at e8f5c88 (tag pinned/design-v2-cache): 01f1320 with the pour cache cherry-picked, nothing
 # else (the agents' code as it was; the cache changes no outcome, it re-simulates and compares
 # every 20th pour it reads back).
+# compute8 (final-v2's pools, ahead of the stage): stop it and drop its line before final-v2
+# starts (both would write the same pools; final-v2 simulates what is missing itself).
 # compute3 (RL v4) runs only the stages left: offline and utd are done (their json committed;
 # re-running one would rewrite its costs from states a later stage has trained on).
 jobs=(
