@@ -32,7 +32,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any, Final
 
-from pouring_env.dataset import Backend, TrialTask, map_trials
+from pouring_env.dataset import Backend, TrialTask, _package_version, map_trials
 from pouring_env.sim.config import SimConfig
 
 try:  # POSIX: appends from processes side by side are serialized; elsewhere one process at a time
@@ -49,12 +49,6 @@ OUTCOME: Final[tuple[str, ...]] = ("spilled", "rv", "spilled_fraction", "invalid
 class PourCacheMismatch(RuntimeError):
     """A cached pour simulated again came out otherwise: the cache cannot stand in for the
     simulator on this machine."""
-
-
-def _version() -> str:
-    from pouring_env import __version__
-
-    return __version__
 
 
 def _outcome(out: dict[str, Any]) -> str:
@@ -106,7 +100,7 @@ class PourCache:
         if config is None:
             config = self._hashes[task.config] = task.config.config_hash()
         exact = "|".join(float(v).hex() for v in (task.params.rc, task.params.fu, task.params.rd))
-        return f"{config}|{_version()}|{exact}|{task.sim_seed}"
+        return f"{config}|{_package_version()}|{exact}|{task.sim_seed}"
 
     def _add(self, key: str, out: dict[str, Any]) -> None:
         row: dict[str, Any] = {k: out[k] for k in KEPT if k in out}
