@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,8 +36,10 @@ from typing import Any, Final, Protocol, runtime_checkable
 import numpy as np
 from tqdm.auto import tqdm
 
+from pouring_env.dataset import TrialTask
 from pouring_env.evaluation import (
     Episode,
+    retry_seed,
     run_attempts,
     run_episodes,
     start_episode,
@@ -45,7 +47,7 @@ from pouring_env.evaluation import (
 from pouring_env.params import PourParams
 from pouring_env.pour_cache import PourCache
 from pouring_env.provenance import atomic_write
-from pouring_env.records import AttemptRecord
+from pouring_env.records import SEED_SCHEME, AttemptRecord
 from pouring_env.seeding import stream
 from pouring_env.sim.pour import SimConfig
 from pouring_env.suites import Scenario
@@ -206,6 +208,42 @@ def read_history(path: Path) -> list[Any] | None:
     return None if history is None else list(history)
 
 
+def prefill_pour_cache(cache: PourCache, paths: Iterable[Path], config: SimConfig) -> int:
+    """Read the retries poured in finished sequence files (simulated with ``config``) into
+    ``cache``; returns how many pours were new to it. A cache file lost with a machine is made
+    again from the committed sequences rather than by pouring again; what is read in is audited
+    like every pour (the cache re-simulates every ``verify_every``-th hit and compares).
+
+    A sequence's episodes correct every variable (``start_episode``), so a record's parameters
+    are its pour's; declined and unstable attempts are skipped (an unstable pour's reason is not
+    in the record: it is simulated again when met).
+
+    Raises:
+        ValueError: a record of another seed scheme (its marbles are not ``retry_seed``'s).
+    """
+    added = 0
+    for path in paths:
+        for episode in read_sequence(path):
+            for att in episode["attempts"]:
+                if att["declined"] or att["invalid"]:
+                    continue
+                if att.get("seed_scheme", 1) != SEED_SCHEME:
+                    raise ValueError(
+                        f"{path}: attempt {att['attempt']} of trial {att['trial']} has seed scheme "
+                        f"{att.get('seed_scheme', 1)}, this version pours with scheme {SEED_SCHEME}"
+                    )
+                params = PourParams.from_mapping({k: att[k] for k in ("rc", "fu", "rd")})
+                task = TrialTask(0, params, retry_seed(att["trial"], att["seed"], att["attempt"]), config)
+                out = {
+                    "spilled": bool(att["spilled"]),
+                    "rv": att["rv"],
+                    "spilled_fraction": att["spilled_fraction"],
+                    "wall_time_s": att["wall_s"],
+                }
+                added += cache.add(task, out)
+    return added
+
+
 PolicyFactory = Callable[[], RetryPolicy]
 
 
@@ -321,7 +359,11 @@ def run_sequences(
         }
         for name in factories
     }
-    pours = PourCache(pour_cache) if pour_cache is not None else None
+    pours = None
+    if pour_cache is not None:
+        pours = PourCache(pour_cache)
+        done = [sequence_path(out_dir, n, i) for n in factories for i in indices if i not in todo[n]]
+        prefill_pour_cache(pours, (p for p in done if p.exists()), config)
     for name, factory in factories.items():
         if not todo[name]:
             continue

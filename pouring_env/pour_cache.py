@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import json
 import warnings
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, Final
 
@@ -102,7 +102,17 @@ class PourCache:
         exact = "|".join(float(v).hex() for v in (task.params.rc, task.params.fu, task.params.rd))
         return f"{config}|{_package_version()}|{exact}|{task.sim_seed}"
 
-    def _add(self, key: str, out: dict[str, Any]) -> None:
+    def add(self, task: TrialTask, out: Mapping[str, Any]) -> bool:
+        """Keep ``out`` (``run_trial``'s record of ``task``'s pour, or the same fields read from a
+        record of it) unless ``task``'s pour is known; True when it was new. What is added is
+        audited like every pour: the ``verify_every``-th hit on it is simulated again."""
+        key = self.key(task)
+        if key in self._known:
+            return False
+        self._add(key, out)
+        return True
+
+    def _add(self, key: str, out: Mapping[str, Any]) -> None:
         row: dict[str, Any] = {k: out[k] for k in KEPT if k in out}
         self._known[key] = row
         self.path.parent.mkdir(parents=True, exist_ok=True)

@@ -11,7 +11,13 @@ import numpy as np
 import pytest
 
 import pouring_env.dataset as dataset
-from pouring_env.adaptation import PourObservation, read_sequence, run_sequences, sequence_path
+from pouring_env.adaptation import (
+    PourObservation,
+    prefill_pour_cache,
+    read_sequence,
+    run_sequences,
+    sequence_path,
+)
 from pouring_env.dataset import TrialTask
 from pouring_env.params import PourParams
 from pouring_env.pour_cache import PourCache, PourCacheMismatch
@@ -125,3 +131,32 @@ def test_sequences_with_the_cache_equal_those_without_and_pour_each_retry_once(
     distinct = {(t.params, t.sim_seed) for t in simulated[:n_plain]}
     assert len(simulated) - n_plain == len(distinct) < n_plain
     assert len(PourCache(tmp_path / "cached" / "pours.jsonl")) == len(distinct)
+
+
+def test_a_lost_cache_is_made_again_from_the_finished_sequences(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    factories = {"widen-a": lambda: Widen("widen-a")}
+    out, cache = tmp_path / "seq", tmp_path / "seq" / "pours.jsonl"
+    first = run_sequences(factories, POOL, [0], FAST, out, 3, max_retries=2, progress=False, pour_cache=cache)
+    kept = cache.read_text()
+    cache.unlink()  # the machine lost the ignored file; the sequence files were committed
+    simulated = counted(monkeypatch)
+    both = {"widen-a": factories["widen-a"], "widen-b": lambda: Widen("widen-b")}
+    again = run_sequences(both, POOL, [0], FAST, out, 3, max_retries=2, progress=False, pour_cache=cache)
+    # widen-b pours exactly widen-a's retries: every one read back from the refilled cache
+    assert simulated == [] and again["widen-b"] == again["widen-a"] == first["widen-a"]
+    refilled = {json.loads(line)["key"]: json.loads(line) for line in cache.read_text().splitlines()}
+    original = {json.loads(line)["key"]: json.loads(line) for line in kept.splitlines()}
+    assert refilled.keys() == original.keys()
+    for key, row in original.items():  # the outcome the simulator gave, read from the records
+        assert {k: refilled[key][k] for k in ("spilled", "rv", "spilled_fraction")} == {
+            k: row[k] for k in ("spilled", "rv", "spilled_fraction")
+        }
+    # records of another seed scheme are refused: their marbles are not this version's
+    path = sequence_path(out, "widen-a", 0)
+    payload = json.loads(path.read_text())
+    payload["episodes"][0]["attempts"][0]["seed_scheme"] = 1
+    path.write_text(json.dumps(payload))
+    with pytest.raises(ValueError, match="seed scheme 1"):
+        prefill_pour_cache(PourCache(tmp_path / "other.jsonl"), [path], FAST)
