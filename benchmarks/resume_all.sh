@@ -21,9 +21,11 @@ mkdir -p runs
 # every AVX2 CPU: pouring_env.provenance.NUMERICS_ENV); "-" as the job started (before the setting).
 # "nice -n 15": a job that only takes what the others leave of the cores (it is not yet needed).
 # compute5 (design-v2) started at 01f1320 and continues, from lip-back's 25th remaining sequence
-# on, at e8f5c88 (tag pinned/design-v2-cache): 01f1320 with the pour cache cherry-picked, nothing
-# else (the agents' code as it was; the cache changes no outcome, it re-simulates and compares
-# every 20th pour it reads back).
+# on, at 01f1320 with the pour cache (233e34d) cherry-picked, nothing else (the agents' code as it
+# was; the cache changes no outcome, it re-simulates and compares every 20th pour it reads back).
+# A commit "A+B" is that recipe: a worktree at A, B cherry-picked with B's author and dates, so
+# every machine makes the same commit (242d619) from main's history alone (a tag or a worktree's
+# commit does not survive a fresh checkout: e8f5c88, the first such commit, was lost that way).
 # compute8 (final-v2's pools, ahead of the stage): stop it and drop its line before final-v2
 # starts (both would write the same pools; final-v2 simulates what is missing itself).
 # compute3 (RL v4) runs only the stages left: offline and utd are done (their json committed;
@@ -32,14 +34,22 @@ jobs=(
   "../compute3|026f79a|pinned|python -m benchmarks.rl_relabel --stage seeds --parallel 1 && python -m benchmarks.rl_relabel --stage sealed --workers 1|benchmarks/results/rl-v4"
   "../compute7|40731a1|pinned|python -m benchmarks.rl_dr|benchmarks/results/rl-dr"
   "../compute8|d3500a1|pinned|nice -n 15 python -m benchmarks.adaptation --stage final-v2 --pools-only --workers 1|pouring_env/data/worlds benchmarks/results/worlds"
-  "../compute5|e8f5c88|pinned|python -m benchmarks.adaptation --stage design-v2 --sequences 10 --workers 1 --policies greedy-v2 adaptive-v2 adaptive-v2-dense bfs-rc+fu+rd corner-rc+fu+rd give-up greedy-v2~2000 adaptive-v2-d5 adaptive-v2-d6 adaptive-v2-d7 adaptive-v2-d8|benchmarks/results/adaptation/design-v2 benchmarks/results/adaptation/design-v2.json benchmarks/results/adaptation/design-v2.md benchmarks/results/adaptation/design-v2.png benchmarks/results/worlds"
+  "../compute5|01f1320+233e34d|pinned|python -m benchmarks.adaptation --stage design-v2 --sequences 10 --workers 1 --policies greedy-v2 adaptive-v2 adaptive-v2-dense bfs-rc+fu+rd corner-rc+fu+rd give-up greedy-v2~2000 adaptive-v2-d5 adaptive-v2-d6 adaptive-v2-d7 adaptive-v2-d8|benchmarks/results/adaptation/design-v2 benchmarks/results/adaptation/design-v2.json benchmarks/results/adaptation/design-v2.md benchmarks/results/adaptation/design-v2.png benchmarks/results/worlds"
 )
 for job in "${jobs[@]}"; do
   IFS='|' read -r tree commit numerics command paths <<<"$job"
   if [ $# -gt 0 ] && [[ " $* " != *" $(basename "$tree") "* ]]; then continue; fi
   if [ ! -d "$tree" ]; then
     git worktree prune
-    git worktree add --detach "$tree" "$commit"
+    git worktree add --detach "$tree" "${commit%%+*}"
+    picks="${commit#*+}"
+    if [ "$picks" != "$commit" ]; then
+      for pick in ${picks//+/ }; do  # the same commit everywhere: B's author, B's dates
+        (cd "$tree" && GIT_COMMITTER_NAME="$(git log -1 --format=%cn "$pick")" \
+          GIT_COMMITTER_EMAIL="$(git log -1 --format=%ce "$pick")" \
+          GIT_COMMITTER_DATE="$(git log -1 --format=%cI "$pick")" git cherry-pick "$pick" >/dev/null)
+      done
+    fi
     for p in $paths; do  # the committed results, so the job continues rather than restarts
       [ -e "$p" ] && rm -rf "$tree/$p" && cp -r "$p" "$tree/$p"
     done
