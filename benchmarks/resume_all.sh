@@ -14,7 +14,9 @@ cd "$(dirname "$0")/.."
 main="$(pwd)"
 mkdir -p runs
 # Finished and removed: compute (RL v3: seeds, long run, sealed rows, learning curves), compute2
-# (the black-box sealed rows), compute4 (shift calibration), compute6 (the black-box refit); their
+# (the black-box sealed rows), compute4 (shift calibration), compute6 (the black-box refit), compute7
+# (the final's RL baseline, benchmarks.rl_dr); their results are committed.
+## (the black-box sealed rows), compute4 (shift calibration), compute6 (the black-box refit); their
 # results are committed.
 #     worktree          commit   numerics   command                                 synced paths
 # numerics: "pinned" runs the job with MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2 (the same bits on
@@ -32,7 +34,6 @@ mkdir -p runs
 # re-running one would rewrite its costs from states a later stage has trained on).
 jobs=(
   "../compute3|026f79a|pinned|python -m benchmarks.rl_relabel --stage seeds --parallel 1 && python -m benchmarks.rl_relabel --stage sealed --workers 1|benchmarks/results/rl-v4"
-  "../compute7|40731a1|pinned|python -m benchmarks.rl_dr|benchmarks/results/rl-dr"
   "../compute8|d3500a1|pinned|nice -n 15 python -m benchmarks.adaptation --stage final-v2 --pools-only --workers 1|pouring_env/data/worlds benchmarks/results/worlds"
   "../compute5|01f1320+233e34d|pinned|python -m benchmarks.adaptation --stage design-v2 --sequences 10 --workers 1 --policies greedy-v2 adaptive-v2 adaptive-v2-dense bfs-rc+fu+rd corner-rc+fu+rd give-up greedy-v2~2000 adaptive-v2-d5 adaptive-v2-d6 adaptive-v2-d7 adaptive-v2-d8|benchmarks/results/adaptation/design-v2 benchmarks/results/adaptation/design-v2.json benchmarks/results/adaptation/design-v2.md benchmarks/results/adaptation/design-v2.png benchmarks/results/worlds"
 )
