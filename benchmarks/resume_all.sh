@@ -16,8 +16,6 @@ mkdir -p runs
 # Finished and removed: compute (RL v3: seeds, long run, sealed rows, learning curves), compute2
 # (the black-box sealed rows), compute4 (shift calibration), compute6 (the black-box refit), compute7
 # (the final's RL baseline, benchmarks.rl_dr); their results are committed.
-## (the black-box sealed rows), compute4 (shift calibration), compute6 (the black-box refit); their
-# results are committed.
 #     worktree          commit   numerics   command                                 synced paths
 # numerics: "pinned" runs the job with MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2 (the same bits on
 # every AVX2 CPU: pouring_env.provenance.NUMERICS_ENV); "-" as the job started (before the setting).
