@@ -17,8 +17,9 @@ mkdir -p runs
 # (the black-box sealed rows), compute4 (shift calibration), compute6 (the black-box refit), compute7
 # (the final's RL baseline, benchmarks.rl_dr); their results are committed.
 #     worktree          commit   numerics   command                                 synced paths
-# numerics: "pinned" runs the job with MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2 (the same bits on
-# every AVX2 CPU: pouring_env.provenance.NUMERICS_ENV); "-" as the job started (before the setting).
+# numerics: "pinned" runs the job with MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2
+# NPY_ENABLE_CPU_FEATURES=X86_V3 (the same bits on every AVX2 CPU: pouring_env.provenance.NUMERICS_ENV;
+# numpy's since 2026-12-24, jobs started before it ran without); "-" as the job started.
 # "nice -n 15": a job that only takes what the others leave of the cores (it is not yet needed).
 # compute5 (design-v2) started at 01f1320 and continues, from lip-back's 25th remaining sequence
 # on, at 01f1320 with the pour cache (233e34d) cherry-picked, nothing else (the agents' code as it
@@ -61,7 +62,7 @@ for job in "${jobs[@]}"; do
   fi
   name="$(basename "$tree")"
   pin=()
-  [ "$numerics" = pinned ] && pin=(MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2)
+  [ "$numerics" = pinned ] && pin=(MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2 NPY_ENABLE_CPU_FEATURES=X86_V3)
   (cd "$tree" && mkdir -p runs && env "${pin[@]}" PATH="$PWD/.venv/bin:$PATH" MUJOCO_GL=osmesa \
     PYOPENGL_PLATFORM=osmesa nohup bash -c "$command" > "runs/$name.log" 2>&1 &)
   # shellcheck disable=SC2086  # the paths are words

@@ -19,12 +19,16 @@ from typing import Any
 
 import mujoco
 
-NUMERICS_ENV: tuple[str, ...] = ("MKL_CBWR", "ATEN_CPU_CAPABILITY")
-"""The settings that pin torch's CPU arithmetic to one code path (MKL's conditional numerical
-reproducibility, ATen's vectorized kernels); unset, a fit or an RL update rounds otherwise on a
-CPU with other instructions (AVX-512 against AVX2), so its weights differ bit for bit. Set
-``MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2`` before Python starts for the same bits on every AVX2
-machine (measured: no slower than unset on the 2-core development machine)."""
+NUMERICS_ENV: tuple[str, ...] = ("MKL_CBWR", "ATEN_CPU_CAPABILITY", "NPY_ENABLE_CPU_FEATURES")
+"""The settings that pin the CPU arithmetic to one code path: torch's (MKL's conditional numerical
+reproducibility, ATen's vectorized kernels) and numpy's (its runtime SIMD dispatch); unset, a fit,
+an RL update or a planner's sum rounds otherwise on a CPU with other instructions (AVX-512 against
+AVX2), so its bits differ. Set ``MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2
+NPY_ENABLE_CPU_FEATURES=X86_V3`` before Python starts for the same bits on every AVX2 machine
+(measured: torch's two no slower than unset on the 2-core development machine; without numpy's,
+an adaptive sequence run on an AVX-512 machine predicted one spill probability 1 ulp away from
+the same sequence's record made on an earlier machine, and with it the record came back bit for
+bit)."""
 
 
 def cpu_model() -> str | None:
