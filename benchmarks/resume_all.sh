@@ -34,7 +34,7 @@ mkdir -p runs
 jobs=(
   "../compute3|026f79a|pinned|python -m benchmarks.rl_relabel --stage seeds --parallel 1 && python -m benchmarks.rl_relabel --stage sealed --workers 1|benchmarks/results/rl-v4"
   "../compute8|d3500a1|pinned|nice -n 15 python -m benchmarks.adaptation --stage final-v2 --pools-only --workers 1|pouring_env/data/worlds benchmarks/results/worlds"
-  "../compute5|01f1320+233e34d|pinned|python -m benchmarks.adaptation --stage design-v2 --sequences 10 --workers 1 --policies greedy-v2 adaptive-v2 adaptive-v2-dense bfs-rc+fu+rd corner-rc+fu+rd give-up greedy-v2~2000 adaptive-v2-d5 adaptive-v2-d6 adaptive-v2-d7 adaptive-v2-d8|benchmarks/results/adaptation/design-v2 benchmarks/results/adaptation/design-v2.json benchmarks/results/adaptation/design-v2.md benchmarks/results/adaptation/design-v2.png benchmarks/results/worlds"
+  "../compute5|01f1320+233e34d|pinned|python \$MAIN/benchmarks/refill_pour_caches.py benchmarks/results/adaptation/design-v2 && python -m benchmarks.adaptation --stage design-v2 --sequences 10 --workers 1 --policies greedy-v2 adaptive-v2 adaptive-v2-dense bfs-rc+fu+rd corner-rc+fu+rd give-up greedy-v2~2000 adaptive-v2-d5 adaptive-v2-d6 adaptive-v2-d7 adaptive-v2-d8|benchmarks/results/adaptation/design-v2 benchmarks/results/adaptation/design-v2.json benchmarks/results/adaptation/design-v2.md benchmarks/results/adaptation/design-v2.png benchmarks/results/worlds"
 )
 for job in "${jobs[@]}"; do
   IFS='|' read -r tree commit numerics command paths <<<"$job"
@@ -63,7 +63,7 @@ for job in "${jobs[@]}"; do
   name="$(basename "$tree")"
   pin=()
   [ "$numerics" = pinned ] && pin=(MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2 NPY_ENABLE_CPU_FEATURES=X86_V3)
-  (cd "$tree" && mkdir -p runs && env "${pin[@]}" PATH="$PWD/.venv/bin:$PATH" MUJOCO_GL=osmesa \
+  (cd "$tree" && mkdir -p runs && env "${pin[@]}" MAIN="$main" PATH="$PWD/.venv/bin:$PATH" MUJOCO_GL=osmesa \
     PYOPENGL_PLATFORM=osmesa nohup bash -c "$command" > "runs/$name.log" 2>&1 &)
   # shellcheck disable=SC2086  # the paths are words
   (nohup bash benchmarks/sync_worktree.sh "$tree" $paths > "runs/sync-$name.log" 2>&1 &)
