@@ -3,6 +3,7 @@
 #
 #   bash benchmarks/resume_all.sh            # every job
 #   bash benchmarks/resume_all.sh compute7   # only the jobs of these worktrees
+#   bash benchmarks/resume_all.sh --sync     # at a stop: one sync round of every job, now
 #
 # Each job runs from a worktree pinned at the commit it started from (so edits on main cannot
 # break it), with its own venv; each is resumable from its files, and a sync loop per worktree
@@ -13,6 +14,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 main="$(pwd)"
 mkdir -p runs
+sync_only=0
+[ "${1:-}" = --sync ] && sync_only=1 && shift
 # Finished and removed: compute (RL v3: seeds, long run, sealed rows, learning curves), compute2
 # (the black-box sealed rows), compute4 (shift calibration), compute6 (the black-box refit), compute7
 # (the final's RL baseline, benchmarks.rl_dr); their results are committed.
@@ -39,6 +42,11 @@ jobs=(
 for job in "${jobs[@]}"; do
   IFS='|' read -r tree commit numerics command paths <<<"$job"
   if [ $# -gt 0 ] && [[ " $* " != *" $(basename "$tree") "* ]]; then continue; fi
+  if [ "$sync_only" = 1 ]; then
+    # shellcheck disable=SC2086  # the paths are words
+    [ -d "$tree" ] && bash benchmarks/sync_worktree.sh --once "$tree" $paths
+    continue
+  fi
   if [ ! -d "$tree" ]; then
     git worktree prune
     git worktree add --detach "$tree" "${commit%%+*}"

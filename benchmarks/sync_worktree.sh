@@ -2,13 +2,23 @@
 # Long compute runs from a git worktree pinned at a commit (so edits on main cannot break it);
 # this loop brings what it finished into main and commits only those paths, every 30 minutes:
 #
-#   git worktree add --detach ../compute <commit>   # then, there: a venv and benchmarks/continue.sh
-#   nohup bash benchmarks/sync_worktree.sh ../compute > runs/sync.log 2>&1 &
+#   git worktree add --detach ../compute <commit>   # then, there: a venv and the job
 #   nohup bash benchmarks/sync_worktree.sh ../compute2 benchmarks/results/blackbox benchmarks/results/models &
+#   bash benchmarks/sync_worktree.sh --once ../compute2 benchmarks/results/blackbox   # one round, at a stop
 #
 # Only files the job wrote travel; .gitignore keeps checkpoints (model-c*.zip) and replay
 # buffers (*.pkl) out of both trees.
+#
+# Owner check: two jobs' paths may overlap (two loops carry benchmarks/results/worlds), and a
+# worktree made from main holds a copy of main's files that its own job never rewrites. A loop
+# carries a file only where main's copy is absent, is unchanged since the job's commit, or was
+# last committed by a sync of this same worktree (its commit subject names "(worktree <sha>)"),
+# and main has no uncommitted edit of it; otherwise someone else wrote it since, and the file is
+# left as main has it (named in the log). git's history is the record of who wrote what, so the
+# check survives a new machine.
 set -uo pipefail
+once=0
+[ "${1:-}" = --once ] && once=1 && shift
 src="$(cd "${1:?the worktree}" && pwd)"
 cd "$(dirname "$0")/.."
 shift
@@ -16,7 +26,20 @@ paths=("$@")
 [ ${#paths[@]} -eq 0 ] && paths=(benchmarks/results/rl-v3 benchmarks/results/sealed benchmarks/results/adaptation)
 interval="${SYNC_INTERVAL_S:-1800}"
 list="$(mktemp)"   # one per loop: two loops (two worktrees) may run at once
-trap 'rm -f "$list"' EXIT
+carry="$(mktemp)"
+trap 'rm -f "$list" "$carry"' EXIT
+base="$(cd "$src" && git rev-parse HEAD)"
+tag="(worktree $(cd "$src" && git rev-parse --short HEAD))"
+owned() {  # may this loop overwrite main's copy of $1? (the owner check above)
+  local f=$1 last
+  [ -e "$f" ] || return 0
+  cmp -s "$f" "$src/$f" && return 1                   # the same bytes: nothing to carry
+  git diff --quiet HEAD -- "$f" 2>/dev/null || return 2  # an uncommitted edit on main
+  git diff --quiet "$base" HEAD -- "$f" 2>/dev/null && return 0  # untouched since the job's commit
+  last="$(git log -1 --format=%s -- "$f")"
+  [[ "$last" == *"$tag"* ]] && return 0
+  return 2
+}
 while true; do
   case " ${paths[*]} " in *" benchmarks/results/rl-v3 "*)
     # the report from the worktree's code (it is the job's), unless main has a venv: then from
@@ -27,7 +50,16 @@ while true; do
   # only what the job changed since its commit (git status there: ignored checkpoints never
   # show), so a file removed on main is not brought back
   (cd "$src" && git status --porcelain -uall -- "${paths[@]}" | sed 's/^...//') > "$list"
-  [ -s "$list" ] && tar -C "$src" --ignore-failed-read -cf - -T "$list" 2>/dev/null | tar -xf -
+  : > "$carry"
+  while IFS= read -r f; do
+    [ -f "$src/$f" ] || continue
+    owned "$f"
+    case $? in
+      0) echo "$f" >> "$carry" ;;
+      2) echo "$(date -u +%H:%M) not carried (main's copy was written by another writer since): $f" ;;
+    esac
+  done < "$list"
+  [ -s "$carry" ] && tar -C "$src" -cf - -T "$carry" 2>/dev/null | tar -xf -
   case " ${paths[*]} " in *" benchmarks/results/rl-v3 "*)
     [ -x .venv/bin/python ] && .venv/bin/python -m benchmarks.rl_search --stage long --report-only >/dev/null 2>&1 ;;
   esac
@@ -35,8 +67,9 @@ while true; do
   for p in "${paths[@]}"; do [ -e "$p" ] && present+=("$p"); done
   [ ${#present[@]} -gt 0 ] && git add -- "${present[@]}"
   if [ ${#present[@]} -gt 0 ] && ! git diff --cached --quiet -- "${present[@]}"; then
-    git commit -q -m "Long runs (worktree $(cd "$src" && git rev-parse --short HEAD)): ${paths[*]} as they finish" -- "${present[@]}" \
+    git commit -q -m "Long runs $tag: ${paths[*]} as they finish" -- "${present[@]}" \
       && echo "$(date -u +%H:%M) committed" || echo "$(date -u +%H:%M) commit failed (retry next round)"
   fi
+  [ "$once" = 1 ] && break
   sleep "$interval"
 done
