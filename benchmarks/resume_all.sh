@@ -18,26 +18,24 @@ sync_only=0
 [ "${1:-}" = --sync ] && sync_only=1 && shift
 # Finished and removed: compute (RL v3: seeds, long run, sealed rows, learning curves), compute2
 # (the black-box sealed rows), compute4 (shift calibration), compute6 (the black-box refit), compute7
-# (the final's RL baseline, benchmarks.rl_dr); their results are committed.
+# (the final's RL baseline, benchmarks.rl_dr), compute5 (adaptation v2's design stage, design-v2,
+# at 01f1320+233e34d), compute8 (final-v2's pools ahead of the stage); their results are committed.
 #     worktree          commit   numerics   command                                 synced paths
 # numerics: "pinned" runs the job with MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2
 # NPY_ENABLE_CPU_FEATURES=X86_V3 (the same bits on every AVX2 CPU: pouring_env.provenance.NUMERICS_ENV;
 # numpy's since 2026-12-24, jobs started before it ran without); "-" as the job started.
 # "nice -n 15": a job that only takes what the others leave of the cores (it is not yet needed).
-# compute5 (design-v2) started at 01f1320 and continues, from lip-back's 25th remaining sequence
-# on, at 01f1320 with the pour cache (233e34d) cherry-picked, nothing else (the agents' code as it
-# was; the cache changes no outcome, it re-simulates and compares every 20th pour it reads back).
-# A commit "A+B" is that recipe: a worktree at A, B cherry-picked with B's author and dates, so
-# every machine makes the same commit (242d619) from main's history alone (a tag or a worktree's
-# commit does not survive a fresh checkout: e8f5c88, the first such commit, was lost that way).
-# compute8 (final-v2's pools, ahead of the stage): stop it and drop its line before final-v2
-# starts (both would write the same pools; final-v2 simulates what is missing itself).
+# A commit "A+B" is a recipe: a worktree at A, B cherry-picked with B's author and dates, so
+# every machine makes the same commit from main's history alone (a tag or a worktree's commit does
+# not survive a fresh checkout).
+# compute9 (final-v2) runs at b4266a8, the commit of the amendment that froze the design
+# (PROTOCOL, 2026-12-24); the final pools compute8 simulated ahead of it (d3500a1, --pools-only)
+# are committed and copied in.
 # compute3 (RL v4) runs only the stages left: offline and utd are done (their json committed;
 # re-running one would rewrite its costs from states a later stage has trained on).
 jobs=(
   "../compute3|026f79a|pinned|python -m benchmarks.rl_relabel --stage seeds --parallel 1 && python -m benchmarks.rl_relabel --stage sealed --workers 1|benchmarks/results/rl-v4"
-  "../compute8|d3500a1|pinned|nice -n 15 python -m benchmarks.adaptation --stage final-v2 --pools-only --workers 1|pouring_env/data/worlds benchmarks/results/worlds"
-  "../compute5|01f1320+233e34d|pinned|python \$MAIN/benchmarks/refill_pour_caches.py benchmarks/results/adaptation/design-v2 && python -m benchmarks.adaptation --stage design-v2 --sequences 10 --workers 1 --policies greedy-v2 adaptive-v2 adaptive-v2-dense bfs-rc+fu+rd corner-rc+fu+rd give-up greedy-v2~2000 adaptive-v2-d5 adaptive-v2-d6 adaptive-v2-d7 adaptive-v2-d8|benchmarks/results/adaptation/design-v2 benchmarks/results/adaptation/design-v2.json benchmarks/results/adaptation/design-v2.md benchmarks/results/adaptation/design-v2.png benchmarks/results/worlds"
+  "../compute9|b4266a8|pinned|python -m benchmarks.adaptation --stage final-v2 --workers 2|benchmarks/results/adaptation/final-v2 benchmarks/results/adaptation/final-v2.json benchmarks/results/adaptation/final-v2.md benchmarks/results/adaptation/final-v2.png pouring_env/data/worlds benchmarks/results/worlds"
 )
 for job in "${jobs[@]}"; do
   IFS='|' read -r tree commit numerics command paths <<<"$job"
