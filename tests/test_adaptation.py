@@ -479,10 +479,11 @@ def test_the_plain_adaptive_agent_is_the_frozen_design() -> None:
     assert make_policy("adaptive-v2-dense").correction == plain.correction  # type: ignore[attr-defined]
 
 
-@pytest.mark.parametrize("stage", ["final", "final-v2"])
+@pytest.mark.parametrize("stage", ["final", "design-v2", "final-v2"])
 def test_a_committed_final_recomputes_from_its_sequence_files(stage: str) -> None:
     """Every number of a committed final (its summaries world by world, and the target read on
-    them) is what its sequence files give again, bootstrap intervals included."""
+    them) is what its sequence files give again, bootstrap intervals included; so is design-v2,
+    the stage the final's design was chosen on."""
     from benchmarks import RESULTS
     from benchmarks.adaptation import ADAPTIVE, STAGES, stage_pool, world_summary
     from benchmarks.adaptation.summary import adaptation_target, v2_target
@@ -490,7 +491,8 @@ def test_a_committed_final_recomputes_from_its_sequence_files(stage: str) -> Non
     path = RESULTS / "adaptation" / f"{stage}.json"
     if not path.exists():
         pytest.skip(f"stage {stage} has not run yet")
-    committed = json.loads(path.read_text())
+    # design-v2's code wrote NaN where today's writes None (a change where no first retry was poured)
+    committed = json.loads(path.read_text(), parse_constant=lambda c: None if c == "NaN" else float(c))
     shift = json.loads((RESULTS / "worlds" / "shift.json").read_text())["worlds"]
     again = {}
     for w, summary in committed["worlds"].items():
@@ -507,6 +509,23 @@ def test_a_committed_final_recomputes_from_its_sequence_files(stage: str) -> Non
     else:
         target = v2_target(again, committed["target"]["policy"], worlds=worlds)
     assert json.loads(json.dumps(target)) == committed["target"]
+
+
+def test_the_committed_design_choice_is_the_rule_applied_to_the_committed_stage() -> None:
+    from benchmarks import RESULTS
+    from benchmarks.adaptation_design.choice import choose_design
+
+    path = RESULTS / "adaptation" / "design-v2-choice.json"
+    if not path.exists():
+        pytest.skip("the design-v2 choice has not been made yet")
+    committed = json.loads(path.read_text())
+    design = json.loads((RESULTS / "adaptation" / "design-v2.json").read_text())
+    calibration = json.loads((RESULTS / "adaptation" / "shift-calibration.json").read_text())
+    adopt = bool(calibration["decision"]["adopt_ensemble_test"])
+    again = json.loads(json.dumps(choose_design(design, adopt)))
+    assert committed["adopt_ensemble_test"] == adopt
+    assert {k: committed[k] for k in again} == again
+    assert committed["chosen"] == "d3"  # the amendment of 2026-12-24 froze this choice
 
 
 def test_the_design_v2_choice_follows_the_pre_registered_rule() -> None:
