@@ -37,3 +37,14 @@ def test_the_points_come_from_the_committed_records(tmp_path: Path) -> None:
     assert [p["pours"] for p in result["curves"]["greedy-v2"]] == list(BUDGETS)
     assert {v["pours"] for v in result["paired"].values()} == set(BUDGETS)
     assert result["spill_trials"] == 200
+
+
+def test_a_curve_added_to_the_records_moves_no_other_number(tmp_path: Path) -> None:
+    """Each interval has its own generator: RL v3's points added leave the agent's and the
+    black-box planner's numbers as they were."""
+    without = points(rl_v3=tmp_path / "none", rl_v4=tmp_path / "none")
+    with_rl = points(rl_v4=tmp_path / "none")
+    assert len(with_rl["curves"]) > len(without["curves"])
+    assert with_rl["paired"] == without["paired"]
+    for label, curve in without["curves"].items():
+        assert with_rl["curves"][label] == curve

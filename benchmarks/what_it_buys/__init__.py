@@ -18,6 +18,7 @@ planner at each budget, and greedy-v2 (6,000 pours) minus each RL-with-the-pours
 from __future__ import annotations
 
 import json
+import zlib
 from pathlib import Path
 from typing import Any, Final
 
@@ -29,7 +30,7 @@ import matplotlib.pyplot as plt
 from benchmarks import RESULTS, RL_V3, RL_V4
 from benchmarks.learning_curves import curve_points
 from benchmarks.rl_search import evaluated_snapshots
-from pouring_env.analysis import analyse, estimate_text
+from pouring_env.analysis import analyse, estimate_text, paired_against
 from pouring_env.evaluation import episodes_from_records, outcomes
 from pouring_env.suites import SUITES
 
@@ -42,6 +43,7 @@ BLACKBOX_RECORDS: Final = RESULTS / "blackbox" / "refit" / "records.jsonl"
 re-run bit for bit; the first rows' MLPs were lost (``benchmarks.blackbox --stage refit``)."""
 OUT: Final = RESULTS / "what_it_buys"
 REFERENCE: Final = "greedy-v2"
+RESAMPLES: Final = 2000
 RL_V3_SETS: Final = ("ppo-sb3", "sac-pendulum")
 """The v3 sets the pre-registered search chose (``rl-v3/search.json``): their seeds' curves."""
 
@@ -89,19 +91,29 @@ def points(
         for name, (run, steps) in names.items():
             curves.setdefault(f"{label} {run}", []).append((steps + offset, name))
     every = [name for pts in curves.values() for _, name in pts]
-    stats = analyse(outcomes(episodes), every, trials, k, resamples=2000)
+    table = outcomes(episodes)
+    # Each interval from its own generator, seeded by the names it reads (analyse() draws every
+    # bootstrap from one stream, so a snapshot added to the records would move every later
+    # interval): a new RL point leaves the others as they were.
+    stats = {
+        n: analyse(table, [n], trials, k, seed=zlib.crc32(n.encode()), resamples=RESAMPLES)[n] for n in every
+    }
+
+    def minus(reference: str, name: str) -> dict[str, Any]:
+        return paired_against(table, reference, table, [name], trials, resamples=RESAMPLES)[name]
+
     paired: dict[str, Any] = {}
     for n, b in boxes:
-        paired[b] = {
-            "pours": n,
-            "reference": at_budget(REFERENCE, n),
-            **stats[at_budget(REFERENCE, n)]["paired"][b],
-        }
+        paired[b] = {"pours": n, "reference": at_budget(REFERENCE, n), **minus(at_budget(REFERENCE, n), b)}
     for label, pts in curves.items():
         if label.startswith("rl-relabel"):
             for pours, name in pts:
-                diff = stats[REFERENCE]["paired"][name]
-                paired[name] = {"pours": pours, "reference": REFERENCE, "policy": name, **diff}
+                paired[name] = {
+                    "pours": pours,
+                    "reference": REFERENCE,
+                    "policy": name,
+                    **minus(REFERENCE, name),
+                }
     return {
         "suite": SUITE.name,
         "spill_trials": len(trials),
