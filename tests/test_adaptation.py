@@ -503,7 +503,8 @@ def test_a_committed_final_recomputes_from_its_sequence_files(stage: str) -> Non
             RESULTS / "adaptation" / stage / w, names, range(summary["sequences"]), pool, reference
         )
         assert json.loads(json.dumps(again[w])) == summary, w  # as written: JSON's floats
-    worlds = tuple(committed["worlds"])
+    # a stage still running: its target names the worlds still to come (they run in order)
+    worlds = (*committed["worlds"], *(committed["target"] or {}).get("pending", []))
     if stage == "final":
         target = adaptation_target(again, ADAPTIVE, worlds=worlds)
     else:
