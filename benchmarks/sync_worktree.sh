@@ -27,7 +27,8 @@ paths=("$@")
 interval="${SYNC_INTERVAL_S:-1800}"
 list="$(mktemp)"   # one per loop: two loops (two worktrees) may run at once
 carry="$(mktemp)"
-trap 'rm -f "$list" "$carry"' EXIT
+stamp="$(mktemp)"
+trap 'rm -f "$list" "$carry" "$stamp"' EXIT
 base="$(cd "$src" && git rev-parse HEAD)"
 tag="(worktree $(cd "$src" && git rev-parse --short HEAD))"
 owned() {  # may this loop overwrite main's copy of $1? (the owner check above)
@@ -48,11 +49,15 @@ while true; do
     [ -x .venv/bin/python ] || (cd "$src" && .venv/bin/python -m benchmarks.rl_search --stage long --report-only >/dev/null 2>&1) ;;
   esac
   # only what the job changed since its commit (git status there: ignored checkpoints never
-  # show), so a file removed on main is not brought back
+  # show), so a file removed on main is not brought back; and only what it wrote before the
+  # list was made (a summary written a moment later may count files the list lacks: it comes
+  # next round, so main never holds a summary ahead of its records)
+  touch "$stamp"
   (cd "$src" && git status --porcelain -uall -- "${paths[@]}" | sed 's/^...//') > "$list"
   : > "$carry"
   while IFS= read -r f; do
     [ -f "$src/$f" ] || continue
+    [ "$src/$f" -ot "$stamp" ] || continue
     owned "$f"
     case $? in
       0) echo "$f" >> "$carry" ;;

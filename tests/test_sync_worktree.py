@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -85,3 +86,19 @@ def test_an_uncommitted_edit_on_main_is_never_overwritten(repo: tuple[Path, Path
     out = sync(main, one)
     assert "results/b.txt" in out
     assert (main / "results" / "b.txt").read_text() == "edited by hand\n"
+
+
+def test_a_file_written_after_the_list_was_made_waits_for_the_next_round(
+    repo: tuple[Path, Path, Path],
+) -> None:
+    """A summary the job writes while the loop runs may count records the loop's list lacks; it
+    is carried the next round, so main never holds a summary ahead of its records."""
+    main, one, _ = repo
+    late = one / "results" / "summary.json"
+    late.write_text("{}\n")
+    os.utime(late, (time.time() + 3600, time.time() + 3600))  # as if written after the listing
+    sync(main, one)
+    assert not (main / "results" / "summary.json").exists()
+    os.utime(late, (time.time() - 60, time.time() - 60))
+    sync(main, one)
+    assert (main / "results" / "summary.json").read_text() == "{}\n"
