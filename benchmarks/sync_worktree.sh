@@ -28,7 +28,8 @@ interval="${SYNC_INTERVAL_S:-1800}"
 list="$(mktemp)"   # one per loop: two loops (two worktrees) may run at once
 carry="$(mktemp)"
 stamp="$(mktemp)"
-trap 'rm -f "$list" "$carry" "$stamp"' EXIT
+archive="$(mktemp)"
+trap 'rm -f "$list" "$carry" "$stamp" "$archive"' EXIT
 base="$(cd "$src" && git rev-parse HEAD)"
 tag="(worktree $(cd "$src" && git rev-parse --short HEAD))"
 owned() {  # may this loop overwrite main's copy of $1? (the owner check above)
@@ -64,7 +65,13 @@ while true; do
       2) echo "$(date -u +%H:%M) not carried (main's copy was written by another writer since): $f" ;;
     esac
   done < "$list"
-  [ -s "$carry" ] && tar -C "$src" -cf - -T "$carry" 2>/dev/null | tar -xf -
+  if [ -s "$carry" ]; then
+    tar -C "$src" -cf "$archive" -T "$carry" 2>/dev/null
+    # a file rewritten while tar read it may hold a later write: unpack only those still older
+    # than the list (what tar read of them was written before it), the rest come next round
+    while IFS= read -r f; do [ "$src/$f" -ot "$stamp" ] && echo "$f"; done < "$carry" > "$list"
+    [ -s "$list" ] && tar -xf "$archive" -T "$list"
+  fi
   case " ${paths[*]} " in *" benchmarks/results/rl-v3 "*)
     [ -x .venv/bin/python ] && .venv/bin/python -m benchmarks.rl_search --stage long --report-only >/dev/null 2>&1 ;;
   esac
