@@ -4,6 +4,7 @@
 #   bash benchmarks/resume_all.sh            # every job
 #   bash benchmarks/resume_all.sh compute7   # only the jobs of these worktrees
 #   bash benchmarks/resume_all.sh --sync     # at a stop: one sync round of every job, now
+#   bash benchmarks/resume_all.sh --status   # is each job running, and its log's last line
 #
 # Each job runs from a worktree pinned at the commit it started from (so edits on main cannot
 # break it), with its own venv; each is resumable from its files, and a sync loop per worktree
@@ -15,7 +16,9 @@ cd "$(dirname "$0")/.."
 main="$(pwd)"
 mkdir -p runs
 sync_only=0
+status_only=0
 [ "${1:-}" = --sync ] && sync_only=1 && shift
+[ "${1:-}" = --status ] && status_only=1 && shift
 # Finished and removed: compute (RL v3: seeds, long run, sealed rows, learning curves), compute2
 # (the black-box sealed rows), compute4 (shift calibration), compute6 (the black-box refit), compute7
 # (the final's RL baseline, benchmarks.rl_dr), compute5 (adaptation v2's design stage, design-v2,
@@ -40,6 +43,19 @@ jobs=(
 for job in "${jobs[@]}"; do
   IFS='|' read -r tree commit numerics command paths <<<"$job"
   if [ $# -gt 0 ] && [[ " $* " != *" $(basename "$tree") "* ]]; then continue; fi
+  if [ "$status_only" = 1 ]; then
+    name="$(basename "$tree")"
+    running=no
+    if [ -d "$tree" ]; then
+      t="$(cd "$tree" && pwd)"
+      for c in /proc/[0-9]*/cwd; do  # a job's processes run in its worktree
+        [ "$(readlink "$c" 2>/dev/null)" = "$t" ] && running=yes && break
+      done
+    fi
+    last="$(tail -c 400 "$tree/runs/$name.log" 2>/dev/null | tr '\r' '\n' | grep -v -e '^\s*$' -e 'logger.deprecation' -e 'Warning' | tail -1 || true)"
+    echo "$name ($commit): running=$running; ${last:-no progress line in runs/$name.log}"
+    continue
+  fi
   if [ "$sync_only" = 1 ]; then
     # shellcheck disable=SC2086  # the paths are words
     [ -d "$tree" ] && bash benchmarks/sync_worktree.sh --once "$tree" $paths
