@@ -58,7 +58,6 @@ while true; do
   : > "$carry"
   while IFS= read -r f; do
     [ -f "$src/$f" ] || continue
-    [ "$src/$f" -ot "$stamp" ] || continue
     owned "$f"
     case $? in
       0) echo "$f" >> "$carry" ;;
@@ -67,8 +66,8 @@ while true; do
   done < "$list"
   if [ -s "$carry" ]; then
     tar -C "$src" -cf "$archive" -T "$carry" 2>/dev/null
-    # a file rewritten while tar read it may hold a later write: unpack only those still older
-    # than the list (what tar read of them was written before it), the rest come next round
+    # unpack only the files still older than the list: what tar read of them was written
+    # before the list was made (one written since, even while tar read it, comes next round)
     while IFS= read -r f; do [ "$src/$f" -ot "$stamp" ] && echo "$f"; done < "$carry" > "$list"
     [ -s "$list" ] && tar -xf "$archive" -T "$list"
   fi

@@ -99,21 +99,19 @@ def points(
         n: analyse(table, [n], trials, k, seed=zlib.crc32(n.encode()), resamples=RESAMPLES)[n] for n in every
     }
 
-    def minus(reference: str, name: str) -> dict[str, Any]:
-        return paired_against(table, reference, table, [name], trials, resamples=RESAMPLES)[name]
-
     paired: dict[str, Any] = {}
-    for n, b in boxes:
-        paired[b] = {"pours": n, "reference": at_budget(REFERENCE, n), **minus(at_budget(REFERENCE, n), b)}
-    for label, pts in curves.items():
-        if label.startswith("rl-relabel"):
-            for pours, name in pts:
-                paired[name] = {
-                    "pours": pours,
-                    "reference": REFERENCE,
-                    "policy": name,
-                    **minus(REFERENCE, name),
-                }
+    for n, b in boxes:  # each budget against greedy-v2 fitted on the same pours
+        ref = at_budget(REFERENCE, n)
+        paired[b] = {
+            "pours": n,
+            "reference": ref,
+            **paired_against(table, ref, table, [b], trials, resamples=RESAMPLES)[b],
+        }
+    rl = {
+        name: pours for label, pts in curves.items() if label.startswith("rl-relabel") for pours, name in pts
+    }
+    for name, diff in paired_against(table, REFERENCE, table, list(rl), trials, resamples=RESAMPLES).items():
+        paired[name] = {"pours": rl[name], "reference": REFERENCE, "policy": name, **diff}
     return {
         "suite": SUITE.name,
         "spill_trials": len(trials),
