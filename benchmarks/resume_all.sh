@@ -53,6 +53,14 @@ for job in "${jobs[@]}"; do
       done
     fi
     last="$(tail -c 400 "$tree/runs/$name.log" 2>/dev/null | tr '\r' '\n' | grep -v -e '^\s*$' -e 'logger.deprecation' -e 'Warning' | tail -1 || true)"
+    if [ -z "$last" ]; then  # an RL job logs only warnings: its newest chunk record says where it is
+      newest=""
+      for p in $paths; do
+        f="$(find "$tree/$p" -name progress.jsonl -printf '%T@ %p\n' 2>/dev/null | sort -n | tail -1 | cut -d' ' -f2-)"
+        [ -n "$f" ] && { [ -z "$newest" ] || [ "$f" -nt "$newest" ]; } && newest="$f"
+      done
+      [ -n "$newest" ] && last="${newest#"$tree/"}: $(tail -1 "$newest")"
+    fi
     echo "$name ($commit): running=$running; ${last:-no progress line in runs/$name.log}"
     continue
   fi
