@@ -4,6 +4,7 @@ the committed val-design records, nothing simulated."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from benchmarks.what_it_buys import BUDGETS, FULL, points, verdict
 
@@ -13,22 +14,28 @@ def _d(pours: int, mean: float, lo: float, hi: float, policy: str = "") -> dict:
 
 
 def test_the_verdict_names_where_the_causal_model_buys_ties_or_costs_and_where_rl_matches() -> None:
-    result = {
+    chosen = {"chosen_set": True}
+    result: dict[str, Any] = {
         "spill_trials": 200,
         "paired": {
             "blackbox-mlp~100": _d(100, -0.08, -0.11, -0.05),
             "blackbox-mlp~300": _d(300, 0.05, 0.01, 0.09),
             "blackbox-mlp": _d(6000, 0.0, -0.02, 0.02),
-            "rl-sac-relabel-s0-0p": _d(FULL, 0.3, 0.2, 0.4, "rl-sac-relabel-s0-0p"),
-            "rl-sac-relabel-s0-1000p": _d(FULL + 1000, 0.05, -0.01, 0.1, "rl-sac-relabel-s0-1000p"),
+            "rl-sac-relabel-s0-0p": _d(FULL, 0.3, 0.2, 0.4, "rl-sac-relabel-s0-0p") | chosen,
+            "rl-sac-relabel-s1-0p": _d(FULL, 0.2, 0.1, 0.3, "rl-sac-relabel-s1-0p") | chosen,
+            "rl-sac-relabel-s0-1000p": _d(FULL + 1000, 0.05, -0.01, 0.1, "rl-sac-relabel-s0-1000p") | chosen,
+            "rl-sac-relabel-s1-1000p": _d(FULL + 1000, 0.05, 0.01, 0.1, "rl-sac-relabel-s1-1000p") | chosen,
+            # a selection-stage run that ties earlier is not read: it was one of the candidates
+            "rl-td3-relabel-s0-0p": _d(FULL, 0.0, -0.02, 0.02, "rl-td3-relabel-s0-0p"),
         },
     }
     first, second = verdict(result)
     assert "buys return over the black-box planner at 300 (+0.050" in first
     assert "ties at 6,000" in first and "black-box planner is better at 100 (-0.080" in first
-    assert second.startswith("RL given the same 6,000 pours matches greedy-v2 first at 1,000 online pours")
+    assert second.startswith("RL given the same 6,000 pours ties greedy-v2 first at 1,000 online pours")
+    assert second.endswith("by online pours: 0 of 2 at 0, 1 of 2 at 1,000.")
     del result["paired"]["rl-sac-relabel-s0-1000p"]
-    assert "does not match greedy-v2 up to 0 online pours" in verdict(result)[1]
+    assert "does not tie greedy-v2 up to 1,000 online pours" in verdict(result)[1]
 
 
 def test_the_points_come_from_the_committed_records(tmp_path: Path) -> None:

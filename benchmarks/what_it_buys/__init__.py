@@ -61,6 +61,15 @@ def _rl_run(name: str) -> str:
     return name.removeprefix("rl-").rsplit("-s", 1)[0]
 
 
+def _rl_chosen_set(rl_v4: Path) -> str | None:
+    """The set RL v4's ``utd`` stage chose (its committed ``utd.json``), ``sac-relabel-history-utd5``."""
+    path = rl_v4 / "utd.json"
+    if not path.exists():
+        return None
+    utd = json.loads(path.read_text())
+    return f"{utd['algo']}-{utd['chosen']}"
+
+
 def points(
     agent_records: Path = AGENT_RECORDS,
     blackbox_records: Path = BLACKBOX_RECORDS,
@@ -110,12 +119,20 @@ def points(
     rl = {
         name: pours for label, pts in curves.items() if label.startswith("rl-relabel") for pours, name in pts
     }
+    chosen = _rl_chosen_set(rl_v4)
     for name, diff in paired_against(table, REFERENCE, table, list(rl), trials, resamples=RESAMPLES).items():
-        paired[name] = {"pours": rl[name], "reference": REFERENCE, "policy": name, **diff}
+        paired[name] = {
+            "pours": rl[name],
+            "reference": REFERENCE,
+            "policy": name,
+            "chosen_set": _rl_run(name) == chosen,
+            **diff,
+        }
     return {
         "suite": SUITE.name,
         "spill_trials": len(trials),
         "blackbox_family": family,
+        "rl_chosen_set": chosen,
         "curves": curve_points(curves, stats, pours_key="pours"),
         "paired": paired,
     }
@@ -146,23 +163,31 @@ def verdict(result: dict[str, Any]) -> list[str]:
         + (f"; the black-box planner is better at {at(costs)}" if costs else "")
         + " (greedy-v2 minus black-box, paired 95% interval)."
     )
+    # The chosen set's seeds only: the offline and utd stages' runs (seed 0 of each candidate) were
+    # the selection, and the first of many to cover 0 would be read off a search.
     rl = sorted(
-        (v for n, v in result["paired"].items() if not n.startswith("blackbox-")), key=lambda v: v["pours"]
+        (v for n, v in result["paired"].items() if not n.startswith("blackbox-") and v.get("chosen_set")),
+        key=lambda v: v["pours"],
+    )
+    online = sorted({v["pours"] - FULL for v in rl})
+    seeds = "; seeds of the chosen set whose interval covers 0, by online pours: " + ", ".join(
+        f"{sum(v['ci'][0] <= 0 for v in rl if v['pours'] - FULL == n)} of "
+        f"{sum(v['pours'] - FULL == n for v in rl)} at {n:,}"
+        for n in online
     )
     if not rl:
-        second = "RL given the same pours has no evaluated snapshot yet."
+        second = "RL given the same pours has no evaluated snapshot of its chosen set yet."
     elif match := [v for v in rl if v["ci"][0] <= 0]:
         v = match[0]
         second = (
-            f"RL given the same {FULL:,} pours matches greedy-v2 first at {v['pours'] - FULL:,} online "
-            f"pours ({v['policy']}: greedy-v2 minus it {estimate_text(v['mean'], v['ci'])})."
+            f"RL given the same {FULL:,} pours ties greedy-v2 first at {v['pours'] - FULL:,} online "
+            f"pours ({v['policy']}: greedy-v2 minus it {estimate_text(v['mean'], v['ci'])}){seeds}."
         )
     else:
         v = min(rl, key=lambda v: v["mean"])
-        top = max(x["pours"] for x in rl) - FULL
         second = (
-            f"RL given the same {FULL:,} pours does not match greedy-v2 up to {top:,} online pours; "
-            f"the closest, {v['policy']}, is {estimate_text(v['mean'], v['ci'])} behind."
+            f"RL given the same {FULL:,} pours does not tie greedy-v2 up to {online[-1]:,} online pours; "
+            f"the closest, {v['policy']}, is {estimate_text(v['mean'], v['ci'])} behind{seeds}."
         )
     return [first, second]
 
