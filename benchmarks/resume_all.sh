@@ -52,7 +52,7 @@ for job in "${jobs[@]}"; do
         [ "$(readlink "$c" 2>/dev/null)" = "$t" ] && running=yes && break
       done
     fi
-    last="$(tail -c 400 "$tree/runs/$name.log" 2>/dev/null | tr '\r' '\n' | grep -v -e '^\s*$' -e 'logger.deprecation' -e 'Warning' | tail -1 || true)"
+    last="$(tail -c 400 "$tree/runs/$name.log" 2>/dev/null | tr '\r' '\n' | grep -a -v -e '^\s*$' -e 'logger.deprecation' -e 'Warning' | tail -1 || true)"
     if [ -z "$last" ]; then  # an RL job logs only warnings: its newest chunk record says where it is
       newest=""
       for p in $paths; do
