@@ -14,6 +14,7 @@ import pytest
 
 import pouring_env  # noqa: F401  (registers the envs)
 from pouring_env.dataset import generate, load_dataset
+from pouring_env.envs import pouring_spill_v2
 from pouring_env.params import PourParams
 from pouring_env.sim.config import SimConfig
 from pouring_env.sim.geometry import marble_count
@@ -95,6 +96,17 @@ def test_the_env_takes_a_world_and_reports_it() -> None:
             "ignore", message=".*PouringSpill-v1 is out of date", category=DeprecationWarning
         )
         gym.make("PouringSpill-v1", world="sticky", simulated_resets=True)  # asked for: no warning
+        lip_back = gym.make("PouringSpill-v2", world="lip-back")  # its shipped bank: no warning
+    _, info = lip_back.reset(seed=0)
+    assert info["world"] == "lip-back" and info["reset_pours"] == 0
+
+
+def test_v2_in_a_world_without_pours_says_what_v2_does(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(pouring_spill_v2, "world_bank", lambda world: None)  # a world that ships none
+    with pytest.warns(UserWarning, match="PouringSpill-v2: world 'bouncy' ships no pours") as caught:
+        bouncy = gym.make("PouringSpill-v2", world="bouncy")
+    assert not any("use PouringSpill-v2" in str(w.message) for w in caught)  # not v1's advice
+    assert bouncy.unwrapped.simulated_resets  # type: ignore[attr-defined]
 
 
 @pytest.mark.slow

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 from pouring_env.envs.pouring_spill_v1 import PouringSpillV1Env
@@ -36,4 +37,13 @@ class PouringSpillV2Env(PouringSpillV1Env):
         world = kwargs.get("world", SHIPPED)
         if kwargs.get("scenarios") is None and not kwargs.get("simulated_resets"):
             kwargs["scenarios"] = world_bank(world)
+            if kwargs["scenarios"] is None and kwargs.get("simulated_resets") is None:
+                # v1's warning would point the user to v2; say what v2 does instead
+                warnings.warn(
+                    f"PouringSpill-v2: world {world!r} ships no pours, so its first pours are "
+                    "simulated until one spills (info['reset_pours'] counts them); for free resets "
+                    "pass scenarios= a dataset recorded in that world (pouring-spill generate --world)",
+                    stacklevel=2,
+                )
+                kwargs["simulated_resets"] = True
         super().__init__(**kwargs)
