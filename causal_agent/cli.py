@@ -592,8 +592,9 @@ def evaluate(
             random-rc+fu+rd, rl-sac-pendulum-s0@2000: the agent extra).
         suite: val-design (val spills 1-200), val-confirm (the rest of val), sealed-v2 (test
             spills after the first 200: the published benchmark); 5 retries each.
-        world: Run the suite in a shifted world (lip-back, sticky, big-marbles, fast-tilt): that
-            world's shipped pours, simulated there; there are no published rows to compare with.
+        world: Run the suite in a shifted world that ships val pours (lip-back, sticky,
+            big-marbles, fast-tilt): that world's pours, simulated there; there are no published
+            rows to compare with.
         n_trials: Only the suite's first N scenarios (a quick check; the published rows are
             recomputed on those; under 30 there is no wins/loses verdict).
         out: Output folder (records, results.json and results.md under OUT/SUITE).
@@ -607,8 +608,10 @@ def evaluate(
     """
     from pouring_env.evaluation import evaluate as run
     from pouring_env.fingerprint import PolicyChanged, forget_policies
+    from pouring_env.paths import dataset_dir
     from pouring_env.records import RecordsCorrupt
     from pouring_env.suites import get_suite
+    from pouring_env.worlds import SHIPPED, WORLDS
 
     if workers is not None and workers < 1:
         _fail(f"workers must be >= 1 (or unset: all cores), got {workers}")
@@ -618,6 +621,17 @@ def evaluate(
         chosen = get_suite(suite, world)
     except ValueError as err:
         _fail(str(err))
+    if not (dataset_dir(chosen.dataset) / "manifest.json").exists():  # a world that ships no such pours
+        split = chosen.dataset.rsplit("/", 1)[-1]
+        ships = [
+            w
+            for w in WORLDS
+            if w != SHIPPED and (dataset_dir(f"worlds/{w}/{split}") / "manifest.json").exists()
+        ]
+        _fail(
+            f"world {chosen.world!r} ships no {split} pours for suite {suite!r}; worlds that do: "
+            f"{', '.join(ships) or 'none'} (or generate them: pouring-spill generate --world {chosen.world})"
+        )
     loaded = {}
     for spec in policies:
         policy = load_user_policy(spec, rl_dir)

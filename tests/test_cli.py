@@ -68,3 +68,22 @@ def test_explain_without_opengl_skips_only_the_animation(
     assert (
         capsys.readouterr().out == captured.out and (tmp_path / "replications.jsonl").read_text() == records
     )
+
+
+def test_evaluate_in_a_world_without_its_pours_names_the_worlds_that_have_them(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from pouring_env import paths
+
+    real = paths.dataset_dir
+    monkeypatch.setattr(  # as if bouncy shipped no val pours, whatever a later job commits
+        paths, "dataset_dir", lambda d: tmp_path / "none" if str(d) == "worlds/bouncy/val" else real(d)
+    )
+    with pytest.raises(SystemExit) as err:
+        cli.main(
+            ["evaluate", "give-up", "--suite", "val-design", "--world", "bouncy", "--out", str(tmp_path)]
+        )
+    message = capsys.readouterr().err
+    assert err.value.code != 0 and "world 'bouncy' ships no val pours" in message
+    assert "lip-back" in message and "pouring-spill generate --world bouncy" in message
+    assert not (tmp_path / "val-design@bouncy").exists()  # refused before any folder or pour
