@@ -662,13 +662,14 @@ def evaluate(
 
 
 def train_rl(
-    algo: Literal["ppo", "sac"] = "sac",
+    algo: Literal["ppo", "sac", "td3", "tqc"] = "sac",
     config: str = "pendulum",
     seed: int = 0,
     steps: int = 2000,
     out_dir: Path = Path("runs/rl"),
 ) -> None:
-    """Train stable-baselines3 PPO or SAC on PouringSpill-v1 (the rl extra).
+    """Train stable-baselines3 PPO, SAC or TD3, or sb3-contrib's TQC, on PouringSpill-v1 (the rl
+    extra).
 
     Resets draw recorded spills and cost no pour, so a step is one pour. Resumable: the same
     command continues a killed run from its last chunk of 500 steps, and a larger --steps
@@ -676,10 +677,15 @@ def train_rl(
     pouring-spill evaluate rl-sac-pendulum-s0@2000 --rl-dir runs/rl.
 
     Args:
-        algo: ppo or sac.
-        config: A named hyperparameter set (causal_agent.rl.CONFIGS): for sac prev, sb3,
-            pendulum, undiscounted, explore, utd4; for ppo prev, pendulum, sb3, undiscounted,
-            fast, careful.
+        algo: ppo, sac, td3 or tqc.
+        config: A named hyperparameter set (causal_agent.rl.CONFIGS): for ppo prev, pendulum,
+            sb3, undiscounted, fast, careful; for sac prev, sb3, pendulum, undiscounted, explore,
+            utd4, relabel-history-dr and the relabel sets; for td3 and tqc the relabel sets:
+            relabel, relabel-utd5, relabel-utd20, relabel-history, relabel-history-utd5,
+            relabel-history-utd20, which fill the replay buffer with the 6,000 data/train pours
+            relabelled as transitions and train on them offline before the first pour (--steps 0:
+            that offline policy alone); -history sees the episode's earlier pours, -utdN makes N
+            updates per pour (sac relabel-history-utd5: the RL study's chosen set).
         seed: The run's seed.
         steps: Retry steps (pours) to train to.
         out_dir: Runs live in OUT_DIR/ALGO-CONFIG-sSEED.

@@ -87,3 +87,14 @@ def test_evaluate_in_a_world_without_its_pours_names_the_worlds_that_have_them(
     assert err.value.code != 0 and "world 'bouncy' ships no val pours" in message
     assert "lip-back" in message and "pouring-spill generate --world bouncy" in message
     assert not (tmp_path / "val-design@bouncy").exists()  # refused before any folder or pour
+
+
+def test_train_rl_takes_every_algorithm_and_names_every_set(capsys: pytest.CaptureFixture[str]) -> None:
+    from causal_agent.rl import CONFIGS
+
+    doc = " ".join((cli.train_rl.__doc__ or "").split())
+    for algo, sets in CONFIGS.items():
+        assert algo in doc and all(name in doc for name in sets), algo
+        with pytest.raises(SystemExit) as err:  # parsed, then refused by the run: nothing trains
+            cli.main(["train-rl", "--algo", algo, "--config", "nope"])
+        assert err.value.code == 2 and "config must be one of" in capsys.readouterr().err

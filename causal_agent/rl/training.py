@@ -92,7 +92,7 @@ class Run:
     """One training run: an algorithm, a hyperparameter set of ``CONFIGS`` and a seed.
 
     Attributes:
-        algo: ``ppo`` or ``sac``.
+        algo: ``ppo``, ``sac``, ``td3`` or ``tqc`` (``ALGOS``).
         config: A set of ``CONFIGS[algo]``.
         seed: The run's seed (model, envs, every chunk).
         steps: Retry steps to train for in all (continues a run that has fewer).
