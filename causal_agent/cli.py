@@ -606,9 +606,9 @@ def evaluate(
         rl_dir: Where RL runs named rl-... live (default: the published runs shipped with the
             package).
     """
+    from pouring_env.dataset import is_dataset
     from pouring_env.evaluation import evaluate as run
     from pouring_env.fingerprint import PolicyChanged, forget_policies
-    from pouring_env.paths import dataset_dir
     from pouring_env.records import RecordsCorrupt
     from pouring_env.suites import get_suite
     from pouring_env.worlds import SHIPPED, WORLDS
@@ -621,13 +621,9 @@ def evaluate(
         chosen = get_suite(suite, world)
     except ValueError as err:
         _fail(str(err))
-    if not (dataset_dir(chosen.dataset) / "manifest.json").exists():  # a world that ships no such pours
+    if not is_dataset(chosen.dataset):  # a world that ships no such pours
         split = chosen.dataset.rsplit("/", 1)[-1]
-        ships = [
-            w
-            for w in WORLDS
-            if w != SHIPPED and (dataset_dir(f"worlds/{w}/{split}") / "manifest.json").exists()
-        ]
+        ships = [w for w in WORLDS if w != SHIPPED and is_dataset(f"worlds/{w}/{split}")]
         _fail(
             f"world {chosen.world!r} ships no {split} pours for suite {suite!r}; worlds that do: "
             f"{', '.join(ships) or 'none'} (or generate them: pouring-spill generate --world {chosen.world})"

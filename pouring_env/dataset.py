@@ -326,6 +326,12 @@ def migrate_dataset(path: str | Path, n_full: int | None = None) -> int:
     return rewritten
 
 
+def is_dataset(path: str | Path) -> bool:
+    """Whether ``path`` (a directory, or a shipped dataset by name: ``dataset_dir``) holds a
+    dataset, i.e. its manifest."""
+    return (dataset_dir(path) / MANIFEST).exists()
+
+
 def load_dataset(path: str | Path, verify: bool = True) -> pd.DataFrame:
     """Load every complete shard of a dataset into one DataFrame sorted by trial.
 

@@ -73,11 +73,11 @@ def test_explain_without_opengl_skips_only_the_animation(
 def test_evaluate_in_a_world_without_its_pours_names_the_worlds_that_have_them(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from pouring_env import paths
+    from pouring_env import dataset
 
-    real = paths.dataset_dir
+    real = dataset.is_dataset
     monkeypatch.setattr(  # as if bouncy shipped no val pours, whatever a later job commits
-        paths, "dataset_dir", lambda d: tmp_path / "none" if str(d) == "worlds/bouncy/val" else real(d)
+        dataset, "is_dataset", lambda d: False if str(d) == "worlds/bouncy/val" else real(d)
     )
     with pytest.raises(SystemExit) as err:
         cli.main(

@@ -5,8 +5,8 @@ from __future__ import annotations
 import warnings
 from typing import Any
 
+from pouring_env.dataset import is_dataset
 from pouring_env.envs.pouring_spill_v1 import PouringSpillV1Env
-from pouring_env.paths import dataset_dir
 from pouring_env.worlds import SHIPPED, get_world
 
 
@@ -16,7 +16,7 @@ def world_bank(world: str) -> str | None:
     if get_world(world).name == SHIPPED:
         return "train"
     name = f"worlds/{world}/train"
-    return name if (dataset_dir(name) / "manifest.json").exists() else None
+    return name if is_dataset(name) else None
 
 
 class PouringSpillV2Env(PouringSpillV1Env):
