@@ -29,6 +29,7 @@ import matplotlib.pyplot as plt
 
 from benchmarks import RESULTS, RL_V3, RL_V4
 from benchmarks.learning_curves import curve_points
+from benchmarks.rl_relabel import chosen_set
 from benchmarks.rl_search import evaluated_snapshots
 from pouring_env.analysis import analyse, estimate_text, paired_against
 from pouring_env.evaluation import episodes_from_records, outcomes
@@ -62,12 +63,12 @@ def _rl_run(name: str) -> str:
 
 
 def _rl_chosen_set(rl_v4: Path) -> str | None:
-    """The set RL v4's ``utd`` stage chose (its committed ``utd.json``), ``sac-relabel-history-utd5``."""
-    path = rl_v4 / "utd.json"
-    if not path.exists():
+    """The set RL v4's ``utd`` stage chose, ``sac-relabel-history-utd5``; None before that stage ran."""
+    try:
+        algo, config = chosen_set(rl_v4)
+    except FileNotFoundError:
         return None
-    utd = json.loads(path.read_text())
-    return f"{utd['algo']}-{utd['chosen']}"
+    return f"{algo}-{config}"
 
 
 def points(
