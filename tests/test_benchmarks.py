@@ -454,6 +454,7 @@ def test_the_published_tables_are_the_packages_rendering_of_the_committed_result
         (split, results / "agent_v2" / "confirm", "results"),
         (diagnostics_markdown, results / "adaptation", "design-diagnostics"),
         (retry_data_markdown, results / "adaptation", "final-diagnostics"),
+        (retry_data_markdown, results / "adaptation", "final-v2-diagnostics"),
         (partial(adaptation_markdown, stage="design"), results / "adaptation", "design"),
         (partial(adaptation_markdown, stage="final"), results / "adaptation", "final"),
     ):

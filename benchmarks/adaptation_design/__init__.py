@@ -37,7 +37,7 @@ from causal_agent.agents.expected_return import ExpectedReturnAgent, SpillTable,
 from causal_agent.core.ensemble import ModelEnsemble
 from causal_agent.policies import Context, budget_ensemble
 from pouring_env.adaptation import poured, read_history, read_sequence
-from pouring_env.analysis import calibration_scores
+from pouring_env.analysis import bootstrap_mean_ci, calibration_scores, estimate_text
 from pouring_env.dataset import load_dataset
 from pouring_env.evaluation import start_episode
 from pouring_env.paths import data_root
@@ -353,4 +353,15 @@ def retry_data_markdown(result: dict[str, Any]) -> str:
     for world, rows in result["worlds"].items():
         for name, row in rows.items():
             lines.append(f"| {world} | {name} | {row['p_spill']:.3f} | {row['expected_reward']:+.3f} |")
+        own = [row for row in rows.values() if row["data"] == "retries"]
+        if len(own) >= 2:  # the sequences' mean, with a 95% bootstrap interval over sequences
+            p, reward = (np.array([r[k] for r in own]) for k in ("p_spill", "expected_reward"))
+            lo, hi = bootstrap_mean_ci(p, np.random.default_rng(0), 10_000)
+            reward_text = estimate_text(
+                float(reward.mean()), bootstrap_mean_ci(reward, np.random.default_rng(0), 10_000)
+            )
+            lines.append(
+                f"| {world} | mean of the {len(own)} sequences' corrections | "
+                f"{p.mean():.3f} ({lo:.3f} to {hi:.3f}) | {reward_text} |"
+            )
     return "\n".join(lines) + "\n"
