@@ -1,0 +1,111 @@
+"""What a v2 stage's worlds cost in the simulator, read from its files (nothing simulated): per
+world, the pools the stage simulated (``simulate_world``: the sequences' pool and the upper
+bound's train-like pours), the retries its sequences poured, and the pours its pour cache
+simulated (the rest were read back from it), with their summed simulation wall seconds.
+
+The pour cache is not committed (``pouring_env.pour_cache``: the sequence files are the
+records), so point ``--stage-dir`` at the tree that ran the stage, e.g. a worktree:
+
+    python -m benchmarks.adaptation.costs --stage-dir ../compute9/benchmarks/results/adaptation/final-v2 \
+        --worlds-root ../compute9/pouring_env/data/worlds
+
+Wall time per world is not in the files (the stage keeps no clock); the summed seconds are the
+pours' own wall times, which a loaded machine or a paused job inflates.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final
+
+import tyro
+
+from benchmarks import RESULTS, write_stage
+from benchmarks.adaptation import POUR_CACHE
+from pouring_env.adaptation import poured, read_sequence
+from pouring_env.dataset import is_dataset, load_dataset
+from pouring_env.paths import data_root
+
+POOL_SPLITS: Final = ("final", "train")
+"""The pools a final-v2 world simulates: its sequences' pool and the upper bound's pours."""
+
+
+@dataclass
+class Costs:
+    """The settings (the command line's flags)."""
+
+    stage_dir: Path = RESULTS / "adaptation" / "final-v2"
+    """the stage's folder: one folder per world, one per policy in it"""
+    worlds_root: Path = data_root() / "worlds"
+    """the worlds' pools (``<world>/<split>``)"""
+    out: Path = RESULTS / "adaptation"
+    name: str = "final-v2-costs"
+
+
+def world_costs(stage_dir: Path, worlds_root: Path, world: str) -> dict[str, Any]:
+    """One world's pools, retries and simulated pours (module docstring)."""
+    pools = {}
+    for split in POOL_SPLITS:
+        folder = worlds_root / world / split
+        if is_dataset(folder):
+            rows = load_dataset(folder)
+            pools[split] = {"pours": len(rows), "sim_wall_s": float(rows["wall_time_s"].sum())}
+    retries: dict[str, int] = {}
+    sequences = 0
+    for policy_dir in sorted(p for p in (stage_dir / world).iterdir() if p.is_dir()):
+        files = sorted(policy_dir.glob("sequence-*.json"))
+        sequences += len(files)
+        retries[policy_dir.name] = sum(len(poured(ep)) for f in files for ep in read_sequence(f))
+    cache = stage_dir / world / POUR_CACHE
+    simulated = [json.loads(line) for line in cache.read_text().splitlines()] if cache.exists() else []
+    return {
+        "pools": pools,
+        "sequences": sequences,
+        "retries": retries,
+        "retries_total": sum(retries.values()),
+        "simulated": {
+            "pours": len(simulated),
+            "sim_wall_s": float(sum(p["wall_time_s"] for p in simulated)),
+            "cache_found": cache.exists(),
+        },
+    }
+
+
+def stage_costs(args: Costs) -> dict[str, Any]:
+    worlds = sorted(p.name for p in args.stage_dir.iterdir() if p.is_dir())
+    return {
+        "stage_dir": str(args.stage_dir),
+        "worlds": {w: world_costs(args.stage_dir, args.worlds_root, w) for w in worlds},
+    }
+
+
+def markdown(result: dict[str, Any]) -> str:
+    lines = [
+        "# What each world of the stage cost in the simulator",
+        "",
+        "Retries: every poured retry (not declined, not unstable) of the world's sequences, all "
+        "policies; the pour cache simulated the distinct ones and read the rest back. Seconds: the "
+        "pours' own wall times summed (one pour each; inflated where the machine was loaded or the "
+        "job paused; the stage keeps no clock).",
+        "",
+        "| world | sequences | retries poured | simulated (s) | pools simulated (s) |",
+        "|---|---|---|---|---|",
+    ]
+    for world, c in result["worlds"].items():
+        sim = c["simulated"]
+        simulated = f"{sim['pours']:,} ({sim['sim_wall_s']:,.0f})" if sim["cache_found"] else "no cache here"
+        pools = (
+            ", ".join(f"{s} {p['pours']:,} ({p['sim_wall_s']:,.0f})" for s, p in c["pools"].items()) or "-"
+        )
+        lines.append(f"| {world} | {c['sequences']} | {c['retries_total']:,} | {simulated} | {pools} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(args: Costs) -> dict[str, Any]:
+    return write_stage(args.out, args.name, stage_costs(args), markdown)
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Costs))
