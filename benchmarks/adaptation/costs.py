@@ -1,6 +1,6 @@
 """What a v2 stage's worlds cost in the simulator, read from its files (nothing simulated): per
-world, the pools the stage simulated (``simulate_world``: the sequences' pool and the upper
-bound's train-like pours), the retries its sequences poured, and the pours its pour cache
+world, its pools (the sequences' pool and the upper bound's train-like pours, which
+``simulate_world`` simulates where they are missing), the retries its sequences poured, and the pours its pour cache
 simulated (the rest were read back from it), with their summed simulation wall seconds.
 
 The pour cache is not committed (``pouring_env.pour_cache``: the sequence files are the
@@ -88,9 +88,10 @@ def markdown(result: dict[str, Any]) -> str:
         "Retries: every poured retry (not declined, not unstable) of the world's sequences, all "
         "policies; the pour cache simulated the distinct ones and read the rest back. Seconds: the "
         "pours' own wall times summed (one pour each; inflated where the machine was loaded or the "
-        "job paused; the stage keeps no clock).",
+        "job paused; the stage keeps no clock). Pools: the world's pools on disk, simulated by the "
+        "stage or ahead of it (a design world's train-like pours by ``benchmarks.world_shift``).",
         "",
-        "| world | sequences | retries poured | simulated (s) | pools simulated (s) |",
+        "| world | sequences | retries poured | simulated (s) | pools on disk (s) |",
         "|---|---|---|---|---|",
     ]
     for world, c in result["worlds"].items():
