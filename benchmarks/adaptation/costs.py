@@ -1,7 +1,8 @@
 """What a v2 stage's worlds cost in the simulator, read from its files (nothing simulated): per
 world, its pools (the sequences' pool and the upper bound's train-like pours, which
-``simulate_world`` simulates where they are missing), the retries its sequences poured, and the pours its pour cache
-simulated (the rest were read back from it), with their summed simulation wall seconds.
+``simulate_world`` simulates where they are missing), the retries its sequences poured, and the
+pours its pour cache simulated (the rest were read back from it), with their summed simulation
+wall seconds.
 
 The pour cache is not committed (``pouring_env.pour_cache``: the sequence files are the
 records), so point ``--stage-dir`` at the tree that ran the stage, e.g. a worktree:
