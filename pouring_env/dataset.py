@@ -332,6 +332,18 @@ def is_dataset(path: str | Path) -> bool:
     return (dataset_dir(path) / MANIFEST).exists()
 
 
+def is_complete_dataset(path: str | Path) -> bool:
+    """Whether ``path`` (as ``is_dataset``) holds a dataset with every shard its manifest plans
+    written (a sidecar each; ``load_dataset`` checks their checksums). A generation still
+    running, or killed, leaves one that is not."""
+    folder = dataset_dir(path)
+    if not is_dataset(folder):
+        return False
+    manifest = json.loads((folder / MANIFEST).read_text())
+    shards = shard_ranges(int(manifest["n"]), int(manifest["shard_size"]))
+    return all(_shard_paths(folder, k)[1].exists() for k in range(len(shards)))
+
+
 def load_dataset(path: str | Path, verify: bool = True) -> pd.DataFrame:
     """Load every complete shard of a dataset into one DataFrame sorted by trial.
 

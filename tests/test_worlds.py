@@ -151,3 +151,20 @@ def test_the_committed_shift_table_is_the_packages_rendering_of_its_results(tmp_
     assert shift_markdown(result) == (folder / "shift.md").read_text()
     shift_plot(result, tmp_path / "shift.png")
     assert (tmp_path / "shift.png").stat().st_size > 10_000
+
+
+def test_a_bank_still_being_generated_is_not_drawn_from(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import shutil
+
+    from pouring_env.dataset import dataset_dir, is_complete_dataset
+
+    bank = tmp_path / "worlds" / "lip-back" / "train"
+    shutil.copytree(dataset_dir("worlds/lip-back/train"), bank)
+    assert is_complete_dataset(bank)
+    (bank / "shard-00003.json").unlink()  # a shard not yet written
+    assert not is_complete_dataset(bank)
+    assert not is_complete_dataset(tmp_path / "nothing")
+    monkeypatch.setattr(pouring_spill_v2, "is_complete_dataset", lambda name: False)
+    assert pouring_spill_v2.world_bank("lip-back") is None  # v2 then simulates, with its warning

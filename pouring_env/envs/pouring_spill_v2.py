@@ -5,18 +5,19 @@ from __future__ import annotations
 import warnings
 from typing import Any
 
-from pouring_env.dataset import is_dataset
+from pouring_env.dataset import is_complete_dataset
 from pouring_env.envs.pouring_spill_v1 import PouringSpillV1Env
 from pouring_env.worlds import SHIPPED, get_world
 
 
 def world_bank(world: str) -> str | None:
     """The shipped dataset whose spills a world's episodes start from (``worlds/<world>/train``;
-    ``"train"`` for the shipped world), None when that world ships none."""
+    ``"train"`` for the shipped world), None when that world ships none, or only part of one (its
+    generation still running: a bank is not drawn from before it is whole)."""
     if get_world(world).name == SHIPPED:
         return "train"
     name = f"worlds/{world}/train"
-    return name if is_dataset(name) else None
+    return name if is_complete_dataset(name) else None
 
 
 class PouringSpillV2Env(PouringSpillV1Env):
@@ -29,7 +30,8 @@ class PouringSpillV2Env(PouringSpillV1Env):
     ships no pours simulates its first pours, with a warning, as in v1.
 
     ## Version History
-    - v2 (package 0.3.1): a shifted world resets from its shipped bank by default.
+    - v2 (package 0.3.1): a shifted world resets from its shipped bank by default (a bank whose
+      generation has not finished counts as none: a fix, no complete bank draws otherwise).
     - v1: a shifted world simulates its first pours unless ``scenarios`` is given.
     """
 
@@ -40,9 +42,10 @@ class PouringSpillV2Env(PouringSpillV1Env):
             if kwargs["scenarios"] is None and kwargs.get("simulated_resets") is None:
                 # v1's warning would point the user to v2; say what v2 does instead
                 warnings.warn(
-                    f"PouringSpill-v2: world {world!r} ships no pours, so its first pours are "
-                    "simulated until one spills (info['reset_pours'] counts them); for free resets "
-                    "pass scenarios= a dataset recorded in that world (pouring-spill generate --world)",
+                    f"PouringSpill-v2: world {world!r} ships no pours (or only part of its bank), so "
+                    "its first pours are simulated until one spills (info['reset_pours'] counts them); "
+                    "for free resets pass scenarios= a dataset recorded in that world "
+                    "(pouring-spill generate --world)",
                     stacklevel=2,
                 )
                 kwargs["simulated_resets"] = True
