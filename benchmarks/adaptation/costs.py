@@ -25,7 +25,7 @@ import tyro
 
 from benchmarks import RESULTS, write_stage
 from benchmarks.adaptation import POUR_CACHE
-from pouring_env.adaptation import poured, read_sequence
+from pouring_env.adaptation import sequence_pours
 from pouring_env.dataset import is_dataset, load_dataset
 from pouring_env.paths import data_root
 
@@ -56,9 +56,9 @@ def world_costs(stage_dir: Path, worlds_root: Path, world: str) -> dict[str, Any
     retries: dict[str, int] = {}
     sequences = 0
     for policy_dir in sorted(p for p in (stage_dir / world).iterdir() if p.is_dir()):
-        files = sorted(policy_dir.glob("sequence-*.json"))
-        sequences += len(files)
-        retries[policy_dir.name] = sum(len(poured(ep)) for f in files for ep in read_sequence(f))
+        indices = sorted(int(f.stem.removeprefix("sequence-")) for f in policy_dir.glob("sequence-*.json"))
+        sequences += len(indices)
+        retries[policy_dir.name] = sequence_pours(stage_dir / world, policy_dir.name, indices)
     cache = stage_dir / world / POUR_CACHE
     simulated = [json.loads(line) for line in cache.read_text().splitlines()] if cache.exists() else []
     return {
