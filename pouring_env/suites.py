@@ -28,7 +28,7 @@ from typing import Any, Final
 
 import pandas as pd
 
-from pouring_env.dataset import load_dataset
+from pouring_env.dataset import is_complete_dataset, load_dataset
 from pouring_env.params import PourParams
 from pouring_env.paths import REFERENCE_DIR
 from pouring_env.sim.config import SimConfig
@@ -120,8 +120,16 @@ class Suite:
         """The suite's scenarios, or its first ``n_trials`` (a slice, e.g. for a quick check).
 
         Raises:
-            ValueError: ``n_trials`` < 1 or more than the suite holds.
+            ValueError: ``n_trials`` < 1 or more than the suite holds, or the suite's dataset
+                is missing shards (a generation still running or killed: the suite would be
+                another set of scenarios).
         """
+        if not is_complete_dataset(self.dataset):
+            raise ValueError(
+                f"suite {self.name!r} needs every shard of {self.dataset}, which is not complete "
+                "(a generation still running, or killed): finish it first with pouring-spill generate "
+                f"(same --n, --seed and --out; --world {self.world})"
+            )
         every = spill_scenarios(self.dataset, self.n_trials, self.skip)
         if n_trials is None:
             return every

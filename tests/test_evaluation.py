@@ -44,6 +44,23 @@ def test_suites_have_fixed_rules() -> None:
         design.scenarios(201)
 
 
+def test_a_suite_on_a_dataset_missing_a_shard_refuses_instead_of_shrinking(tmp_path: Path) -> None:
+    """A killed or running generation leaves shards unwritten; the suite would silently be
+    another set of scenarios, so it refuses, naming the dataset and how to finish it."""
+    import dataclasses
+    import shutil
+
+    from pouring_env.paths import dataset_dir
+
+    partial = tmp_path / "val"
+    shutil.copytree(dataset_dir("val"), partial)
+    suite = dataclasses.replace(SUITES["val-design"], dataset=str(partial))
+    assert len(suite.scenarios()) == 200  # complete: the same scenarios as the shipped suite
+    (partial / "shard-00004.json").unlink()  # the sidecar is written last: as if shard 4 never finished
+    with pytest.raises(ValueError, match=f"needs every shard of {partial}, which is not complete"):
+        suite.scenarios()
+
+
 def test_the_shipped_reference_is_the_published_sealed_table() -> None:
     """The reference rows are the sealed run's results.json (the same numbers from the same
     records), and its outcomes re-derive them."""
