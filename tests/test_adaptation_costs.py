@@ -24,8 +24,8 @@ def test_costs_count_poured_retries_and_the_cache_simulated_pours(tmp_path: Path
         for i in range(3):
             (folder / f"sequence-{i:03d}.json").write_text(json.dumps({"seed": 0, "episodes": episodes}))
     (stage / "lip-back" / "pours.jsonl").write_text(
-        "".join(json.dumps({"wall_time_s": w}) + "\n" for w in (1.5, 2.5))
-    )
+        "".join(json.dumps({"wall_time_s": w}) + "\n" for w in (1.5, 2.5)) + '{"wall_ti'
+    )  # the last line is one the running stage is writing
     (stage / "sticky" / "a").mkdir(parents=True)  # a world whose cache is elsewhere
 
     result = stage_costs(Costs(stage_dir=stage, worlds_root=tmp_path / "worlds"))
@@ -33,7 +33,7 @@ def test_costs_count_poured_retries_and_the_cache_simulated_pours(tmp_path: Path
     lip = result["worlds"]["lip-back"]
     assert lip["sequences"] == 6
     assert lip["retries"] == {"a": 3 * 2 * 1, "b": 3 * 2 * 2}  # declined and unstable ones not poured
-    assert lip["simulated"] == {"pours": 2, "sim_wall_s": 4.0, "cache_found": True}
+    assert lip["simulated"] == {"pours": 2, "sim_wall_s": 4.0, "cache_found": True, "unreadable_lines": 1}
     assert lip["pools"] == {}
     assert result["worlds"]["sticky"]["simulated"]["cache_found"] is False
     table = markdown(result)

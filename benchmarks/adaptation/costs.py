@@ -26,7 +26,7 @@ import tyro
 from benchmarks import RESULTS, write_stage
 from benchmarks.adaptation import POUR_CACHE
 from pouring_env.adaptation import sequence_pours
-from pouring_env.dataset import is_dataset, load_dataset
+from pouring_env.dataset import is_complete_dataset, is_dataset, load_dataset
 from pouring_env.paths import data_root
 
 POOL_SPLITS: Final = ("final", "train")
@@ -45,6 +45,21 @@ class Costs:
     name: str = "final-v2-costs"
 
 
+def _cache_lines(cache: Path) -> tuple[list[dict[str, Any]], int]:
+    """The pour cache's lines, each one a pour simulated, and how many could not be read (a line
+    the running stage is writing). Read here rather than with ``PourCache``, which keeps one pour
+    per key: a pour simulated twice (two workers at once) cost twice."""
+    if not cache.exists():
+        return [], 0
+    rows, unreadable = [], 0
+    for line in cache.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            unreadable += 1
+    return rows, unreadable
+
+
 def world_costs(stage_dir: Path, worlds_root: Path, world: str) -> dict[str, Any]:
     """One world's pools, retries and simulated pours (module docstring)."""
     pools = {}
@@ -52,7 +67,11 @@ def world_costs(stage_dir: Path, worlds_root: Path, world: str) -> dict[str, Any
         folder = worlds_root / world / split
         if is_dataset(folder):
             rows = load_dataset(folder)
-            pools[split] = {"pours": len(rows), "sim_wall_s": float(rows["wall_time_s"].sum())}
+            pools[split] = {
+                "pours": len(rows),
+                "sim_wall_s": float(rows["wall_time_s"].sum()),
+                "complete": is_complete_dataset(folder),  # not while it is generated
+            }
     retries: dict[str, int] = {}
     sequences = 0
     for policy_dir in sorted(p for p in (stage_dir / world).iterdir() if p.is_dir()):
@@ -60,7 +79,7 @@ def world_costs(stage_dir: Path, worlds_root: Path, world: str) -> dict[str, Any
         sequences += len(indices)
         retries[policy_dir.name] = sequence_pours(stage_dir / world, policy_dir.name, indices)
     cache = stage_dir / world / POUR_CACHE
-    simulated = [json.loads(line) for line in cache.read_text().splitlines()] if cache.exists() else []
+    simulated, unreadable = _cache_lines(cache)
     return {
         "pools": pools,
         "sequences": sequences,
@@ -70,6 +89,7 @@ def world_costs(stage_dir: Path, worlds_root: Path, world: str) -> dict[str, Any
             "pours": len(simulated),
             "sim_wall_s": float(sum(p["wall_time_s"] for p in simulated)),
             "cache_found": cache.exists(),
+            "unreadable_lines": unreadable,
         },
     }
 
@@ -99,7 +119,11 @@ def markdown(result: dict[str, Any]) -> str:
         sim = c["simulated"]
         simulated = f"{sim['pours']:,} ({sim['sim_wall_s']:,.0f})" if sim["cache_found"] else "no cache here"
         pools = (
-            ", ".join(f"{s} {p['pours']:,} ({p['sim_wall_s']:,.0f})" for s, p in c["pools"].items()) or "-"
+            ", ".join(
+                f"{s} {p['pours']:,} ({p['sim_wall_s']:,.0f}){'' if p['complete'] else ', being generated'}"
+                for s, p in c["pools"].items()
+            )
+            or "-"
         )
         lines.append(f"| {world} | {c['sequences']} | {c['retries_total']:,} | {simulated} | {pools} |")
     return "\n".join(lines) + "\n"
