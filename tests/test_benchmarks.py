@@ -438,6 +438,7 @@ def test_the_published_tables_are_the_packages_rendering_of_the_committed_result
     from benchmarks import RESULTS
     from benchmarks.adaptation import markdown as adaptation_markdown
     from benchmarks.adaptation_design import diagnostics_markdown, retry_data_markdown
+    from benchmarks.blackbox import markdown as blackbox_markdown
     from benchmarks.rl_search import search_markdown
     from benchmarks.sealed import markdown as sealed_markdown
 
@@ -457,6 +458,11 @@ def test_the_published_tables_are_the_packages_rendering_of_the_committed_result
         (retry_data_markdown, results / "adaptation", "final-v2-diagnostics"),
         (partial(adaptation_markdown, stage="design"), results / "adaptation", "design"),
         (partial(adaptation_markdown, stage="final"), results / "adaptation", "final"),
+        *(
+            (blackbox_markdown, results / "blackbox", s)
+            for s in ("choose", "budgets", "calibration", "sealed")
+        ),
+        (blackbox_markdown, results / "blackbox", "refit"),
     ):
         payload = json.loads((folder / f"{stem}.json").read_text())
         assert render(payload) == (folder / f"{stem}.md").read_text(), folder / stem

@@ -11,6 +11,9 @@ Stages (each resumable; the episodes go to ``<out>/records.jsonl``):
 * ``sealed``: the chosen family at the smallest and largest budget on ``sealed-v2``, with the
   sealed benchmark's runner and statistics (``benchmarks.sealed``), its records in
   ``<out>/sealed/`` seeded with the committed sealed episodes of causal-v2 and greedy-v2.
+* ``sealed-small``: greedy-v2 at the smallest budget on ``sealed-v2`` (addendum of 2026-12-25),
+  paired with the black-box row at that budget: its records in ``<out>/sealed-small/``, seeded
+  with ``sealed``'s episodes of causal-v2, greedy-v2 and the small black-box row.
 * ``refit``: how far a model refitted on this machine (or loaded from ``--models``) is from the
   one that made the val-design records: its first retry on every val-design spill against the
   recorded one (no pour). The fit is the same code and data, but a different CPU rounds
@@ -29,13 +32,13 @@ import numpy as np
 
 from benchmarks import RESULTS, write_stage
 from causal_agent.policies import Context, blackbox_model, budget_ensemble, make_policy
-from pouring_env.analysis import analyse, estimate_text
+from pouring_env.analysis import analyse, decide, estimate_text
 from pouring_env.dataset import load_dataset
 from pouring_env.evaluation import episodes_from_records, outcomes, run_episodes
 from pouring_env.params import PARAM_NAMES
 from pouring_env.suites import SUITES
 
-Stage = Literal["choose", "budgets", "calibration", "sealed", "refit"]
+Stage = Literal["choose", "budgets", "calibration", "sealed", "sealed-small", "refit"]
 SUITE: Final = SUITES["val-design"]
 BUDGETS: Final = (100, 300, 1000, 3000, 6000)
 FULL: Final = 6000
@@ -220,6 +223,30 @@ def sealed_stage(args: BlackBox) -> dict[str, Any]:
     }  # fmt: skip
 
 
+def sealed_small_stage(args: BlackBox) -> dict[str, Any]:
+    """greedy-v2 and the black-box planner, both at the smallest budget, on the sealed set: only
+    greedy-v2's episodes are new (the others are ``sealed``'s), read with the decision rule."""
+    from benchmarks.sealed import AGENT, DEFAULT_AGENT, Sealed, run_sealed
+
+    n = SEALED_BUDGETS[0]
+    box, causal = name(args.family, n), greedy_name(n)
+    out = args.out / "sealed-small"
+    seeded = (AGENT, DEFAULT_AGENT, box)
+    if not (args.out / "sealed" / "records.jsonl").exists():
+        raise FileNotFoundError(f"no {args.out / 'sealed' / 'records.jsonl'}: run --stage sealed first")
+    seed_records(args.out / "sealed" / "records.jsonl", out / "records.jsonl", seeded)
+    result = run_sealed(Sealed(policies=(*seeded, causal), rl=False, out_dir=out, workers=args.workers))
+    stats = result["policies"]
+    return {
+        "stage": "sealed-small", "suite": result["suite"], "family": args.family,
+        "spill_trials": result["spill_trials"], "pours": n,
+        "causal": causal, "causal_row": _row(stats[causal]),
+        "blackbox": box, "blackbox_row": _row(stats[box]),
+        "causal_minus_blackbox": stats[causal]["paired"][box],
+        "verdict": decide(stats, causal)["against"][box],
+    }  # fmt: skip
+
+
 def refit_stage(args: BlackBox) -> dict[str, Any]:
     """Each sealed budget's model as ``args.models`` has it (refitted there if absent): its first
     retry on the val-design spills against the one its val-design records hold."""
@@ -287,6 +314,17 @@ def markdown(result: dict[str, Any]) -> str:
             lines.append(f"| {ref} | 6,000 | {estimate_text(row['mean_return'], row['return_ci'])} |"
                          + " |" * len(refs))  # fmt: skip
         return "\n".join(lines) + "\n"
+    if result["stage"] == "sealed-small":
+        c, b, d = result["causal_row"], result["blackbox_row"], result["causal_minus_blackbox"]
+        return "\n".join([
+            f"{result['spill_trials']} spill trials of {result['suite']}, both planners fitted on the "
+            f"first {result['pours']:,} pours of data/train.", "",
+            f"| {result['causal']} (causal model) | {result['blackbox']} (black-box) | causal minus "
+            "black-box (verdict of the causal one) |", "|---|---|---|",
+            f"| {estimate_text(c['mean_return'], c['return_ci'])} "
+            f"| {estimate_text(b['mean_return'], b['return_ci'])} "
+            f"| {estimate_text(d['mean'], d['ci'])} ({result['verdict']}) |",
+        ]) + "\n"  # fmt: skip
     if result["stage"] == "refit":
         lines = ["| policy | val-design spills | same first retry | predicted P(S) gap, median / max | "
                  "fingerprint recorded / here |", "|---|---|---|---|---|"]  # fmt: skip
@@ -325,6 +363,7 @@ STAGES: Final = {
     "budgets": budgets,
     "calibration": calibration_stage,
     "sealed": sealed_stage,
+    "sealed-small": sealed_small_stage,
     "refit": refit_stage,
 }
 
