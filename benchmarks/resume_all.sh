@@ -34,10 +34,13 @@ status_only=0
 # compute9 (final-v2) runs at b4266a8, the commit of the amendment that froze the design
 # (PROTOCOL, 2026-12-24); the final pools compute8 simulated ahead of it (d3500a1, --pools-only)
 # are committed and copied in.
+# compute10 (greedy-v2~100 on the sealed set, PROTOCOL addendum of 2026-12-25) runs at bca10d9, the
+# commit of its stage.
 # compute3 (RL v4) runs only the stages left: offline and utd are done (their json committed;
 # re-running one would rewrite its costs from states a later stage has trained on).
 jobs=(
   "../compute3|026f79a|pinned|python -m benchmarks.rl_relabel --stage seeds --parallel 1 && python -m benchmarks.rl_relabel --stage sealed --workers 1|benchmarks/results/rl-v4"
+  "../compute10|bca10d9|pinned|python -m benchmarks.blackbox --stage sealed-small --workers 1|benchmarks/results/blackbox/sealed-small benchmarks/results/blackbox/sealed-small.json benchmarks/results/blackbox/sealed-small.md"
   "../compute9|b4266a8|pinned|python -m benchmarks.adaptation --stage final-v2 --workers 2|benchmarks/results/adaptation/final-v2 benchmarks/results/adaptation/final-v2.json benchmarks/results/adaptation/final-v2.md benchmarks/results/adaptation/final-v2.png pouring_env/data/worlds benchmarks/results/worlds"
 )
 for job in "${jobs[@]}"; do
