@@ -22,7 +22,8 @@ status_only=0
 # Finished and removed: compute (RL v3: seeds, long run, sealed rows, learning curves), compute2
 # (the black-box sealed rows), compute4 (shift calibration), compute6 (the black-box refit), compute7
 # (the final's RL baseline, benchmarks.rl_dr), compute5 (adaptation v2's design stage, design-v2,
-# at 01f1320+233e34d), compute8 (final-v2's pools ahead of the stage); their results are committed.
+# at 01f1320+233e34d), compute8 (final-v2's pools ahead of the stage), compute10 (greedy-v2~100 on
+# the sealed set, at bca10d9); their results are committed.
 #     worktree          commit   numerics   command                                 synced paths
 # numerics: "pinned" runs the job with MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2
 # NPY_ENABLE_CPU_FEATURES=X86_V3 (the same bits on every AVX2 CPU: pouring_env.provenance.NUMERICS_ENV;
@@ -34,13 +35,10 @@ status_only=0
 # compute9 (final-v2) runs at b4266a8, the commit of the amendment that froze the design
 # (PROTOCOL, 2026-12-24); the final pools compute8 simulated ahead of it (d3500a1, --pools-only)
 # are committed and copied in.
-# compute10 (greedy-v2~100 on the sealed set, PROTOCOL addendum of 2026-12-25) runs at bca10d9, the
-# commit of its stage.
 # compute3 (RL v4) runs only the stages left: offline and utd are done (their json committed;
 # re-running one would rewrite its costs from states a later stage has trained on).
 jobs=(
   "../compute3|026f79a|pinned|python -m benchmarks.rl_relabel --stage seeds --parallel 1 && python -m benchmarks.rl_relabel --stage sealed --workers 1|benchmarks/results/rl-v4"
-  "../compute10|bca10d9|pinned|python -m benchmarks.blackbox --stage sealed-small --workers 1|benchmarks/results/blackbox/sealed-small benchmarks/results/blackbox/sealed-small.json benchmarks/results/blackbox/sealed-small.md"
   "../compute9|b4266a8|pinned|python -m benchmarks.adaptation --stage final-v2 --workers 2|benchmarks/results/adaptation/final-v2 benchmarks/results/adaptation/final-v2.json benchmarks/results/adaptation/final-v2.md benchmarks/results/adaptation/final-v2.png pouring_env/data/worlds benchmarks/results/worlds"
 )
 for job in "${jobs[@]}"; do

@@ -460,7 +460,7 @@ def test_the_published_tables_are_the_packages_rendering_of_the_committed_result
         (partial(adaptation_markdown, stage="final"), results / "adaptation", "final"),
         *(
             (blackbox_markdown, results / "blackbox", s)
-            for s in ("choose", "budgets", "calibration", "sealed")
+            for s in ("choose", "budgets", "calibration", "sealed", "sealed-small")
         ),
         (blackbox_markdown, results / "blackbox", "refit"),
     ):
