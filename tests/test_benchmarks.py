@@ -437,6 +437,7 @@ def test_the_published_tables_are_the_packages_rendering_of_the_committed_result
     import benchmarks.rl_select as rl_select
     from benchmarks import RESULTS
     from benchmarks.adaptation import markdown as adaptation_markdown
+    from benchmarks.adaptation.constants import markdown as constants_markdown
     from benchmarks.adaptation_design import diagnostics_markdown, retry_data_markdown
     from benchmarks.blackbox import markdown as blackbox_markdown
     from benchmarks.rl_search import search_markdown
@@ -456,6 +457,7 @@ def test_the_published_tables_are_the_packages_rendering_of_the_committed_result
         (diagnostics_markdown, results / "adaptation", "design-diagnostics"),
         (retry_data_markdown, results / "adaptation", "final-diagnostics"),
         (retry_data_markdown, results / "adaptation", "final-v2-diagnostics"),
+        (constants_markdown, results / "adaptation", "final-v2-constants"),
         (partial(adaptation_markdown, stage="design"), results / "adaptation", "design"),
         (partial(adaptation_markdown, stage="final"), results / "adaptation", "final"),
         *(
