@@ -57,7 +57,7 @@ def constant_targets(stage: dict[str, Any]) -> dict[str, Any]:
             "best": {"policy": best, "return": policies[best][phase]["return"]},
         }
     return {
-        "stage": str(stage.get("command", "")),
+        "stage_command": str(stage.get("command", "")),
         "agent": agent,
         "constants": list(CONSTANTS),
         "pending": stage["target"]["pending"],
@@ -69,7 +69,7 @@ def markdown(result: dict[str, Any]) -> str:
     agent, constants = result["agent"], result["constants"]
     yes = {True: "met", False: "not met"}
     lines = [
-        f"# The final's targets read on the constant policies too ({result['stage']})",
+        f"# The final's targets read on the constant policies too ({result['stage_command']})",
         "",
         f"Episodes 11-30; regret against the world's upper bound; {agent} minus each constant "
         "policy, paired 95% intervals over sequences. A target a constant policy meets says nothing "
