@@ -367,6 +367,39 @@ def test_pools_only_simulates_the_pools_and_runs_no_sequence(
         run_adaptation(Adaptation(stage="final", pools_only=True))
 
 
+def test_a_post_hoc_final_v2_run_can_leave_the_rl_rows_out(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """``--no-rl``: final-v2's pools and seeds for other policies only; the RL run is not asked for."""
+    import benchmarks.adaptation as adaptation
+    from benchmarks.adaptation import Adaptation, run_adaptation
+
+    ran: list[list[str]] = []
+
+    class Stop(Exception):
+        pass
+
+    def first_world(factories: dict[str, object], *args: object, **kwargs: object) -> None:
+        ran.append(list(factories))
+        raise Stop
+
+    def no_rl() -> None:
+        raise AssertionError("--no-rl asked for the RL rows")
+
+    monkeypatch.setattr(adaptation, "simulate_world", lambda root, w, split, workers: None)
+    monkeypatch.setattr(adaptation, "make_policy", lambda name, context: name)
+    monkeypatch.setattr(adaptation, "stage_pool", lambda root, w, split: [])
+    monkeypatch.setattr(adaptation, "run_sequences", first_world)
+    monkeypatch.setattr(adaptation, "final_v2_rl_rows", no_rl)
+    policies = ("greedy-v2", "adaptive-v2-d6", "give-up", "greedy-v2~2000")
+    args = Adaptation(
+        stage="final-v2", worlds=("lip-back-2cm",), policies=policies, no_rl=True, root=tmp_path, out=tmp_path
+    )
+    with pytest.raises(Stop):
+        run_adaptation(args)
+    assert ran == [list(policies)]
+
+
 def test_every_design_world_has_its_design_pool() -> None:
     """The design pool of each design world: the spills of its val-like pours, trials 0-999 (the
     shipped world's are data/val's own, nothing simulated)."""

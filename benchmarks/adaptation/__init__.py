@@ -121,6 +121,8 @@ class Adaptation:
     (``benchmarks.rl_dr.FINAL_ROWS``, from its folder), and refuses to start before it has
     trained"""
     rl_dir: Path = RL_V3
+    no_rl: bool = False
+    """final-v2: add no RL row (a post hoc run of other policies on the final's pools and seeds)"""
     target_policy: str = ADAPTIVE
     """the policy the targets are read on (v2: the design-v2 agent, once named)"""
     sequences: int = 20
@@ -267,7 +269,7 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
         print(f"RL rows (pre-registered): {', '.join(args.rl)}")
     if args.pools_only and not v2:
         raise ValueError(f"--pools-only is for the v2 stages (design-v2, final-v2), got {args.stage!r}")
-    if args.stage == "final-v2" and not args.rl and not args.pools_only:
+    if args.stage == "final-v2" and not args.rl and not args.pools_only and not args.no_rl:
         args = replace(args, rl=final_v2_rl_rows(), rl_dir=RL_DR)
         print(f"RL rows (pre-registered): {', '.join(args.rl)}")
     result = args.out / f"{args.stage}.json"
