@@ -696,6 +696,40 @@ def train_rl(
     print(f"{run.dir}: {state['steps']} retry steps, {state['pours']} pours, {state['wall_s']:.0f} s")
 
 
+def worlds() -> None:
+    """List the worlds (``gym.make("PouringSpill-v2", world=...)``, ``evaluate --world``,
+    ``generate --world``): what each changes, and which of its pours ship with the package:
+    train (the v2 env's reset bank), val (the suites of ``evaluate --world``), final (the
+    adaptation study's pool). A bank still being generated is shown as such.
+    """
+    from pouring_env.dataset import shard_progress
+    from pouring_env.paths import data_root
+    from pouring_env.worlds import HELD_OUT, SHIPPED, WORLDS
+
+    def shipped(world: str, split: str) -> str:
+        if world == SHIPPED and split in ("train", "val"):
+            folder = data_root() / split  # the shipped world's own datasets
+        else:
+            folder = data_root() / "worlds" / world / split
+        progress = shard_progress(folder)
+        if progress is None:
+            return "-"
+        written, planned, n = progress
+        return f"{n:,}" if written == planned else f"{written} of {planned} shards (being generated)"
+
+    print("| world | mechanism | changes | train | val | final |")
+    print("|---|---|---|---|---|---|")
+    for name, w in WORLDS.items():
+        changes = ", ".join(f"{k} {v}" for k, v in w.changes.items()) or "-"
+        label = f"{name} (held out)" if name in HELD_OUT else name
+        cells = [label, w.mechanism, changes, *(shipped(name, s) for s in ("train", "val", "final"))]
+        print("| " + " | ".join(cells) + " |")
+    print(
+        "\nHeld-out worlds are kept for the adaptation study's final: no design choice may use them. "
+        "'-': none ship (pouring-spill generate --world <world> makes them)."
+    )
+
+
 DESCRIPTION = (
     "PouringSpill: why did the robot spill, and what should it change on the retry? Explain a "
     "spill, evaluate retry policies in the simulator beside the published ones, fit models, "
@@ -712,6 +746,7 @@ COMMANDS: dict[str, Callable[..., Any]] = {
     "explain": explain,
     "fit": fit,
     "train-rl": train_rl,
+    "worlds": worlds,
 }
 
 

@@ -332,16 +332,24 @@ def is_dataset(path: str | Path) -> bool:
     return (dataset_dir(path) / MANIFEST).exists()
 
 
-def is_complete_dataset(path: str | Path) -> bool:
-    """Whether ``path`` (as ``is_dataset``) holds a dataset with every shard its manifest plans
-    written (a sidecar each; ``load_dataset`` checks their checksums). A generation still
-    running, or killed, leaves one that is not."""
+def shard_progress(path: str | Path) -> tuple[int, int, int] | None:
+    """A dataset's (shards written, shards planned, trials planned) by its manifest, a written
+    shard being one with its sidecar (``load_dataset`` checks their checksums); None where
+    ``path`` (as ``is_dataset``) holds no dataset."""
     folder = dataset_dir(path)
     if not is_dataset(folder):
-        return False
+        return None
     manifest = json.loads((folder / MANIFEST).read_text())
     shards = shard_ranges(int(manifest["n"]), int(manifest["shard_size"]))
-    return all(_shard_paths(folder, k)[1].exists() for k in range(len(shards)))
+    written = sum(_shard_paths(folder, k)[1].exists() for k in range(len(shards)))
+    return written, len(shards), int(manifest["n"])
+
+
+def is_complete_dataset(path: str | Path) -> bool:
+    """Whether ``path`` (as ``is_dataset``) holds a dataset with every shard its manifest plans
+    written (``shard_progress``). A generation still running, or killed, leaves one that is not."""
+    progress = shard_progress(path)
+    return progress is not None and progress[0] == progress[1]
 
 
 def load_dataset(path: str | Path, verify: bool = True) -> pd.DataFrame:

@@ -89,6 +89,28 @@ def test_evaluate_in_a_world_without_its_pours_names_the_worlds_that_have_them(
     assert not (tmp_path / "val-design@bouncy").exists()  # refused before any folder or pour
 
 
+def test_worlds_lists_every_world_and_which_of_its_pours_ship(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from pouring_env import dataset
+    from pouring_env.worlds import HELD_OUT, WORLDS
+
+    real = dataset.shard_progress
+    monkeypatch.setattr(  # as if bouncy's train bank were half generated, whatever a job commits
+        dataset,
+        "shard_progress",
+        lambda p: (10, 20, 2000) if Path(p).parts[-2:] == ("bouncy", "train") else real(p),
+    )
+    cli.main(["worlds"])
+    rows = {line.split(" | ")[0].removeprefix("| "): line for line in capsys.readouterr().out.splitlines()}
+    for name in WORLDS:
+        label = f"{name} (held out)" if name in HELD_OUT else name
+        assert label in rows, name
+    assert rows["lip-back"].endswith("| 2,000 | 1,000 | 1,000 |")  # the banks a v2 env and evaluate read
+    assert "10 of 20 shards (being generated)" in rows["bouncy (held out)"]
+    assert rows["shipped"].split(" | ")[3:5] == ["6,000", "3,000"]  # data/train and data/val
+
+
 def test_train_rl_takes_every_algorithm_and_names_every_set(capsys: pytest.CaptureFixture[str]) -> None:
     from causal_agent.rl import CONFIGS
 
