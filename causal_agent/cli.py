@@ -697,10 +697,10 @@ def train_rl(
 
 
 def worlds() -> None:
-    """List the worlds (``gym.make("PouringSpill-v2", world=...)``, ``evaluate --world``,
-    ``generate --world``): what each changes, and which of its pours ship with the package:
-    train (the v2 env's reset bank), val (the suites of ``evaluate --world``), final (the
-    adaptation study's pool). A bank still being generated is shown as such.
+    """List the worlds (gym.make("PouringSpill-v2", world=...), evaluate --world, generate
+    --world): what each changes, and which of its pours ship with the package: train (the v2
+    env's reset bank), val (the suites of evaluate --world), final (the adaptation study's pool).
+    A bank still being generated is shown as such.
     """
     from pouring_env.dataset import shard_progress
     from pouring_env.paths import data_root

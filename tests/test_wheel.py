@@ -203,7 +203,7 @@ def test_a_suggested_training_command_works_where_the_user_is(user: dict[str, Pa
 
 def test_the_cli_help_is_plain_text(user: dict[str, Path]) -> None:
     assert "``" not in _run(user, "--help").stdout
-    for command in ("evaluate", "explain", "train-rl"):
+    for command in ("evaluate", "explain", "train-rl", "worlds"):
         out = _run(user, command, "--help")
         assert out.returncode == 0, out.stderr
         assert "``" not in out.stdout, command
