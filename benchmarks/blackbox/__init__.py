@@ -230,11 +230,11 @@ def sealed_small_stage(args: BlackBox) -> dict[str, Any]:
 
     n = SEALED_BUDGETS[0]
     box, causal = name(args.family, n), greedy_name(n)
-    out = args.out / "sealed-small"
+    out, sealed = args.out / "sealed-small", args.out / "sealed" / "records.jsonl"
     seeded = (AGENT, DEFAULT_AGENT, box)
-    if not (args.out / "sealed" / "records.jsonl").exists():
-        raise FileNotFoundError(f"no {args.out / 'sealed' / 'records.jsonl'}: run --stage sealed first")
-    seed_records(args.out / "sealed" / "records.jsonl", out / "records.jsonl", seeded)
+    if not sealed.exists():
+        raise FileNotFoundError(f"no {sealed}: run --stage sealed first")
+    seed_records(sealed, out / "records.jsonl", seeded)
     result = run_sealed(Sealed(policies=(*seeded, causal), rl=False, out_dir=out, workers=args.workers))
     stats = result["policies"]
     return {
