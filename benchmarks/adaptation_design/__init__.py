@@ -15,7 +15,7 @@ Both use design data only (the worlds/<world>/val and train datasets, design seq
 line) and ``diagnostics_markdown`` renders ``design-diagnostics.md`` from its JSON.
 
 * ``run_retry_data_diagnostic`` (post hoc, after the final sequences were read; on their retries,
-  ``benchmarks/adaptation_why.py``): the planning surrogate of the agent's own correction fitted
+  ``benchmarks/adaptation_design/why.py``): the planning surrogate of the agent's own correction fitted
   on a sequence's retries against the same correction fitted on as many random pours of the
   world: is the agent limited by the data it learns from or by its correction?
 """

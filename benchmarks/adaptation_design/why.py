@@ -3,8 +3,9 @@ adaptive agent limited by the retries it learns from or by its correction? Its c
 on its final sequences' retries, or on as many random pours of the world, planned and scored by
 the world's fitted ensemble. No pour simulated.
 
-Run: ``python -m benchmarks.adaptation_why`` (about 5 min a world on one core); writes
-``benchmarks/results/adaptation/final-diagnostics.json`` / ``.md``.
+Run: ``python -m benchmarks.adaptation_design.why`` (about 5 min a world on one core; until
+2026-12-25 ``python -m benchmarks.adaptation_why``, the command the committed diagnostics record);
+writes ``benchmarks/results/adaptation/final-diagnostics.json`` / ``.md``.
 """
 
 from __future__ import annotations
