@@ -611,7 +611,7 @@ def evaluate(
     from pouring_env.fingerprint import PolicyChanged, forget_policies
     from pouring_env.records import RecordsCorrupt
     from pouring_env.suites import get_suite
-    from pouring_env.worlds import SHIPPED, WORLDS
+    from pouring_env.worlds import SHIPPED, WORLDS, world_dataset
 
     if workers is not None and workers < 1:
         _fail(f"workers must be >= 1 (or unset: all cores), got {workers}")
@@ -623,7 +623,7 @@ def evaluate(
         _fail(str(err))
     if not is_dataset(chosen.dataset):  # a world that ships no such pours
         split = chosen.dataset.rsplit("/", 1)[-1]
-        ships = [w for w in WORLDS if w != SHIPPED and is_dataset(f"worlds/{w}/{split}")]
+        ships = [w for w in WORLDS if w != SHIPPED and is_dataset(world_dataset(w, split))]
         _fail(
             f"world {chosen.world!r} ships no {split} pours for suite {suite!r}; worlds that do: "
             f"{', '.join(ships) or 'none'} (or generate them: pouring-spill generate --world {chosen.world})"
@@ -703,15 +703,11 @@ def worlds() -> None:
     A bank still being generated is shown as such.
     """
     from pouring_env.dataset import shard_progress
-    from pouring_env.paths import data_root
-    from pouring_env.worlds import HELD_OUT, SHIPPED, WORLDS
+    from pouring_env.paths import WORLD_SPLITS, dataset_dir
+    from pouring_env.worlds import HELD_OUT, WORLDS, world_dataset
 
     def shipped(world: str, split: str) -> str:
-        if world == SHIPPED and split in ("train", "val"):
-            folder = data_root() / split  # the shipped world's own datasets
-        else:
-            folder = data_root() / "worlds" / world / split
-        progress = shard_progress(folder)
+        progress = shard_progress(dataset_dir(world_dataset(world, split)))
         if progress is None:
             return "-"
         written, planned, n = progress
@@ -722,7 +718,7 @@ def worlds() -> None:
     for name, w in WORLDS.items():
         changes = ", ".join(f"{k} {v}" for k, v in w.changes.items()) or "-"
         label = f"{name} (held out)" if name in HELD_OUT else name
-        cells = [label, w.mechanism, changes, *(shipped(name, s) for s in ("train", "val", "final"))]
+        cells = [label, w.mechanism, changes, *(shipped(name, s) for s in WORLD_SPLITS)]
         print("| " + " | ".join(cells) + " |")
     print(
         "\nHeld-out worlds are kept for the adaptation study's final: no design choice may use them. "

@@ -4,7 +4,8 @@ the current directory.
 The datasets ship as package data (``pouring_env/data``): the splits ``train``, ``val`` and
 ``test``, and each shifted world's pours under ``worlds/<world>/{train,val}``. A dataset is named
 the same way everywhere (``load_dataset``, ``PouringSpill-v1``'s ``scenarios=``, the agents'
-training data): ``"val"``, ``"worlds/lip-back/train"``; the older form with a ``data/`` prefix
+training data): ``"val"``, ``"worlds/lip-back/train"`` (``pouring_env.worlds.world_dataset`` makes
+them); the older form with a ``data/`` prefix
 (``"data/val"``, which results files and model metadata record) means the same. Set
 ``POURING_SPILL_DATA`` to a folder of the same layout to use other copies.
 
@@ -22,6 +23,10 @@ DATA_ENV: Final = "POURING_SPILL_DATA"
 """Environment variable naming the folder of the datasets (``train/``, ``val/``, ``test/``, ``worlds/``)."""
 SPLITS: Final = ("train", "val", "test")
 Split = Literal["train", "val", "test"]
+WORLD_SPLITS: Final = ("train", "val", "final")
+"""The datasets a world may ship (``worlds/<world>/<split>``; ``pouring_env.worlds.world_dataset``
+names them): ``train`` (``PouringSpill-v2``'s reset bank, the agents' training pours), ``val`` (the
+suites of ``evaluate --world``), ``final`` (the adaptation study's pool)."""
 
 PACKAGE_DIR: Final = Path(__file__).resolve().parent
 SHIPPED_DATA: Final = PACKAGE_DIR / "data"
@@ -51,7 +56,7 @@ def dataset_name(dataset: str | Path) -> str | None:
         parts = parts[1:]
     if len(parts) == 1 and parts[0] in SPLITS:
         return parts[0]
-    if len(parts) == 3 and parts[0] == "worlds" and parts[2] in ("train", "val"):
+    if len(parts) == 3 and parts[0] == "worlds" and parts[2] in WORLD_SPLITS:
         return "/".join(parts)
     return None
 

@@ -32,7 +32,7 @@ from pouring_env.dataset import is_complete_dataset, load_dataset
 from pouring_env.params import PourParams
 from pouring_env.paths import REFERENCE_DIR
 from pouring_env.sim.config import SimConfig
-from pouring_env.worlds import SHIPPED, get_world
+from pouring_env.worlds import SHIPPED, get_world, world_dataset
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,7 +111,7 @@ class Suite:
         return dataclasses.replace(
             self,
             name=f"{self.name}@{world}",
-            dataset=f"worlds/{world}/{self.dataset}",
+            dataset=world_dataset(world, self.dataset),
             description=f"{self.description}, in world {world}",
             world=world,
         )

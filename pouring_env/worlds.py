@@ -18,6 +18,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Final, Literal
 
+from pouring_env.paths import WORLD_SPLITS
 from pouring_env.sim.config import SimConfig
 
 Mechanism = Literal["none", "pose", "tilt speed", "material", "marble size", "restitution", "pose + material"]
@@ -136,6 +137,24 @@ def get_world(name: str | World) -> World:
     if name not in WORLDS:
         raise ValueError(f"world must be one of {sorted(WORLDS)}, got {name!r}")
     return WORLDS[name]
+
+
+def world_dataset(world: str, split: str) -> str:
+    """The name of a world's shipped dataset (``load_dataset``, ``scenarios=``, ``is_dataset``).
+
+    The one mapping from a world to its folder: the shipped world's ``train`` and ``val`` are the
+    package's own splits (``"train"``, ``"val"``); every other world's, and the shipped world's
+    ``final`` pool, are ``worlds/<world>/<split>``. The name says nothing of whether it ships.
+
+    Raises:
+        ValueError: an unknown world, or a split outside ``WORLD_SPLITS``.
+    """
+    name = get_world(world).name
+    if split not in WORLD_SPLITS:
+        raise ValueError(f"split must be one of {list(WORLD_SPLITS)}, got {split!r}")
+    if name == SHIPPED and split != "final":
+        return split
+    return f"worlds/{name}/{split}"
 
 
 def world_of(config: SimConfig) -> str | None:

@@ -16,10 +16,21 @@ import pouring_env  # noqa: F401  (registers the envs)
 from pouring_env.dataset import generate, load_dataset
 from pouring_env.envs import pouring_spill_v2
 from pouring_env.params import PourParams
+from pouring_env.paths import dataset_dir, dataset_name
 from pouring_env.sim.config import SimConfig
 from pouring_env.sim.geometry import marble_count
 from pouring_env.sim.pour import simulate_pour
-from pouring_env.worlds import DESIGN_WORLDS, HELD_OUT, SHIPPED, WORLDS, World, get_world, world_of
+from pouring_env.suites import get_suite
+from pouring_env.worlds import (
+    DESIGN_WORLDS,
+    HELD_OUT,
+    SHIPPED,
+    WORLDS,
+    World,
+    get_world,
+    world_dataset,
+    world_of,
+)
 
 SPILLY = PourParams(rc=0.8, fu=0.9, rd=0.7)
 
@@ -28,6 +39,25 @@ def test_the_shipped_world_is_the_shipped_configuration() -> None:
     assert WORLDS[SHIPPED].config() == SimConfig()
     assert SimConfig().config_hash() == "4fa8789008b4d727"  # the shipped datasets' hash, unchanged
     assert world_of(SimConfig()) == SHIPPED and world_of(SimConfig(iterations=30)) is None
+
+
+def test_one_mapping_names_each_worlds_datasets_and_every_user_resolves_it() -> None:
+    # the shipped world's train and val are the package's own splits; its final pool is a world's
+    assert world_dataset(SHIPPED, "train") == "train" and world_dataset(SHIPPED, "val") == "val"
+    assert world_dataset(SHIPPED, "final") == "worlds/shipped/final"
+    assert world_dataset("sticky", "val") == "worlds/sticky/val"
+    for world in WORLDS:
+        for split in ("train", "val", "final"):
+            name = world_dataset(world, split)
+            assert dataset_name(name) == name  # a shipped name, resolved from the package
+            assert dataset_dir(name).parts[-1] == split
+    # the env's bank and the suites in a world are the same names
+    assert pouring_spill_v2.world_bank(SHIPPED) == "train"
+    assert get_suite("val-design", "sticky").dataset == world_dataset("sticky", "val")
+    with pytest.raises(ValueError, match="split must be one of"):
+        world_dataset("sticky", "test")
+    with pytest.raises(ValueError, match="world must be one of"):
+        world_dataset("moon", "train")
 
 
 def test_worlds_hash_apart_and_change_one_part_each() -> None:

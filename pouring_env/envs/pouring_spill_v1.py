@@ -26,7 +26,7 @@ from pouring_env.task import (
     check_observation,
     history_bounds,
 )
-from pouring_env.worlds import SHIPPED, get_world
+from pouring_env.worlds import SHIPPED, get_world, world_dataset
 
 GIVEN_PARAMS_DRAWS: Final = 10
 """Pours a reset with given parameters may simulate looking for a spill before it gives up."""
@@ -173,7 +173,8 @@ class PouringSpillV1Env(PouringSpillEnv):
                 warnings.warn(
                     f"PouringSpill-v1 in world {world!r} simulates first pours until one spills "
                     f"(info['reset_pours'] counts them); for free resets pass "
-                    f"scenarios='worlds/{world}/train' (its shipped pours, where the world ships them) "
+                    f"scenarios={world_dataset(world, 'train')!r} (its shipped pours, where the world "
+                    "ships them) "
                     "or use PouringSpill-v2, which does so by default",
                     stacklevel=2,
                 )

@@ -7,16 +7,16 @@ from typing import Any
 
 from pouring_env.dataset import is_complete_dataset
 from pouring_env.envs.pouring_spill_v1 import PouringSpillV1Env
-from pouring_env.worlds import SHIPPED, get_world
+from pouring_env.worlds import SHIPPED, get_world, world_dataset
 
 
 def world_bank(world: str) -> str | None:
     """The shipped dataset whose spills a world's episodes start from (``worlds/<world>/train``;
     ``"train"`` for the shipped world), None when that world ships none, or only part of one (its
     generation still running: a bank is not drawn from before it is whole)."""
+    name = world_dataset(world, "train")
     if get_world(world).name == SHIPPED:
-        return "train"
-    name = f"worlds/{world}/train"
+        return name
     return name if is_complete_dataset(name) else None
 
 
