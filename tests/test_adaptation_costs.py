@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 from benchmarks.adaptation.costs import Costs, markdown, stage_costs
@@ -27,6 +28,10 @@ def test_costs_count_poured_retries_and_the_cache_simulated_pours(tmp_path: Path
         "".join(json.dumps({"wall_time_s": w}) + "\n" for w in (1.5, 2.5)) + '{"wall_ti'
     )  # the last line is one the running stage is writing
     (stage / "sticky" / "a").mkdir(parents=True)  # a world whose cache is elsewhere
+    files = sorted(f for f in (stage / "lip-back").rglob("*") if f.is_file())
+    for k, f in enumerate(files):  # written from 10:00 to 12:30 on 2026-12-25 (UTC)
+        t = 1798192800 + 9000 * k / (len(files) - 1)
+        os.utime(f, (t, t))
 
     result = stage_costs(Costs(stage_dir=stage, worlds_root=tmp_path / "worlds"))
 
@@ -35,7 +40,12 @@ def test_costs_count_poured_retries_and_the_cache_simulated_pours(tmp_path: Path
     assert lip["retries"] == {"a": 3 * 2 * 1, "b": 3 * 2 * 2}  # declined and unstable ones not poured
     assert lip["simulated"] == {"pours": 2, "sim_wall_s": 4.0, "cache_found": True, "unreadable_lines": 1}
     assert lip["pools"] == {}
+    assert lip["written"] == {
+        "records": {"first": "2026-12-25T10:00", "last": "2026-12-25T12:30", "span_h": 2.5},
+        "pools": None,
+    }
+    assert result["worlds"]["sticky"]["written"]["records"] is None
     assert result["worlds"]["sticky"]["simulated"]["cache_found"] is False
     table = markdown(result)
-    assert "| lip-back | 6 | 18 | 2 (4) | - |" in table
-    assert "| sticky | 0 | 0 | no cache here | - |" in table
+    assert "| lip-back | 6 | 18 | 2 (4) | - | 2026-12-25T10:00 to 2026-12-25T12:30 (2.5 h) | - |" in table
+    assert "| sticky | 0 | 0 | no cache here | - | - | - |" in table

@@ -11,13 +11,18 @@ records), so point ``--stage-dir`` at the tree that ran the stage, e.g. a worktr
         --worlds-root ../compute9/pouring_env/data/worlds
 
 Wall time per world is not in the files (the stage keeps no clock); the summed seconds are the
-pours' own wall times, which a loaded machine or a paused job inflates.
+pours' own wall times, which a loaded machine or a paused job inflates. The nearest thing to a
+clock is the files' modification times: each world's span from its first record written to its
+last, and its pools' from their first shard to their last, which count any stop of the job in
+between, while an appended record counts at its last write, so a span is no bound either way
+(and a pool checked out from git carries the checkout's time, not its simulation's).
 """
 
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Final
 
@@ -60,11 +65,25 @@ def _cache_lines(cache: Path) -> tuple[list[dict[str, Any]], int]:
     return rows, unreadable
 
 
+def _written(files: list[Path]) -> dict[str, Any] | None:
+    """When the first and the last of ``files`` were written (UTC), and the hours between."""
+    times = [f.stat().st_mtime for f in files]
+    if not times:
+        return None
+
+    def iso(t: float) -> str:
+        return datetime.fromtimestamp(t, UTC).strftime("%Y-%m-%dT%H:%M")
+
+    return {"first": iso(min(times)), "last": iso(max(times)), "span_h": (max(times) - min(times)) / 3600}
+
+
 def world_costs(stage_dir: Path, worlds_root: Path, world: str) -> dict[str, Any]:
     """One world's pools, retries and simulated pours (module docstring)."""
     pools = {}
+    shards: list[Path] = []
     for split in POOL_SPLITS:
         folder = worlds_root / world / split
+        shards += folder.glob("shard-*.parquet")
         if is_dataset(folder):
             rows = load_dataset(folder)
             pools[split] = {
@@ -85,6 +104,10 @@ def world_costs(stage_dir: Path, worlds_root: Path, world: str) -> dict[str, Any
         "sequences": sequences,
         "retries": retries,
         "retries_total": sum(retries.values()),
+        "written": {
+            "records": _written([f for f in (stage_dir / world).rglob("*") if f.is_file()]),
+            "pools": _written(shards),
+        },
         "simulated": {
             "pours": len(simulated),
             "sim_wall_s": float(sum(p["wall_time_s"] for p in simulated)),
@@ -110,10 +133,15 @@ def markdown(result: dict[str, Any]) -> str:
         "policies; the pour cache simulated the distinct ones and read the rest back. Seconds: the "
         "pours' own wall times summed (one pour each; inflated where the machine was loaded or the "
         "job paused; the stage keeps no clock). Pools: the world's pools on disk, simulated by the "
-        "stage or ahead of it (a design world's train-like pours by ``benchmarks.world_shift``).",
+        "stage or ahead of it (a design world's train-like pours by ``benchmarks.world_shift``). "
+        "Written: from the world's first record to its last, and from its pools' first shard to "
+        "their last, by the files' modification times (UTC): stops of the job count, and an appended record "
+        "counts at its last write, so a span is no bound either way (a pool checked out from git "
+        "carries the checkout's time).",
         "",
-        "| world | sequences | retries poured | simulated (s) | pools on disk (s) |",
-        "|---|---|---|---|---|",
+        "| world | sequences | retries poured | simulated (s) | pools on disk (s) | records written "
+        "| pools written |",
+        "|---|---|---|---|---|---|---|",
     ]
     for world, c in result["worlds"].items():
         sim = c["simulated"]
@@ -125,7 +153,15 @@ def markdown(result: dict[str, Any]) -> str:
             )
             or "-"
         )
-        lines.append(f"| {world} | {c['sequences']} | {c['retries_total']:,} | {simulated} | {pools} |")
+        spans = [
+            f"{w['first']} to {w['last']} ({w['span_h']:.1f} h)" if w else "-"
+            for w in (c["written"][k] for k in ("records", "pools"))
+        ]
+        lines.append(
+            f"| {world} | {c['sequences']} | {c['retries_total']:,} | {simulated} | {pools} | "
+            + " | ".join(spans)
+            + " |"
+        )
     return "\n".join(lines) + "\n"
 
 
