@@ -6,6 +6,8 @@ import json
 import os
 from pathlib import Path
 
+import pytest
+
 from benchmarks.adaptation.costs import Costs, markdown, stage_costs
 
 
@@ -49,3 +51,13 @@ def test_costs_count_poured_retries_and_the_cache_simulated_pours(tmp_path: Path
     table = markdown(result)
     assert "| lip-back | 6 | 18 | 2 (4) | - | 2026-12-25T10:00 to 2026-12-25T12:30 (2.5 h) | - |" in table
     assert "| sticky | 0 | 0 | no cache here | - | - | - |" in table
+
+
+def test_costs_keep_only_the_worlds_asked_for_and_name_a_missing_one(tmp_path: Path) -> None:
+    stage = tmp_path / "final-v2"
+    for world in ("lip-back", "sticky"):
+        (stage / world / "a").mkdir(parents=True)
+    kept = stage_costs(Costs(stage_dir=stage, worlds_root=tmp_path, worlds=("sticky",)))
+    assert list(kept["worlds"]) == ["sticky"]
+    with pytest.raises(ValueError, match="bouncy"):
+        stage_costs(Costs(stage_dir=stage, worlds_root=tmp_path, worlds=("bouncy",)))

@@ -48,6 +48,9 @@ class Costs:
     """the worlds' pools (``<world>/<split>``)"""
     out: Path = RESULTS / "adaptation"
     name: str = "final-v2-costs"
+    worlds: tuple[str, ...] = ()
+    """only these worlds (e.g. the finished ones while the stage runs; default: every world
+    folder of the stage)"""
 
 
 def _cache_lines(cache: Path) -> tuple[list[dict[str, Any]], int]:
@@ -119,6 +122,11 @@ def world_costs(stage_dir: Path, worlds_root: Path, world: str) -> dict[str, Any
 
 def stage_costs(args: Costs) -> dict[str, Any]:
     worlds = sorted(p.name for p in args.stage_dir.iterdir() if p.is_dir())
+    if args.worlds:
+        missing = sorted(set(args.worlds) - set(worlds))
+        if missing:
+            raise ValueError(f"--worlds {missing} have no folder in {args.stage_dir} (it has {worlds})")
+        worlds = [w for w in worlds if w in args.worlds]
     return {
         "stage_dir": str(args.stage_dir),
         "worlds": {w: world_costs(args.stage_dir, args.worlds_root, w) for w in worlds},
