@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 import importlib
+import json
 import re
 import shlex
 from pathlib import Path
@@ -114,3 +115,57 @@ def test_parallel_examples_use_the_id_that_works_in_fresh_workers() -> None:
             match = re.search(r"PouringSpill-v\d", line)
             if re.search(r"make_vec(_env)?\(", line) and match:
                 assert f"pouring_env:{match.group(0)}" in line, f"{path.name}: {line.strip()}"
+
+
+def _table(text: str, header: str) -> list[list[str]]:
+    """The cells of the rows of the markdown table whose header line starts with ``header``."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith(header))
+    rows = []
+    for line in lines[start + 2 :]:
+        if not line.startswith("|"):
+            break
+        rows.append([c.strip() for c in line.strip("|").split("|")])
+    return rows
+
+
+def _interval(mean: float, ci: list[float]) -> str:
+    return f"{mean:+.3f} ({ci[0]:+.3f} to {ci[1]:+.3f})"
+
+
+def test_the_readmes_result_tables_are_the_committed_results() -> None:
+    """The README's two result tables are copied from the committed results, not typed: the
+    sealed rows are lines of the sealed stage's table (an RL row, from its study's sealed.json),
+    and every finished world's target row is final-v2's (a world still running may lag)."""
+    readme = (ROOT / "README.md").read_text()
+    results = ROOT / "benchmarks" / "results"
+    header = "| policy | mean return (95% CI) | causal-v2 minus it"
+    sealed = {r[0]: r for r in _table((results / "sealed" / "results.md").read_text(), header)}
+    sealed_rows = _table(readme, header)
+    assert len(sealed_rows) >= 5
+    for cells in sealed_rows:
+        study = re.fullmatch(r"(\S+) \(RL (v\d+)\)", cells[0])
+        if study is None:  # the sealed table's first columns
+            assert sealed[cells[0]][: len(cells)] == cells, cells[0]
+            continue
+        rows = json.loads((results / f"rl-{study[2]}" / "sealed.json").read_text())["rows"]
+        row = rows[f"rl-{study[1].removeprefix('rl-')}"]
+        diff = row["causal-v2_minus_it"]
+        assert cells[1] == _interval(row["mean_return"], row["return_ci"]), cells[0]
+        assert cells[2] == f"{_interval(diff['mean'], diff['ci'])}, {diff['verdict']}", cells[0]
+
+    final = {
+        r[0]: r for r in _table((results / "adaptation" / "final-v2.md").read_text(), "| world | kind |")
+    }
+    shown = _table(readme, "| world (`gym.make")
+    assert {w for cells in shown for w in re.sub(r" \(.*?\)", "", cells[0]).split(", ")} == set(final)
+    for cells in shown:
+        if cells[2] == "running":
+            continue  # filled in by hand when the world finishes (the sync may bring it first)
+        world = cells[0].split(" ")[0]
+        _, _, _, met, regret, minus_frozen = final[world]
+        assert (cells[2], cells[3]) == (met, regret), world
+        if cells[4].endswith("(played as it)"):  # the adaptive agent never refitted: no interval
+            assert minus_frozen == "+0.000 (+0.000 to +0.000)", world
+        else:
+            assert cells[4] == minus_frozen, world
