@@ -47,8 +47,11 @@ def test_every_committed_snapshot_is_named_by_a_published_table_or_record() -> N
     snapshots = _tracked("*.zip")
     assert snapshots, "no tracked snapshot: the check would pass vacuously"
     wanted = {s: _names(s) for s in snapshots}
+    # whole names only: rl-x@100 is not named by rl-x@1000 (no digit may follow a name)
     pattern = re.compile(
-        "|".join(sorted({re.escape(n) for ns in wanted.values() for n in ns}, key=len, reverse=True))
+        "(?:"
+        + "|".join(sorted({re.escape(n) for ns in wanted.values() for n in ns}, key=len, reverse=True))
+        + r")(?!\d)"
     )
     seen: dict[str, set[Path]] = {}
     for f in _tracked("*.md", "*.json", "*.jsonl"):
