@@ -601,3 +601,20 @@ def test_the_design_v2_choice_follows_the_pre_registered_rule() -> None:
         choose_design(result({**scores, "adaptive-v2": 0.516}), adopt_ensemble=True)["chosen"] == "d3"
     )  # a tie
     assert "**Chosen: d5**" in markdown(out)
+
+
+def test_a_world_without_a_reference_reads_not_measured_not_none_moved() -> None:
+    from benchmarks.adaptation.summary import moved_markdown
+
+    shares = {"moved": 1, "sequences": 20, "ci": (0.01, 0.24)}
+    moved = {"adaptive-v2": {"RV": shares, "S": shares}}
+    table = moved_markdown(
+        {
+            "lip-back": {"changes": {"lip_dx_m": -0.01}, "reference": ["S"], "moved": moved},
+            "sticky": {"changes": {"friction": 0.8}, "reference": [], "moved": moved},
+            "bouncy": {"changes": {"restitution": 0.9}, "reference": None, "moved": moved},
+        }
+    )
+    assert "| lip-back | lip_dx_m -0.01 | S | adaptive-v2 |" in table
+    assert "| sticky | friction 0.8 | none | adaptive-v2 |" in table  # measured: nothing moved
+    assert "| bouncy | restitution 0.9 | not measured | adaptive-v2 |" in table

@@ -346,7 +346,7 @@ def markdown(payload: dict[str, Any], stage: str) -> str:
     summaries = payload["worlds"]
     first = next(iter(summaries.values()))
     moved = {
-        w: {"changes": payload["changes"][w], "reference": s["reference"] or [], "moved": s["moved"]}
+        w: {"changes": payload["changes"][w], "reference": s["reference"], "moved": s["moved"]}
         for w, s in summaries.items()
     }
     target = payload.get("target")

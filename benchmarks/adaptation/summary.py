@@ -418,7 +418,9 @@ def moved_markdown(worlds: Mapping[str, Mapping[str, Any]]) -> str:
     policy named each at the end of its sequences (``moved_shares``).
 
     Args:
-        worlds: World -> ``{"changes": ..., "reference": [moved nodes], "moved": {policy: shares}}``.
+        worlds: World -> ``{"changes": ..., "reference": [moved nodes], "moved": {policy: shares}}``;
+            a reference of None was not measured (a world the world-shift study did not run: the
+            held-out ones), which is not "none moved".
     """
     lines = [
         "| world | physics changed | moved (reference, 1,000 pours) | policy | "
@@ -428,7 +430,8 @@ def moved_markdown(worlds: Mapping[str, Mapping[str, Any]]) -> str:
     ]
     for world, w in worlds.items():
         changes = ", ".join(f"{k} {v}" for k, v in w["changes"].items())
-        reference = "+".join(w["reference"]) or "none"
+        ref = w["reference"]
+        reference = "not measured" if ref is None else ("+".join(ref) or "none")
         for policy, shares in w["moved"].items():
             cells = " | ".join(
                 f"{shares[n]['moved']}/{shares[n]['sequences']} "
