@@ -703,11 +703,12 @@ def worlds() -> None:
     A bank still being generated is shown as such.
     """
     from pouring_env.dataset import shard_progress
-    from pouring_env.paths import WORLD_SPLITS, dataset_dir
+    from pouring_env.paths import WORLD_SPLITS, data_root
     from pouring_env.worlds import HELD_OUT, WORLDS, world_dataset
 
     def shipped(world: str, split: str) -> str:
-        progress = shard_progress(dataset_dir(world_dataset(world, split)))
+        # the package's copy (data_root), never a folder of the same name in the cwd
+        progress = shard_progress(data_root() / world_dataset(world, split))
         if progress is None:
             return "-"
         written, planned, n = progress

@@ -90,10 +90,13 @@ def test_evaluate_in_a_world_without_its_pours_names_the_worlds_that_have_them(
 
 
 def test_worlds_lists_every_world_and_which_of_its_pours_ship(
-    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
     from pouring_env import dataset
     from pouring_env.worlds import HELD_OUT, WORLDS
+
+    (tmp_path / "train").mkdir()  # a user's own folder of that name is not the package's data/train
+    monkeypatch.chdir(tmp_path)
 
     real = dataset.shard_progress
     monkeypatch.setattr(  # as if bouncy's train bank were half generated, whatever a job commits
