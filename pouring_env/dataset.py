@@ -34,14 +34,13 @@ import pyarrow.parquet as pq
 from tqdm.auto import tqdm
 
 from pouring_env.params import PourParams, sample_params
-from pouring_env.paths import dataset_dir
+from pouring_env.paths import MANIFEST, dataset_dir
 from pouring_env.provenance import atomic_write
 from pouring_env.seeding import stream
 from pouring_env.sim.pour import SimConfig, SimulationError, result_record, simulate_pour
 from pouring_env.worlds import world_of
 
 Backend = Literal["process", "ray"]
-MANIFEST = "manifest.json"
 DEFAULT_SHARD_SIZE = 100
 # Version of the outcome columns. 2: ``poured_count`` counts marbles that left the source and RV
 # follows from it (the paper's RV); ``in_target_count`` added. 1 counted marbles in the target.

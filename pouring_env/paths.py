@@ -19,6 +19,8 @@ import os
 from pathlib import Path, PurePosixPath
 from typing import Final, Literal
 
+MANIFEST: Final = "manifest.json"
+"""The file that makes a folder a dataset (``pouring_env.dataset``)."""
 DATA_ENV: Final = "POURING_SPILL_DATA"
 """Environment variable naming the folder of the datasets (``train/``, ``val/``, ``test/``, ``worlds/``)."""
 SPLITS: Final = ("train", "val", "test")
@@ -62,15 +64,26 @@ def dataset_name(dataset: str | Path) -> str | None:
 
 
 def dataset_dir(dataset: str | Path) -> Path:
-    """A dataset's directory: a path that exists (relative to the cwd), else a shipped dataset by
-    name (``dataset_name``), resolved from the package wherever it is run from."""
+    """A dataset's directory: a path that holds a dataset (relative to the cwd), else a shipped
+    dataset by name (``dataset_name``), resolved from the package wherever it is run from.
+
+    A folder of the cwd that shares a shipped name but holds no dataset (a user's own ``train/``)
+    does not hide the shipped one; one that holds a dataset is the user's, and wins. Where the
+    shipped pours are meant whatever the cwd holds (a suite, the env's default bank), use
+    ``shipped_dir``.
+    """
     path = Path(dataset)
-    if path.exists():
-        return path
     name = dataset_name(dataset)
-    if name is not None:
-        return data_root() / name
-    return path  # the loader names it in its error
+    if name is None or (path / MANIFEST).exists():
+        return path  # a path of the user's own (the loader names a missing one in its error)
+    return data_root() / name
+
+
+def shipped_dir(dataset: str | Path) -> Path:
+    """The shipped dataset a name means, from the package (or ``$POURING_SPILL_DATA``), never a
+    folder of the cwd, even one holding a dataset of that name; any other path as it is."""
+    name = dataset_name(dataset)
+    return Path(dataset) if name is None else data_root() / name
 
 
 def shipped_names() -> list[str]:

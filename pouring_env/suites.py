@@ -30,7 +30,7 @@ import pandas as pd
 
 from pouring_env.dataset import is_complete_dataset, load_dataset
 from pouring_env.params import PourParams
-from pouring_env.paths import REFERENCE_DIR
+from pouring_env.paths import REFERENCE_DIR, shipped_dir
 from pouring_env.sim.config import SimConfig
 from pouring_env.worlds import SHIPPED, get_world, world_dataset
 
@@ -124,13 +124,14 @@ class Suite:
                 is missing shards (a generation still running or killed: the suite would be
                 another set of scenarios).
         """
-        if not is_complete_dataset(self.dataset):
+        shipped = shipped_dir(self.dataset)  # the package's pours, whatever the cwd holds
+        if not is_complete_dataset(shipped):
             raise ValueError(
                 f"suite {self.name!r} needs every shard of {self.dataset}, which is not complete "
                 "(a generation still running, or killed): finish it first with pouring-spill generate "
                 f"(same --n, --seed and --out; --world {self.world})"
             )
-        every = spill_scenarios(self.dataset, self.n_trials, self.skip)
+        every = spill_scenarios(shipped, self.n_trials, self.skip)
         if n_trials is None:
             return every
         if not 1 <= n_trials <= len(every):

@@ -16,7 +16,7 @@ import pouring_env  # noqa: F401  (registers the envs)
 from pouring_env.dataset import generate, load_dataset
 from pouring_env.envs import pouring_spill_v2
 from pouring_env.params import PourParams
-from pouring_env.paths import dataset_dir, dataset_name
+from pouring_env.paths import data_root, dataset_dir, dataset_name, shipped_dir
 from pouring_env.sim.config import SimConfig
 from pouring_env.sim.geometry import marble_count
 from pouring_env.sim.pour import simulate_pour
@@ -58,6 +58,28 @@ def test_one_mapping_names_each_worlds_datasets_and_every_user_resolves_it() -> 
         world_dataset("sticky", "test")
     with pytest.raises(ValueError, match="world must be one of"):
         world_dataset("moon", "train")
+
+
+def test_the_shipped_pours_are_found_from_a_cwd_holding_folders_of_their_names(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A researcher's cwd often holds train/ and val/: the env's default bank and the suites still
+    read the package's pours; a user's own dataset there is theirs by name where they pass it."""
+    (tmp_path / "train").mkdir()  # a folder of the user's that holds no dataset
+    generate(2, seed=5, out=tmp_path / "val", workers=1, progress=False)  # one that does
+    monkeypatch.chdir(tmp_path)
+    shipped_val = load_dataset(data_root() / "val")
+    assert dataset_dir("train") == data_root() / "train"  # not hidden by the empty folder
+    assert dataset_dir("val") == Path("val") and len(load_dataset("val")) == 2  # the user's, by name
+    assert shipped_dir("val") == data_root() / "val"
+    suite = get_suite("val-design").scenarios(3)
+    first = shipped_val[shipped_val["spilled"]].sort_values("trial").iloc[:3]
+    assert [s.trial for s in suite] == list(first["trial"])  # the package's val, not the cwd's
+    for env_id in ("PouringSpill-v1", "PouringSpill-v2"):
+        env = gym.make(env_id)
+        env.reset(seed=0)
+        assert len(env.unwrapped.bank) == 2574, env_id  # data/train's spills
+        env.close()
 
 
 def test_worlds_hash_apart_and_change_one_part_each() -> None:

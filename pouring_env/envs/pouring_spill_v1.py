@@ -17,7 +17,7 @@ from gymnasium import spaces
 from pouring_env.dataset import MANIFEST, load_dataset
 from pouring_env.envs.pouring_spill_v0 import PouringSpillEnv, human_render_problem
 from pouring_env.params import PARAM_NAMES, PARAM_RANGES, ParamName, PourParams, from_unit
-from pouring_env.paths import dataset_dir
+from pouring_env.paths import dataset_dir, shipped_dir
 from pouring_env.sim.pour import SimConfig
 from pouring_env.task import (
     DEFAULT_CHANGE_COST,
@@ -178,7 +178,7 @@ class PouringSpillV1Env(PouringSpillEnv):
                     "or use PouringSpill-v2, which does so by default",
                     stacklevel=2,
                 )
-        scenarios = "train" if scenarios is None else scenarios
+        scenarios = shipped_dir("train") if scenarios is None else scenarios  # never a cwd train/
         super().__init__(
             max_retries, correct, change_cost, pour_cost, only_spill, sim_config, render_mode, width, height
         )

@@ -7,6 +7,7 @@ from typing import Any
 
 from pouring_env.dataset import is_complete_dataset
 from pouring_env.envs.pouring_spill_v1 import PouringSpillV1Env
+from pouring_env.paths import shipped_dir
 from pouring_env.worlds import SHIPPED, get_world, world_dataset
 
 
@@ -38,7 +39,8 @@ class PouringSpillV2Env(PouringSpillV1Env):
     def __init__(self, **kwargs: Any) -> None:
         world = kwargs.get("world", SHIPPED)
         if kwargs.get("scenarios") is None and not kwargs.get("simulated_resets"):
-            kwargs["scenarios"] = world_bank(world)
+            bank = world_bank(world)
+            kwargs["scenarios"] = None if bank is None else shipped_dir(bank)  # never a cwd folder
             if kwargs["scenarios"] is None and kwargs.get("simulated_resets") is None:
                 # v1's warning would point the user to v2; say what v2 does instead
                 warnings.warn(
