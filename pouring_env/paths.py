@@ -2,12 +2,14 @@
 the current directory.
 
 The datasets ship as package data (``pouring_env/data``): the splits ``train``, ``val`` and
-``test``, and each shifted world's pours under ``worlds/<world>/{train,val}``. A dataset is named
+``test``, and each world's pours under ``worlds/<world>/{train,val,final}``. A dataset is named
 the same way everywhere (``load_dataset``, ``PouringSpill-v1``'s ``scenarios=``, the agents'
 training data): ``"val"``, ``"worlds/lip-back/train"`` (``pouring_env.worlds.world_dataset`` makes
-them); the older form with a ``data/`` prefix
-(``"data/val"``, which results files and model metadata record) means the same. Set
-``POURING_SPILL_DATA`` to a folder of the same layout to use other copies.
+them); the older form with a ``data/`` prefix (``"data/val"``, which results files and model
+metadata record) means the same. A name means the shipped dataset unless the cwd holds a dataset
+at that path (``dataset_dir``); the suites and the envs' default banks always read the shipped
+one (``shipped_dir``). Set ``POURING_SPILL_DATA`` to a folder of the same layout to use other
+copies.
 
 The published reference records of the benchmark suites ship inside the package too
 (``pouring_env/reference``).
