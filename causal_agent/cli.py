@@ -703,12 +703,11 @@ def worlds() -> None:
     A bank still being generated is shown as such.
     """
     from pouring_env.dataset import shard_progress
-    from pouring_env.paths import WORLD_SPLITS, data_root
+    from pouring_env.paths import WORLD_SPLITS, shipped_dir
     from pouring_env.worlds import HELD_OUT, WORLDS, world_dataset
 
     def shipped(world: str, split: str) -> str:
-        # the package's copy (data_root), never a folder of the same name in the cwd
-        progress = shard_progress(data_root() / world_dataset(world, split))
+        progress = shard_progress(shipped_dir(world_dataset(world, split)))  # never the cwd's
         if progress is None:
             return "-"
         written, planned, n = progress

@@ -15,6 +15,7 @@ import pytest
 import tyro
 
 from causal_agent import cli
+from pouring_env.analysis import estimate_text
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
@@ -129,10 +130,6 @@ def _table(text: str, header: str) -> list[list[str]]:
     return rows
 
 
-def _interval(mean: float, ci: list[float]) -> str:
-    return f"{mean:+.3f} ({ci[0]:+.3f} to {ci[1]:+.3f})"
-
-
 def test_the_readmes_result_tables_are_the_committed_results() -> None:
     """The README's two result tables are copied from the committed results, not typed: the
     sealed rows are lines of the sealed stage's table (an RL row, from its study's sealed.json),
@@ -151,8 +148,8 @@ def test_the_readmes_result_tables_are_the_committed_results() -> None:
         rows = json.loads((results / f"rl-{study[2]}" / "sealed.json").read_text())["rows"]
         row = rows[f"rl-{study[1].removeprefix('rl-')}"]
         diff = row["causal-v2_minus_it"]
-        assert cells[1] == _interval(row["mean_return"], row["return_ci"]), cells[0]
-        assert cells[2] == f"{_interval(diff['mean'], diff['ci'])}, {diff['verdict']}", cells[0]
+        assert cells[1] == estimate_text(row["mean_return"], row["return_ci"]), cells[0]
+        assert cells[2] == f"{estimate_text(diff['mean'], diff['ci'])}, {diff['verdict']}", cells[0]
 
     final = {
         r[0]: r for r in _table((results / "adaptation" / "final-v2.md").read_text(), "| world | kind |")

@@ -18,7 +18,7 @@ def world_bank(world: str) -> str | None:
     name = world_dataset(world, "train")
     if get_world(world).name == SHIPPED:
         return name
-    return name if is_complete_dataset(name) else None
+    return name if is_complete_dataset(shipped_dir(name)) else None  # the folder v2 then loads
 
 
 class PouringSpillV2Env(PouringSpillV1Env):
