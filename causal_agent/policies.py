@@ -124,7 +124,9 @@ class Context:
     Args:
         rl_dir: RL training runs (default: the published ones, ``causal_agent.rl.PUBLISHED_DIR``).
         models_dir: Cache of models fitted on a training budget (``~n``).
-        train_data: The training dataset those are fitted on.
+        train_data: The training dataset those are fitted on: a shipped name (the default
+            ``"train"``) means the package's pours whatever the cwd holds (``shipped_dir``), so a
+            policy's name means one model everywhere; pass a path of your own for other pours.
         designs: Named ``AdaptiveAgent`` settings that ``adaptive-v2-<design>`` selects (a study's
             variants; none by default).
     """
@@ -257,8 +259,9 @@ def training_pours(rows: int, context: Context = Context()) -> pd.DataFrame:
         ValueError: ``rows`` outside [2, the training pours].
     """
     from pouring_env.dataset import load_dataset
+    from pouring_env.paths import shipped_dir
 
-    df = load_dataset(context.train_data).sort_values("trial")
+    df = load_dataset(shipped_dir(context.train_data)).sort_values("trial")
     if not 2 <= rows <= len(df):
         raise ValueError(f"rows must be in [2, {len(df)}] (the training pours), got {rows}")
     return df.head(rows)
@@ -330,8 +333,9 @@ def blackbox_model(family: str, rows: int | None, context: Context = Context()) 
     ``context.models_dir``."""
     from causal_agent.agents.blackbox import BlackBoxEnsemble
     from pouring_env.dataset import load_dataset
+    from pouring_env.paths import shipped_dir
 
-    n = rows if rows is not None else len(load_dataset(context.train_data))
+    n = rows if rows is not None else len(load_dataset(shipped_dir(context.train_data)))
     path = context.models_dir / f"blackbox_{family}_{n}rows.pt"
     if path.exists():
         return BlackBoxEnsemble.load(path)

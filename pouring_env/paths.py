@@ -7,8 +7,9 @@ the same way everywhere (``load_dataset``, ``PouringSpill-v1``'s ``scenarios=``,
 training data): ``"val"``, ``"worlds/lip-back/train"`` (``pouring_env.worlds.world_dataset`` makes
 them); the older form with a ``data/`` prefix (``"data/val"``, which results files and model
 metadata record) means the same. A name means the shipped dataset unless the cwd holds a dataset
-at that path (``dataset_dir``); the suites and the envs' default banks always read the shipped
-one (``shipped_dir``). Set ``POURING_SPILL_DATA`` to a folder of the same layout to use other
+at that path (``dataset_dir``); the suites, the envs' default banks, the named policies' training
+pours and RL runs' banks always read the shipped one (``shipped_dir``), so that a name a record
+holds means one dataset. Set ``POURING_SPILL_DATA`` to a folder of the same layout to use other
 copies.
 
 The published reference records of the benchmark suites ship inside the package too

@@ -182,3 +182,36 @@ def test_a_buffer_of_several_envs_stores_each_relabelled_transition_once() -> No
     np.testing.assert_array_equal(buffer.rewards[:2].ravel(), buffer.observations[:2].ravel())
     with pytest.raises(ValueError, match="do not divide among the buffer's 4 envs"):
         fill(ReplayBuffer(40, box, box, n_envs=4), data)
+
+
+def test_runs_and_named_policies_read_the_packages_pours_from_a_cwd_holding_train(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A run records its bank and offline dataset by name ("train"), and a budget policy's name
+    (greedy-v2~300) means a model of the shipped pours: from a cwd holding a dataset called
+    train/, the resets, the bank's record, the relabelled pours and the budget pours are still
+    the package's."""
+    from causal_agent.policies import training_pours
+    from causal_agent.rl import training as rl_training
+    from causal_agent.rl.relabel import offline_transitions
+    from pouring_env.dataset import generate
+    from pouring_env.paths import data_root
+
+    generate(2, seed=5, out=tmp_path / "train", workers=1, progress=False)
+    monkeypatch.chdir(tmp_path)
+    assert len(load_dataset("train")) == 2  # by name elsewhere, the cwd's dataset is the user's
+    run = Run("sac", "relabel", hyperparameters={"offline": {**SMALL, "dataset": "train"}})
+    assert rl_training._bank(run) == {"dataset": "train", "spills": 2574, "pours": 6000}
+    env = rl_training.make_env(run.scenarios, 5)
+    env.reset(seed=0)
+    assert len(env.unwrapped.bank) == 2574
+    env.close()
+    by_name = offline_transitions(Offline(transitions=50, gradient_steps=1, dataset="train"), 0)
+    by_path = offline_transitions(
+        Offline(transitions=50, gradient_steps=1, dataset=str(data_root() / "train")), 0
+    )
+    assert len(by_name.reward) == 50
+    shipped = load_dataset(data_root() / "train").sort_values("trial").head(100)
+    assert training_pours(100)["trial"].tolist() == shipped["trial"].tolist()  # the cwd's has 2
+    for a, b in zip(by_name, by_path, strict=True):
+        np.testing.assert_array_equal(a, b)

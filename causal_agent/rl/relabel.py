@@ -27,6 +27,7 @@ import pandas as pd
 from pouring_env.dataset import load_dataset
 from pouring_env.envs import ScenarioBank
 from pouring_env.params import PARAM_NAMES, PourParams, to_unit
+from pouring_env.paths import shipped_dir
 from pouring_env.seeding import stream
 from pouring_env.task import DEFAULT_MAX_RETRIES, RetryEpisode, check_observation
 
@@ -38,6 +39,7 @@ RELABEL_TAG: Final = 59
 class Offline:
     """What an RL run learns before its first pour: ``transitions`` relabelled from the pours of
     ``dataset`` (its spills the episodes' starts), then ``gradient_steps`` updates on them alone.
+    A shipped name (the default ``"train"``) means the package's pours wherever the run starts.
 
     Raises:
         ValueError: a count below 1.
@@ -144,10 +146,12 @@ def relabelled(
 def offline_transitions(
     offline: Offline, seed: int, max_retries: int = DEFAULT_MAX_RETRIES, observation: str = "last"
 ) -> Transitions:
-    """The relabelled transitions of an ``Offline`` stage: its dataset's pours from its spills."""
+    """The relabelled transitions of an ``Offline`` stage: its dataset's pours from its spills (a
+    shipped name means the package's pours whatever the cwd holds: the name the run records)."""
+    dataset = shipped_dir(offline.dataset)
     return relabelled(
-        load_dataset(offline.dataset),
-        ScenarioBank.from_dataset(offline.dataset),
+        load_dataset(dataset),
+        ScenarioBank.from_dataset(dataset),
         offline.transitions,
         seed,
         max_retries,

@@ -69,7 +69,7 @@ from causal_agent.rl.replay import (
 )
 from pouring_env.dataset import MANIFEST
 from pouring_env.envs import ScenarioBank
-from pouring_env.paths import dataset_dir
+from pouring_env.paths import shipped_dir
 from pouring_env.provenance import atomic_write
 from pouring_env.seeding import derive_seed
 from pouring_env.task import DEFAULT_MAX_RETRIES, TASK_REWARD
@@ -102,7 +102,9 @@ class Run:
             taken to mean that number.
         snapshots: Keep a copy of the model at these retry steps.
         out_dir: Runs live in ``out_dir/<algo>-<config>-s<seed>``.
-        scenarios: The dataset whose spills the episodes start from (its pours are the bank's cost).
+        scenarios: The dataset whose spills the episodes start from (its pours are the bank's cost):
+            a shipped name means the package's pours whatever the cwd holds (``shipped_dir``), so
+            the name a run records means one dataset; a dataset of one's own goes by another path.
         max_retries: Retries per episode.
     """
 
@@ -193,7 +195,8 @@ def make_env(
     ``world``, ``PouringSpill-v2`` in it, resetting from that world's shipped pours."""
     if world is not None:
         return Monitor(gym.make(WORLD_ENV_ID, world=world, max_retries=max_retries, observation=observation))
-    return Monitor(gym.make(ENV_ID, max_retries=max_retries, scenarios=scenarios, observation=observation))
+    bank = str(shipped_dir(scenarios))  # the name the run records: never a cwd folder of that name
+    return Monitor(gym.make(ENV_ID, max_retries=max_retries, scenarios=bank, observation=observation))
 
 
 def _env_factory(
@@ -338,7 +341,7 @@ def _bank(run: Run) -> dict[str, Any]:
     def one(dataset: str) -> dict[str, Any]:
         return {
             "dataset": dataset,
-            "spills": len(ScenarioBank.from_dataset(dataset)),
+            "spills": len(ScenarioBank.from_dataset(shipped_dir(dataset))),
             "pours": bank_pours(dataset),
         }
 
@@ -352,8 +355,9 @@ def _bank(run: Run) -> dict[str, Any]:
 
 
 def bank_pours(scenarios: str) -> int:
-    """The pours simulated to find the bank's spills: every pour of its dataset."""
-    return int(json.loads((dataset_dir(scenarios) / MANIFEST).read_text())["n"])
+    """The pours simulated to find the bank's spills: every pour of its dataset (a shipped name:
+    the package's, as the run's resets read it)."""
+    return int(json.loads((shipped_dir(scenarios) / MANIFEST).read_text())["n"])
 
 
 def chunk_steps(algo_dir: Path) -> list[int]:
