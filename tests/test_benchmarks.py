@@ -439,6 +439,7 @@ def test_the_published_tables_are_the_packages_rendering_of_the_committed_result
     from benchmarks.adaptation import markdown as adaptation_markdown
     from benchmarks.adaptation.constants import markdown as constants_markdown
     from benchmarks.adaptation.costs import markdown as costs_markdown
+    from benchmarks.adaptation.reference import markdown as reference_markdown
     from benchmarks.adaptation_design import diagnostics_markdown, retry_data_markdown
     from benchmarks.blackbox import markdown as blackbox_markdown
     from benchmarks.rl_relabel import markdown as relabel_markdown
@@ -461,6 +462,7 @@ def test_the_published_tables_are_the_packages_rendering_of_the_committed_result
         (retry_data_markdown, results / "adaptation", "final-v2-diagnostics"),
         (constants_markdown, results / "adaptation", "final-v2-constants"),
         (costs_markdown, results / "adaptation", "final-v2-costs"),
+        (reference_markdown, results / "adaptation", "final-v2-reference"),
         *((relabel_markdown, results / "rl-v4", s) for s in ("offline", "utd", "seeds")),
         (partial(adaptation_markdown, stage="design"), results / "adaptation", "design"),
         (partial(adaptation_markdown, stage="final"), results / "adaptation", "final"),
