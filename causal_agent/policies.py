@@ -123,7 +123,8 @@ class Context:
 
     Args:
         rl_dir: RL training runs (default: the published ones, ``causal_agent.rl.PUBLISHED_DIR``).
-        models_dir: Cache of models fitted on a training budget (``~n``).
+        models_dir: Cache of models fitted on a training budget (``~n``); a cached model records
+            its pours (``pours_id``) and is refused for a ``train_data`` of other pours.
         train_data: The training dataset those are fitted on: a shipped name (the default
             ``"train"``) means the package's pours whatever the cwd holds (``shipped_dir``), so a
             policy's name means one model everywhere; pass a path of your own for other pours.
@@ -267,6 +268,36 @@ def training_pours(rows: int, context: Context = Context()) -> pd.DataFrame:
     return df.head(rows)
 
 
+def pours_id(data: str | Path) -> dict[str, Any]:
+    """What a training dataset's pours are, whatever path names it: the hash of its simulator
+    settings, its seed and its size (its manifest), which fix every pour. A cached model records
+    it, so that another folder of the same pours (a worktree, a wheel) matches and other pours do
+    not."""
+    import json
+
+    from pouring_env.paths import MANIFEST, shipped_dir
+
+    manifest = json.loads((shipped_dir(data) / MANIFEST).read_text())
+    return {k: manifest[k] for k in ("config_hash", "seed", "n")}
+
+
+def _check_cached(path: Path, extra: Mapping[str, Any], context: Context) -> None:
+    """Refuse a cached model of other pours than ``context.train_data``: a cache's file name
+    holds the budget, not the data, so a ``models_dir`` shared between training sets would hand
+    one set's model out under the other's name. A cache written before it recorded its pours is
+    taken as it is.
+
+    Raises:
+        ValueError: the cache records other pours.
+    """
+    if "pours" in extra and dict(extra["pours"]) != pours_id(context.train_data):
+        raise ValueError(
+            f"{path} was fitted on other pours ({extra.get('data')}: {dict(extra['pours'])}) than "
+            f"train_data={context.train_data!s} ({pours_id(context.train_data)}): give a Context of "
+            "other pours its own models_dir"
+        )
+
+
 def budget_agent(rows: int, context: Context = Context()) -> CausalRetryAgent:
     """The causal agent refitted on the first ``rows`` pours of the training set (by trial index;
     seed 0, the paper's DAG), cached in ``context.models_dir``.
@@ -282,8 +313,11 @@ def budget_agent(rows: int, context: Context = Context()) -> CausalRetryAgent:
         model = CausalRetryAgent.fit(training_pours(rows, context), seed=0).model
         assert isinstance(model, CausalModel)
         path.parent.mkdir(parents=True, exist_ok=True)
-        model.save(path, extra={"data": str(context.train_data), "rows": rows, "dag": "paper", "seed": 0})
-    return CausalRetryAgent.load(path)
+        data = {"data": str(context.train_data), "pours": pours_id(context.train_data)}
+        model.save(path, extra={**data, "rows": rows, "dag": "paper", "seed": 0})
+    agent = CausalRetryAgent.load(path)
+    _check_cached(path, getattr(agent.model, "extra", {}), context)
+    return agent
 
 
 def budget_ensemble(rows: int, context: Context = Context(), members: int = 8) -> ModelEnsemble:
@@ -303,8 +337,11 @@ def budget_ensemble(rows: int, context: Context = Context(), members: int = 8) -
         ensemble = ModelEnsemble.fit(paper_dag(), POURING_VARIABLES, frame, members=members, seed=0)
         SpillTable.compute(ensemble).store(ensemble)
         path.parent.mkdir(parents=True, exist_ok=True)
-        ensemble.save(path, extra={"data": str(context.train_data), "dag": "paper"})
-    return ModelEnsemble.load(path, POURING_VARIABLES)
+        data = {"data": str(context.train_data), "pours": pours_id(context.train_data)}
+        ensemble.save(path, extra={**data, "dag": "paper"})
+    loaded = ModelEnsemble.load(path, POURING_VARIABLES)
+    _check_cached(path, loaded.extra, context)
+    return loaded
 
 
 def _agent(spec: PolicySpec, context: Context) -> tuple[CausalRetryAgent, float]:
@@ -338,8 +375,11 @@ def blackbox_model(family: str, rows: int | None, context: Context = Context()) 
     n = rows if rows is not None else len(load_dataset(shipped_dir(context.train_data)))
     path = context.models_dir / f"blackbox_{family}_{n}rows.pt"
     if path.exists():
-        return BlackBoxEnsemble.load(path)
+        cached = BlackBoxEnsemble.load(path)
+        _check_cached(path, cached.extra, context)
+        return cached
     model = BlackBoxEnsemble(family, members=8, seed=0).fit(training_pours(n, context))  # type: ignore[arg-type]
+    model.extra.update(data=str(context.train_data), pours=pours_id(context.train_data))
     model.save(path)
     return model
 

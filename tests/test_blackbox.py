@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -76,3 +78,22 @@ def test_names_parse_with_their_budget() -> None:
         parse_policy_name("blackbox-gmb")
     with pytest.raises(ValueError, match="family must be one of"):
         BlackBoxEnsemble("forest")  # type: ignore[arg-type]
+
+
+def test_a_cached_model_is_refused_for_other_training_pours(tmp_path: Path) -> None:
+    """The cache's file name holds the budget, not the data: a model cached from one training
+    set is handed out again for the same pours by any name, and refused for other pours."""
+    from causal_agent.policies import Context, blackbox_model, pours_id
+    from pouring_env.paths import data_root
+
+    shipped = Context(models_dir=tmp_path)
+    model = blackbox_model("gbm", 30, shipped)
+    assert (
+        model.extra["pours"] == pours_id("train") == {"config_hash": "4fa8789008b4d727", "seed": 1, "n": 6000}
+    )
+    cache = tmp_path / "blackbox_gbm_30rows.pt"
+    written = cache.stat().st_mtime_ns
+    again = blackbox_model("gbm", 30, Context(models_dir=tmp_path, train_data=data_root() / "train"))
+    assert again.extra == model.extra and cache.stat().st_mtime_ns == written  # read, not refitted
+    with pytest.raises(ValueError, match=r"fitted on other pours .* train_data=val"):
+        blackbox_model("gbm", 30, Context(models_dir=tmp_path, train_data="val"))

@@ -281,13 +281,7 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
             simulate_world(args.root, w, spec.split, args.workers)
             if UPPER in args.policies:
                 simulate_world(args.root, w, "train", args.workers)
-        context = Context(
-            rl_dir=args.rl_dir,
-            models_dir=WORLD_STORE / w / "models",
-            # the upper bound's pours: the world's train-like ones (the shipped world's: data/train)
-            train_data=data_root() / "train" if w == SHIPPED else world_dir(args.root, w, "train"),
-            designs=ADAPTIVE_DESIGNS,  # the design stage's tries, adaptive-v2-d<k>
-        )
+        context = world_context(args.root, w, args.rl_dir)
         if args.pools_only:
             if UPPER in args.policies:
                 make_policy(UPPER, context)  # fits and caches the world's upper-bound model
@@ -339,6 +333,18 @@ def run_adaptation(args: Adaptation) -> dict[str, Any]:
     if not args.pools_only:
         print((args.out / f"{args.stage}.md").read_text())
     return summaries
+
+
+def world_context(root: Path, world: str, rl_dir: Path | None = None) -> Context:
+    """The policies' context in ``world``: its cached models, the upper bound's pours (the
+    world's train-like ones under ``root``; the shipped world's: data/train) and the design
+    stage's tries (``adaptive-v2-d<k>``)."""
+    return Context(
+        rl_dir=rl_dir,
+        models_dir=WORLD_STORE / world / "models",
+        train_data=data_root() / "train" if world == SHIPPED else world_dir(root, world, "train"),
+        designs=ADAPTIVE_DESIGNS,
+    )
 
 
 def markdown(payload: dict[str, Any], stage: str) -> str:

@@ -22,10 +22,9 @@ from typing import Any, Final
 
 import tyro
 
-from benchmarks import RESULTS, WORLD_STORE
-from benchmarks.adaptation import STAGES, Stage, stage_pool
-from benchmarks.adaptation_design import ADAPTIVE_DESIGNS
-from causal_agent.policies import Context, make_policy
+from benchmarks import RESULTS
+from benchmarks.adaptation import STAGES, Stage, stage_pool, world_context
+from causal_agent.policies import make_policy
 from pouring_env.adaptation import (
     draw_sequence,
     prefill_pour_cache,
@@ -108,7 +107,7 @@ def check(args: SameDecisions) -> dict[str, Comparison]:
     out = args.out / args.stage / args.world
     world = get_world(args.world)
     pool = stage_pool(args.root, args.world, spec.split)
-    context = Context(models_dir=WORLD_STORE / args.world / "models", designs=ADAPTIVE_DESIGNS)
+    context = world_context(args.root, args.world)  # the stage's: the upper bound's own pours
     found: dict[str, Comparison] = {}
     with tempfile.TemporaryDirectory() as tmp:
         pours = PourCache(
