@@ -8,7 +8,7 @@
 #
 # Each job runs from a worktree pinned at the commit it started from (so edits on main cannot
 # break it), with its own venv; each is resumable from its files, and a sync loop per worktree
-# commits what it finished into main every 30 minutes (benchmarks/sync_worktree.sh). A worktree
+# commits what it finished into main every 15 minutes (benchmarks/sync_worktree.sh). A worktree
 # that is missing is made again at its commit, and its results are first copied back from main
 # (the job continues from the committed state, rebuilding RL runs from their pour records).
 set -euo pipefail
@@ -90,6 +90,13 @@ for job in "${jobs[@]}"; do
       [ -e "$p" ] && rm -rf "$tree/$p" && cp -r "$p" "$tree/$p"
     done
   fi
+  # A worktree the machine re-made lacks ignored files main commits with -f (the model snapshots
+  # a published row used): bring back each that is absent, never overwriting what the job wrote.
+  for p in $paths; do
+    git ls-files -- "$p" | while IFS= read -r f; do
+      [ -e "$tree/$f" ] || { mkdir -p "$tree/$(dirname "$f")" && cp -p "$f" "$tree/$f"; }
+    done
+  done
   if [ ! -x "$tree/.venv/bin/python" ]; then
     python3 -m venv "$tree/.venv"
     "$tree/.venv/bin/pip" install -q --upgrade pip
@@ -102,6 +109,8 @@ for job in "${jobs[@]}"; do
   (cd "$tree" && mkdir -p runs && env "${pin[@]}" MAIN="$main" PATH="$PWD/.venv/bin:$PATH" MUJOCO_GL=osmesa \
     PYOPENGL_PLATFORM=osmesa nohup bash -c "$command" > "runs/$name.log" 2>&1 &)
   # shellcheck disable=SC2086  # the paths are words
-  (nohup bash benchmarks/sync_worktree.sh "$tree" $paths > "runs/sync-$name.log" 2>&1 &)
+  # every 15 minutes: a machine that is shut down loses what its jobs wrote since the last round
+  (SYNC_INTERVAL_S="${SYNC_INTERVAL_S:-900}" nohup bash benchmarks/sync_worktree.sh "$tree" $paths \
+    > "runs/sync-$name.log" 2>&1 &)
   echo "$name: started ($command), syncing $paths into $main"
 done
