@@ -463,7 +463,7 @@ def test_the_published_tables_are_the_packages_rendering_of_the_committed_result
         (constants_markdown, results / "adaptation", "final-v2-constants"),
         (costs_markdown, results / "adaptation", "final-v2-costs"),
         (reference_markdown, results / "adaptation", "final-v2-reference"),
-        *((relabel_markdown, results / "rl-v4", s) for s in ("offline", "utd", "seeds")),
+        *((relabel_markdown, results / "rl-v4", s) for s in ("offline", "utd", "seeds", "sealed")),
         (partial(adaptation_markdown, stage="design"), results / "adaptation", "design"),
         (partial(adaptation_markdown, stage="final"), results / "adaptation", "final"),
         *(
