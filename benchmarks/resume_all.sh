@@ -23,7 +23,8 @@ status_only=0
 # (the black-box sealed rows), compute4 (shift calibration), compute6 (the black-box refit), compute7
 # (the final's RL baseline, benchmarks.rl_dr), compute5 (adaptation v2's design stage, design-v2,
 # at 01f1320+233e34d), compute8 (final-v2's pools ahead of the stage), compute10 (greedy-v2~100 on
-# the sealed set, at bca10d9); their results are committed.
+# the sealed set, at bca10d9), compute3 (RL v4: offline, utd, seeds and sealed stages, at 026f79a);
+# their results are committed.
 #     worktree          commit   numerics   command                                 synced paths
 # numerics: "pinned" runs the job with MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2
 # NPY_ENABLE_CPU_FEATURES=X86_V3 (the same bits on every AVX2 CPU: pouring_env.provenance.NUMERICS_ENV;
@@ -38,11 +39,7 @@ status_only=0
 # compute11 (post hoc: d6 in lip-back-2cm, PROTOCOL addendum of 2026-12-25, later) runs the Python
 # code of c060f68, the commit of its addendum and --no-rl; main's posthoc_stop.sh waits, sleeping,
 # until final-v2 has finished, then copies the final's files in and runs it.
-# compute3 (RL v4) runs only the stage left: offline, utd and seeds are done (their json committed;
-# re-running one would rewrite its costs from states a later stage has trained on, and would first
-# rebuild every mark's snapshot a fresh machine lacks; the sealed stage needs only 0 and 10,000).
 jobs=(
-  "../compute3|026f79a|pinned|python -m benchmarks.rl_relabel --stage sealed --workers 1|benchmarks/results/rl-v4"
   "../compute11|c060f68|pinned|bash \"\$MAIN/benchmarks/adaptation/posthoc_stop.sh\"|benchmarks/results/adaptation/posthoc-stop"
   "../compute9|b4266a8|pinned|python -m benchmarks.adaptation --stage final-v2 --workers 2|benchmarks/results/adaptation/final-v2 benchmarks/results/adaptation/final-v2.json benchmarks/results/adaptation/final-v2.md benchmarks/results/adaptation/final-v2.png pouring_env/data/worlds benchmarks/results/worlds"
 )
