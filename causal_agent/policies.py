@@ -281,6 +281,12 @@ def pours_id(data: str | Path) -> dict[str, Any]:
     return {k: manifest[k] for k in ("config_hash", "seed", "n")}
 
 
+def _fitted_on(context: Context) -> dict[str, Any]:
+    """What a cached model records of its training pours: the name it was given and ``pours_id``
+    (which ``_check_cached`` compares)."""
+    return {"data": str(context.train_data), "pours": pours_id(context.train_data)}
+
+
 def _check_cached(path: Path, extra: Mapping[str, Any], context: Context) -> None:
     """Refuse a cached model of other pours than ``context.train_data``: a cache's file name
     holds the budget, not the data, so a ``models_dir`` shared between training sets would hand
@@ -290,10 +296,13 @@ def _check_cached(path: Path, extra: Mapping[str, Any], context: Context) -> Non
     Raises:
         ValueError: the cache records other pours.
     """
-    if "pours" in extra and dict(extra["pours"]) != pours_id(context.train_data):
+    if "pours" not in extra:
+        return
+    ours = pours_id(context.train_data)
+    if dict(extra["pours"]) != ours:
         raise ValueError(
             f"{path} was fitted on other pours ({extra.get('data')}: {dict(extra['pours'])}) than "
-            f"train_data={context.train_data!s} ({pours_id(context.train_data)}): give a Context of "
+            f"train_data={context.train_data!s} ({ours}): give a Context of "
             "other pours its own models_dir"
         )
 
@@ -313,8 +322,7 @@ def budget_agent(rows: int, context: Context = Context()) -> CausalRetryAgent:
         model = CausalRetryAgent.fit(training_pours(rows, context), seed=0).model
         assert isinstance(model, CausalModel)
         path.parent.mkdir(parents=True, exist_ok=True)
-        data = {"data": str(context.train_data), "pours": pours_id(context.train_data)}
-        model.save(path, extra={**data, "rows": rows, "dag": "paper", "seed": 0})
+        model.save(path, extra={**_fitted_on(context), "rows": rows, "dag": "paper", "seed": 0})
     agent = CausalRetryAgent.load(path)
     _check_cached(path, getattr(agent.model, "extra", {}), context)
     return agent
@@ -337,8 +345,7 @@ def budget_ensemble(rows: int, context: Context = Context(), members: int = 8) -
         ensemble = ModelEnsemble.fit(paper_dag(), POURING_VARIABLES, frame, members=members, seed=0)
         SpillTable.compute(ensemble).store(ensemble)
         path.parent.mkdir(parents=True, exist_ok=True)
-        data = {"data": str(context.train_data), "pours": pours_id(context.train_data)}
-        ensemble.save(path, extra={**data, "dag": "paper"})
+        ensemble.save(path, extra={**_fitted_on(context), "dag": "paper"})
     loaded = ModelEnsemble.load(path, POURING_VARIABLES)
     _check_cached(path, loaded.extra, context)
     return loaded
@@ -379,7 +386,7 @@ def blackbox_model(family: str, rows: int | None, context: Context = Context()) 
         _check_cached(path, cached.extra, context)
         return cached
     model = BlackBoxEnsemble(family, members=8, seed=0).fit(training_pours(n, context))  # type: ignore[arg-type]
-    model.extra.update(data=str(context.train_data), pours=pours_id(context.train_data))
+    model.extra.update(_fitted_on(context))
     model.save(path)
     return model
 
